@@ -1,0 +1,61 @@
+# ninebyte — two commands set everything up: `make demo` and `make test`.
+# Each target installs what it needs; a second run reuses what is there.
+
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+MEDIAPIPE := mediapipe==1.2.3
+# The venv is rebuilt when the lock changes (the stamp's name carries the lock's hash).
+LOCK_HASH := $(shell sha256sum requirements.lock | cut -c1-12)
+STAMP  := $(VENV)/.installed-$(LOCK_HASH)
+DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium
+
+.PHONY: setup system-deps venv assets test demo live bench experiments clean
+
+setup: system-deps venv assets
+
+# Debian packages for headless GL (EGL on Mesa llvmpipe), mediapipe (GLES) and browser tests.
+system-deps:
+	@missing=""; for p in $(DEBS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
+	if [ -n "$$missing" ]; then \
+	  if [ "$$(id -u)" = 0 ]; then echo "installing Debian packages:$$missing"; \
+	    apt-get update -q && DEBIAN_FRONTEND=noninteractive apt-get install -y -q $$missing; \
+	  else echo "missing Debian packages:$$missing (run as root, or: sudo apt-get install$$missing)"; fi; \
+	fi
+
+venv: $(STAMP)
+
+$(STAMP): requirements.lock
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.lock
+	@# mediapipe declares the non-headless opencv-contrib-python; two OpenCV builds in one
+	@# environment overwrite each other's cv2/, so mediapipe goes in without its requirements
+	@# (requirements.lock carries the rest of them).
+	$(PY) -m pip install -q --no-deps $(MEDIAPIPE)
+	$(PY) -m pip install -q --no-deps -e .
+	rm -f $(VENV)/.installed-*
+	touch $@
+
+assets: venv
+	$(PY) -m protocol.assets fetch
+
+test: setup
+	$(PY) -m pytest -q
+
+demo: setup
+	$(PY) -m analyzer.demo --out out
+
+live: setup
+	$(PY) -m analyzer.demo --out out --source /dev/video0
+
+bench: setup
+	$(PY) -m protocol.model.bench
+	$(PY) -m analyzer.bench
+	$(PY) -m synthesizer.bench
+
+experiments: setup
+	$(PY) -m analyzer.experiments --out out/experiments
+
+clean:
+	rm -rf out .pytest_cache
