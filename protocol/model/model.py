@@ -1,0 +1,202 @@
+"""`ExpressionModel`: the coupled model both ends load (structure, CPTs, thresholds, f_max).
+
+A model is two files side by side:
+
+* ``expression_model.bif`` - the static BN of Fig. 8 (structure + every CPT), standard BIF
+  (pyAgrum ``gum.loadBN``, pgmpy ``BIFReader``);
+* ``expression_model.json`` - what BIF cannot hold: the low/middle/high cut points per FAP
+  (in FAPU), f_max per FAP per expression (Eq. 11, FAPU), the DBN transition
+  P(Theta_t | Theta_t-1), and a provenance note per group of numbers.
+
+Fingerprint (32 bytes, carried opaquely in the session header) =
+``sha256(canonical BIF bytes + b"\\n" + canonical JSON bytes)``, where the canonical BIF is
+the text our writer (`protocol.model.bif.write_bif`) produces for the loaded tables and the
+canonical JSON is ``json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)``.
+Both are recomputed from the loaded numbers, so re-indenting the JSON file does not change
+the fingerprint but any changed number does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections.abc import Mapping
+from functools import cached_property
+from pathlib import Path
+
+import numpy as np
+
+from protocol.facs import MEASURES
+from protocol.model.bif import quantize_rows, read_bif, write_bif
+from protocol.model.compiled import CompiledModel
+from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
+from protocol.vocabulary import EXPRESSIONS
+
+FORMAT = "ninebyte-expression-model"
+VERSION = 1
+NETWORK_NAME = "ninebyte_expression_model"
+DEFAULT_DIR = Path(__file__).parent
+BIF_NAME = "expression_model.bif"
+JSON_NAME = "expression_model.json"
+
+
+class ModelError(ValueError):
+    """A model file is missing, malformed or inconsistent (one-line message)."""
+
+
+class ExpressionModel:
+    """Immutable model. ``cpts[name]`` is (parent configs, states), first parent slowest."""
+
+    def __init__(self, cpts: Mapping[str, np.ndarray], thresholds: Mapping[str, tuple[float, float]],
+                 f_max: Mapping[str, Mapping[str, float]], stay: float,
+                 provenance: Mapping[str, str]):
+        missing = set(NODES) - set(cpts)
+        if missing:
+            raise ModelError(f"no CPT for {sorted(missing)}")
+        self.cpts: dict[str, np.ndarray] = {}
+        for name, node in NODES.items():
+            table = np.asarray(cpts[name], dtype=np.float64)
+            rows = int(np.prod([len(NODES[p].states) for p in node.parents]))
+            if table.shape != (rows, len(node.states)):
+                raise ModelError(f"CPT {name}: shape {table.shape}, expected {(rows, len(node.states))}")
+            # Quantised exactly as the BIF stores it, so memory and file agree bit for bit.
+            self.cpts[name] = quantize_rows(table)
+            self.cpts[name].setflags(write=False)
+        if set(thresholds) != set(MEASURE_KEYS):
+            raise ModelError("thresholds must list every FAP measure")
+        th = np.array([[float(thresholds[k][0]), float(thresholds[k][1])] for k in MEASURE_KEYS])
+        if not np.all(np.isfinite(th)) or np.any(th[:, 0] > th[:, 1]):
+            raise ModelError("every threshold pair must be finite with low_middle <= middle_high")
+        self.thresholds = th  # (n_fap, 2): low|middle and middle|high cut points, FAPU
+        self.thresholds.setflags(write=False)
+        if set(f_max) != set(EXPRESSIONS) or any(set(f_max[e]) != set(MEASURE_KEYS) for e in EXPRESSIONS):
+            raise ModelError("f_max must give every FAP measure for every expression")
+        fm = np.array([[float(f_max[e][k]) for k in MEASURE_KEYS] for e in EXPRESSIONS])
+        if not np.all(np.isfinite(fm)) or np.any(fm < 0):
+            raise ModelError("f_max values must be finite and >= 0")
+        self.f_max = fm  # (6, n_fap), FAPU
+        self.f_max.setflags(write=False)
+        if not 0.0 <= float(stay) <= 1.0:
+            raise ModelError("transition stay probability must be in [0, 1]")
+        self.stay = float(stay)
+        self.provenance = dict(provenance)
+
+    # ---- vocabulary -------------------------------------------------------------------
+    measure_keys: tuple[str, ...] = MEASURE_KEYS
+    expressions: tuple[str, ...] = EXPRESSIONS
+    levels: tuple[str, ...] = LEVELS
+
+    # ---- files ------------------------------------------------------------------------
+    def bif_text(self) -> str:
+        return write_bif(NETWORK_NAME, NODES, self.cpts)
+
+    def json_object(self) -> dict:
+        return {
+            "format": FORMAT,
+            "version": VERSION,
+            "expressions": list(EXPRESSIONS),
+            "levels": list(LEVELS),
+            "thresholds": {k: {"fapu": MEASURES[k].fapu, "low_middle": float(t[0]), "middle_high": float(t[1])}
+                           for k, t in zip(MEASURE_KEYS, self.thresholds)},
+            "f_max": {e: {k: float(v) for k, v in zip(MEASURE_KEYS, row)} for e, row in zip(EXPRESSIONS, self.f_max)},
+            "transition": {
+                "model": "stay_or_relax_to_uniform",
+                "stay": self.stay,
+                "doc": "P(Theta_t=j | Theta_t-1=i) = stay*[i==j] + (1-stay)/6. Uniform Theta is "
+                       "neutral, so with no face (prediction only) the distribution relaxes "
+                       "geometrically toward neutral: distance to uniform shrinks by `stay` per frame.",
+            },
+            "provenance": dict(sorted(self.provenance.items())),
+        }
+
+    def canonical_json(self) -> bytes:
+        return json.dumps(self.json_object(), sort_keys=True, separators=(",", ":"),
+                          ensure_ascii=True, allow_nan=False).encode("ascii")
+
+    @cached_property
+    def fingerprint(self) -> bytes:
+        """sha256 over canonical BIF bytes + b"\\n" + canonical JSON bytes (32 bytes)."""
+        return hashlib.sha256(self.bif_text().encode("ascii") + b"\n" + self.canonical_json()).digest()
+
+    def save(self, directory: str | Path) -> tuple[Path, Path]:
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        bif, js = directory / BIF_NAME, directory / JSON_NAME
+        bif.write_text(self.bif_text(), encoding="ascii")
+        js.write_text(json.dumps(self.json_object(), sort_keys=True, indent=1) + "\n", encoding="ascii")
+        return bif, js
+
+    @classmethod
+    def load(cls, directory: str | Path = DEFAULT_DIR) -> ExpressionModel:
+        directory = Path(directory)
+        bif, js = directory / BIF_NAME, directory / JSON_NAME
+        try:
+            states, parents, cpts = read_bif(bif.read_text(encoding="ascii"))
+            meta = json.loads(js.read_text(encoding="ascii"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
+            raise ModelError(f"cannot read model in {directory}: {exc}") from None
+        for name, node in NODES.items():
+            if states.get(name) != node.states or parents.get(name) != node.parents:
+                raise ModelError(f"{bif}: node {name} differs from the model structure")
+        if meta.get("format") != FORMAT or meta.get("version") != VERSION:
+            raise ModelError(f"{js}: not a {FORMAT} v{VERSION} file")
+        try:
+            return cls(cpts={n: cpts[n] for n in NODES},
+                       thresholds={k: (v["low_middle"], v["middle_high"]) for k, v in meta["thresholds"].items()},
+                       f_max=meta["f_max"], stay=meta["transition"]["stay"], provenance=meta["provenance"])
+        except (KeyError, TypeError) as exc:
+            raise ModelError(f"{js}: missing field {exc}") from None
+
+    def replace(self, **changes) -> ExpressionModel:
+        """A copy with some of cpts / thresholds / f_max / stay / provenance replaced."""
+        args = dict(cpts=self.cpts, thresholds=dict(zip(MEASURE_KEYS, map(tuple, self.thresholds))),
+                    f_max={e: dict(zip(MEASURE_KEYS, row)) for e, row in zip(EXPRESSIONS, self.f_max)},
+                    stay=self.stay, provenance=self.provenance)
+        args.update(changes)
+        return ExpressionModel(**args)
+
+    # ---- inference helpers ------------------------------------------------------------
+    @cached_property
+    def compiled(self) -> CompiledModel:
+        return CompiledModel(self.cpts)
+
+    def transition_matrix(self) -> np.ndarray:
+        """(6, 6) P(Theta_t = column | Theta_t-1 = row)."""
+        n = len(EXPRESSIONS)
+        return self.stay * np.eye(n) + (1.0 - self.stay) / n
+
+    def predict(self, p: np.ndarray) -> np.ndarray:
+        """One transition step of a distribution (the prior of the next frame)."""
+        return p @ self.transition_matrix()
+
+    def values_vector(self, values: Mapping[str, float | None]) -> np.ndarray:
+        """FAP quantities keyed by MEASURES key -> (n_fap,) floats, NaN = unobserved."""
+        unknown = set(values) - set(MEASURE_KEYS)
+        if unknown:
+            raise ValueError(f"unknown FAP measure key(s) {sorted(unknown)}; expected keys of protocol.facs.MEASURES")
+        out = np.full(len(MEASURE_KEYS), np.nan)
+        for j, k in enumerate(MEASURE_KEYS):
+            v = values.get(k)
+            if v is not None:
+                try:
+                    fv = float(v)
+                except (TypeError, ValueError):
+                    raise ValueError(f"FAP {k}: not a number: {v!r}") from None
+                out[j] = fv if math.isfinite(fv) else np.nan
+        return out
+
+    def discretize_array(self, x: np.ndarray) -> np.ndarray:
+        """(..., n_fap) FAPU values (NaN = unobserved) -> int8 levels 0 low / 1 middle / 2 high, -1 unobserved."""
+        x = np.asarray(x, dtype=np.float64)
+        lv = (x >= self.thresholds[:, 0]).astype(np.int8) + (x >= self.thresholds[:, 1]).astype(np.int8)
+        return np.where(np.isnan(x), np.int8(-1), lv).astype(np.int8)
+
+    def discretize(self, values: Mapping[str, float | None]) -> np.ndarray:
+        """Levels (n_fap,) int8 in `measure_keys` order; absent / None / NaN -> -1 (unobserved)."""
+        return self.discretize_array(self.values_vector(values))
+
+
+def load_default_model() -> ExpressionModel:
+    """The committed model (protocol/model/expression_model.{bif,json})."""
+    return ExpressionModel.load(DEFAULT_DIR)

@@ -1,0 +1,94 @@
+"""The graph of the expression model (the paper's Fig. 8), derived from Tables III-V.
+
+Layers, top to bottom (every hidden node is binary: "no"/"yes"):
+
+* ``Theta`` - the hypothesis over the six expressions (wire order). Neutral is not a
+  seventh state: the paper calls a face neutral when the six are equally likely, and the
+  6-byte wire format carries exactly six probabilities, so neutral = uniform Theta.
+* expression nodes ``HAP`` ... ``SUP`` - child of Theta: "expression k is being shown".
+* group nodes (``HP``/``HA``, ``SDP``/``SDA``, ... ``SPP``) - the primary and auxiliary AU
+  groups of Table V (surprise has no auxiliary group).
+* per-expression AU nodes (``H6``, ``H12``, ``SD1``, ``F1_5`` ...) - one per entry of
+  Table V; a combination such as 1+5 is a single node (``F1_5``).
+* FACS AU nodes ``AU1`` ... ``AU27`` - a deterministic OR of every per-expression node that
+  contains that AU (``AU5`` = OR(F1_5, F5_7, F5, S5)).  This is our wiring decision for a
+  FAP that several AUs (of several expressions) code: the FAP's parents are the few FACS
+  AUs of Table III (at most 4, for FAP 5_), not the up-to-14 per-expression nodes, because
+  (a) a muscle moves a FAP the same way whatever the emotion, so the FAP tables are shared
+  and learnable from few faces, (b) the tables stay small (<= 16 rows), and (c) inference
+  stays exact and cheap (see `protocol.model.compiled`).
+* FAP nodes ``FAP3`` ... - one per `protocol.facs.MEASURES` key (33, incl. ``FAP41``/``FAP42``
+  which the analyzer never observes), 3 states low/middle/high.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from protocol.facs import ACTION_UNITS, AU_FAPS, MEASURES, TABLE_V
+from protocol.vocabulary import EXPRESSION_ABBREVIATIONS, EXPRESSIONS
+
+BINARY: tuple[str, str] = ("no", "yes")
+LEVELS: tuple[str, str, str] = ("low", "middle", "high")
+THETA = "Theta"
+
+# Prefixes of Fig. 8's AU and group nodes (H6, SD1, A2, D9, F20, S5; HP, SDP, AP, DP, FP, SPP).
+AU_PREFIX: dict[str, str] = {
+    "happiness": "H", "sadness": "SD", "anger": "A", "disgust": "D", "fear": "F", "surprise": "S",
+}
+_GROUP_PREFIX = {**AU_PREFIX, "surprise": "SP"}
+
+
+@dataclass(frozen=True)
+class Node:
+    name: str
+    states: tuple[str, ...]
+    parents: tuple[str, ...]
+    role: str  # "theta" | "expression" | "group" | "au" | "facs" | "fap"
+    expression: str | None = None  # the expression whose subtree holds it (hidden layers)
+    primary: bool | None = None  # groups and per-expression AUs: primary (True) or auxiliary
+    aus: tuple[int, ...] = ()  # per-expression AU nodes: the AUs it combines; FACS nodes: (au,)
+    measure: str | None = None  # FAP nodes: the MEASURES key
+
+
+def fap_node_name(key: str) -> str:
+    return f"FAP{key}"
+
+
+def _build() -> dict[str, Node]:
+    nodes: dict[str, Node] = {THETA: Node(THETA, EXPRESSIONS, (), "theta")}
+    facs_parents: dict[int, list[str]] = {au: [] for au in ACTION_UNITS}
+    for expr in EXPRESSIONS:
+        e_name = EXPRESSION_ABBREVIATIONS[expr]
+        nodes[e_name] = Node(e_name, BINARY, (THETA,), "expression", expr)
+        table = TABLE_V[expr]
+        for primary, groups in ((True, table.primary), (False, table.auxiliary)):
+            if not groups:
+                continue
+            g_name = _GROUP_PREFIX[expr] + ("P" if primary else "A")
+            nodes[g_name] = Node(g_name, BINARY, (e_name,), "group", expr, primary)
+            for aus in groups:
+                a_name = AU_PREFIX[expr] + "_".join(map(str, aus))
+                assert a_name not in nodes, a_name
+                nodes[a_name] = Node(a_name, BINARY, (g_name,), "au", expr, primary, aus)
+                for au in aus:
+                    facs_parents[au].append(a_name)
+    for au in sorted(ACTION_UNITS):
+        assert facs_parents[au], f"AU{au} is in no expression of Table V"
+        nodes[f"AU{au}"] = Node(f"AU{au}", BINARY, tuple(facs_parents[au]), "facs", aus=(au,))
+    for key in MEASURES:
+        parents = tuple(f"AU{au}" for au in sorted(AU_FAPS) if key in AU_FAPS[au])
+        assert parents, f"FAP {key} is coded by no AU"
+        nodes[fap_node_name(key)] = Node(fap_node_name(key), LEVELS, parents, "fap", measure=key)
+    return nodes
+
+
+# Topological order (parents first); the BIF file lists nodes in this order.
+NODES: dict[str, Node] = _build()
+MEASURE_KEYS: tuple[str, ...] = tuple(MEASURES)
+FAP_NODES: tuple[str, ...] = tuple(fap_node_name(k) for k in MEASURE_KEYS)
+
+
+def subtree(expression: str) -> tuple[str, ...]:
+    """The hidden nodes of one expression's subtree (expression node, groups, AUs), parents first."""
+    return tuple(n.name for n in NODES.values() if n.expression == expression)
