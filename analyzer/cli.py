@@ -1,0 +1,115 @@
+"""Command line of the analyzer daemon: ``python -m analyzer SOURCE [outputs]``.
+
+Errors the user can fix (bad source, bad flag, missing neutral) print one line to stderr
+and exit non-zero; no traceback.  The summary line goes to stdout at the end (also after
+SIGINT/SIGTERM, which stop the loop cleanly and close the recording).
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import sys
+
+from analyzer.errors import AnalyzerError
+
+# Environment variables that give flags their defaults (the flag wins).
+ENVIRONMENT = {
+    "NINEBYTE_SOURCE": "source",
+    "NINEBYTE_CONNECT": "connect",
+    "NINEBYTE_RECORD": "record",
+    "NINEBYTE_CSV": "csv",
+    "NINEBYTE_STATS_JSON": "stats_json",
+    "NINEBYTE_NEUTRAL": "neutral",
+    "NINEBYTE_SESSION_NAME": "session_name",
+    "NINEBYTE_LOG_LEVEL": "log_level",
+}
+
+
+def _env(name: str, default=None):
+    value = os.environ.get(name)
+    return value if value not in (None, "") else default
+
+
+def build_parser() -> argparse.ArgumentParser:
+    env_help = "\n".join(f"  {k:<22} default for --{v.replace('_', '-')}" if v != "source" else f"  {k:<22} default SOURCE"
+                         for k, v in ENVIRONMENT.items())
+    p = argparse.ArgumentParser(
+        prog="python -m analyzer",
+        description="Video in, 9-byte frames out: MediaPipe landmarks -> MPEG-4 FAPs and head pose "
+                    "(Zhang et al. 2008, Sec. IV) -> DBN -> six expression probabilities.",
+        epilog="environment variables:\n" + env_help,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("source", nargs="?", default=_env("NINEBYTE_SOURCE"),
+                   help="/dev/videoN or a camera index, a video file, an image, or a folder of images")
+    out = p.add_argument_group("outputs")
+    out.add_argument("--connect", metavar="HOST:PORT", default=_env("NINEBYTE_CONNECT"),
+                     help="stream the session to a synthesizer (reconnects with backoff)")
+    out.add_argument("--record", metavar="FILE", default=_env("NINEBYTE_RECORD"),
+                     help="write the same bytes to a recording (.nb), flushed per frame")
+    out.add_argument("--csv", metavar="FILE", default=_env("NINEBYTE_CSV"), help="one row per frame")
+    out.add_argument("--stats-json", metavar="FILE", default=_env("NINEBYTE_STATS_JSON"),
+                     help="frames, frames_with_face, fps, stage_ms as JSON")
+    src = p.add_argument_group("source")
+    src.add_argument("--realtime", action="store_true", help="pace a file at its frame rate (drop when behind)")
+    src.add_argument("--fps", type=float, help="frame rate override (files: media time; cameras: requested)")
+    src.add_argument("--width", type=int, help="requested camera width")
+    src.add_argument("--height", type=int, help="requested camera height")
+    src.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
+    src.add_argument("--stills", action="store_true",
+                     help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
+    neu = p.add_argument_group("neutral face (FAPUs and FAP zero points)")
+    neu.add_argument("--neutral", metavar="IMAGE_OR_VIDEO|generic", default=_env("NINEBYTE_NEUTRAL"),
+                     help="default: the first --neutral-frames faces of the source (stills: generic)")
+    neu.add_argument("--neutral-frames", type=int, default=5, metavar="N", help="neutral = median of N faces (default 5)")
+    neu.add_argument("--neutral-from-labels", metavar="TSV",
+                     help="stills: pair each photo with its performer's neutral photos (columns path, performer, posed_label)")
+    neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
+    misc = p.add_argument_group("misc")
+    misc.add_argument("--session-name", default=_env("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
+    misc.add_argument("--no-model", action="store_true",
+                      help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
+    misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")
+    misc.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
+    misc.add_argument("--log-level", default=_env("NINEBYTE_LOG_LEVEL", "INFO"),
+                      choices=["DEBUG", "INFO", "WARNING", "ERROR"])
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level="WARNING" if args.quiet else args.log_level,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if not args.source:
+        parser.error("no SOURCE given (argument or NINEBYTE_SOURCE)")
+    from analyzer.pipeline import Analyzer, AnalyzerConfig
+
+    config = AnalyzerConfig(
+        source=args.source, connect=args.connect, record=args.record, csv=args.csv, stats_json=args.stats_json,
+        stills=args.stills, neutral=args.neutral, neutral_frames=args.neutral_frames,
+        neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
+        realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
+        session_name=args.session_name, use_model=not args.no_model, quiet=args.quiet,
+        overwrite=not args.no_overwrite,
+    )
+    analyzer = Analyzer(config)
+    try:
+        analyzer.run()
+    except AnalyzerError as exc:
+        print(f"analyzer: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except FileExistsError as exc:
+        print(f"analyzer: error: {exc.filename}: already exists (drop --no-overwrite)", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"analyzer: error: {exc}", file=sys.stderr)
+        return 1
+    print(analyzer.summary)
+    return 130 if analyzer.stats_dict.get("interrupted") else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

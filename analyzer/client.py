@@ -1,0 +1,211 @@
+"""The TCP client that streams a session to a synthesizer, in its own thread.
+
+The capture loop only calls `StreamClient.submit(frame_bytes, captured)`, which never
+blocks: frames go into a bounded deque that drops the *oldest* frame when the network is
+slower than the video (drops are counted).  The thread owns the socket:
+
+    connect -> send the session header -> wait for the reply (protocol.decoder.ReplyDecoder)
+      Accept  -> stream frames until the peer goes away -> reconnect
+      Reject  -> log the reason; BUSY is retried, anything else (model mismatch, version,
+                 malformed) is fatal for this client: it stops streaming, the analyzer
+                 keeps analysing and recording.
+    peer absent / gone -> retry with exponential backoff (capped), then a fresh header.
+
+Frames produced while no synthesizer listens are not replayed on reconnect: a session
+resumes live, with a fresh header (they are counted as ``dropped_offline``).
+"""
+
+from __future__ import annotations
+
+import collections
+import logging
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+
+from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
+from protocol.errors import ProtocolError
+from protocol.header import Accept, Reject, RejectCode
+
+log = logging.getLogger(__name__)
+
+RETRYABLE_REJECTS = frozenset({RejectCode.BUSY})
+
+
+def parse_endpoint(text: str) -> tuple[str, int]:
+    """"HOST:PORT" (or ":PORT" for localhost, "[::1]:PORT" for IPv6) -> (host, port)."""
+    host, sep, port = text.rpartition(":")
+    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"expected HOST:PORT, got {text!r}")
+    host = host.strip("[]") or "127.0.0.1"
+    return host, int(port)
+
+
+@dataclass
+class ClientStats:
+    sent: int = 0
+    dropped: int = 0  # oldest frames thrown away because the network was behind
+    dropped_offline: int = 0  # frames made while no synthesizer accepted us
+    connections: int = 0  # sessions accepted
+    attempts: int = 0
+    rejects: list[str] = field(default_factory=list)
+    latencies_ms: list[float] = field(default_factory=list)  # capture -> bytes handed to the kernel
+
+
+class StreamClient:
+    """Streams one analyzer session to ``host:port``; `start`, `submit` per frame, `close`."""
+
+    def __init__(self, host: str, port: int, header: bytes, *, queue_size: int = 64,
+                 backoff_initial_s: float = 0.1, backoff_max_s: float = 5.0,
+                 connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0):
+        self.host, self.port = host, port
+        self.header = header
+        self.backoff_initial_s = backoff_initial_s
+        self.backoff_max_s = backoff_max_s
+        self.connect_timeout_s = connect_timeout_s
+        self.reply_timeout_s = reply_timeout_s
+        self.stats = ClientStats()
+        self.fatal: str | None = None  # why streaming stopped for good
+        self.streaming = threading.Event()  # set while a session is accepted
+        self._queue: collections.deque = collections.deque(maxlen=queue_size)
+        self._cond = threading.Condition()
+        self._stop = threading.Event()
+        self._drain = False
+        self._thread = threading.Thread(target=self._run, name="stream-client", daemon=True)
+        self._log = logging.LoggerAdapter(log, {"peer": f"{host}:{port}"})
+
+    # ---- capture side -----------------------------------------------------------------
+    def start(self) -> "StreamClient":
+        self._thread.start()
+        return self
+
+    def submit(self, frame: bytes, captured: float | None = None) -> None:
+        """Queue one 9-byte frame; never blocks (drops the oldest when full)."""
+        if self.fatal is not None:
+            return
+        with self._cond:
+            if not self.streaming.is_set():
+                self.stats.dropped_offline += 1
+                return
+            if len(self._queue) == self._queue.maxlen:
+                self.stats.dropped += 1
+            self._queue.append((frame, time.perf_counter() if captured is None else captured))
+            self._cond.notify()
+
+    def close(self, drain_timeout_s: float = 2.0) -> None:
+        """Send what is queued (up to the timeout), then disconnect and stop the thread."""
+        with self._cond:
+            self._drain = True
+            self._cond.notify()
+        deadline = time.monotonic() + drain_timeout_s
+        while self._queue and self.streaming.is_set() and time.monotonic() < deadline:
+            time.sleep(0.005)
+        self._stop.set()
+        with self._cond:
+            self._cond.notify()
+        self._thread.join(timeout=drain_timeout_s + 1.0)
+
+    # ---- network thread ---------------------------------------------------------------
+    def _run(self) -> None:
+        backoff = self.backoff_initial_s
+        while not self._stop.is_set():
+            self.stats.attempts += 1
+            try:
+                sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+            except OSError as exc:
+                self._log.debug("connect failed: %s", exc)
+                if self._stop.wait(backoff):
+                    break
+                backoff = min(backoff * 2, self.backoff_max_s)
+                continue
+            try:
+                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                outcome = self._session(sock)
+            except (OSError, ProtocolError) as exc:
+                outcome = "lost"
+                self._log.warning("synthesizer connection lost: %s", exc)
+            finally:
+                self.streaming.clear()
+                sock.close()
+            if outcome == "fatal":
+                return
+            if outcome == "accepted-then-lost":
+                backoff = self.backoff_initial_s  # it was there: retry soon
+            elif self._stop.wait(backoff):
+                break
+            else:
+                backoff = min(backoff * 2, self.backoff_max_s)
+
+    def _session(self, sock: socket.socket) -> str:
+        sock.settimeout(self.reply_timeout_s)
+        sock.sendall(self.header)
+        reply = self._read_reply(sock)
+        if isinstance(reply, Reject):
+            reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
+            self.stats.rejects.append(reason)
+            if reply.code in RETRYABLE_REJECTS:
+                self._log.warning("synthesizer busy (%s); will retry", reply.reason)
+                return "rejected"
+            self.fatal = f"synthesizer rejected the session: {reason}"
+            self._log.error("%s; streaming stops (analysis and recording go on)", self.fatal)
+            return "fatal"
+        if reply is None:
+            self._log.warning("synthesizer closed the connection before replying")
+            return "lost"
+        self.stats.connections += 1
+        self._log.info("session accepted by %s:%d", self.host, self.port)
+        with self._cond:
+            self._queue.clear()  # nothing stale: the session starts live
+        self.streaming.set()
+        sock.settimeout(None)
+        sock.setblocking(True)
+        while not self._stop.is_set():
+            with self._cond:
+                while not self._queue and not self._stop.is_set():
+                    if self._drain:
+                        break
+                    self._cond.wait(timeout=0.2)
+                    if not self._queue and _peer_closed(sock):
+                        return "accepted-then-lost"
+                batch = list(self._queue)
+                self._queue.clear()
+                if not batch and self._drain:
+                    return "closed"
+            if batch:
+                sock.sendall(b"".join(f for f, _ in batch))
+                now = time.perf_counter()
+                self.stats.sent += len(batch)
+                self.stats.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
+        return "closed"
+
+    def _read_reply(self, sock: socket.socket) -> Accept | Reject | None:
+        decoder = ReplyDecoder()
+        deadline = time.monotonic() + self.reply_timeout_s
+        while True:
+            event = decoder.next_event()
+            if isinstance(event, (Accept, Reject)):
+                return event
+            if isinstance(event, StreamEnded):
+                return None
+            assert event is NEED_DATA
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError("no reply from the synthesizer")
+            sock.settimeout(remaining)
+            decoder.receive_data(sock.recv(4096))
+
+
+def _peer_closed(sock: socket.socket) -> bool:
+    """True if the peer has closed (or sent anything: version 1 sends nothing after the reply)."""
+    readable, _, _ = select.select([sock], [], [], 0)
+    if not readable:
+        return False
+    try:
+        data = sock.recv(1, socket.MSG_PEEK)
+    except OSError:
+        return True
+    if data:
+        log.warning("synthesizer sent unexpected bytes after its reply; reconnecting")
+    return True

@@ -1,0 +1,90 @@
+"""The neutral face and its FAPUs (Table II).
+
+A `NeutralFace` holds everything later frames are measured against:
+* ``shape_model``: the 3D face shape model (3D-FSM) calibrated on this neutral face
+  (`analyzer.pose.calibrate_shape`); the pose of every later frame is fitted to it.
+* ``points``: the neutral face's pose-free feature points (face frame, model units),
+  from which each measure's neutral value is taken.
+* ``fapus``: the five distance units of Table II, each a neutral distance / 1024.
+
+Three ways to get one: the median of a few neutral frames (`neutral_from_detections`,
+the default: the first frames of the source), or the population average
+(`generic_neutral`: MediaPipe's canonical face, for a lone still).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from analyzer.canonical_face import load_canonical_face
+from analyzer.pose import calibrate_shape, face_frame_points, to_up_frame
+from analyzer.tracker import Detection
+from analyzer.errors import NeutralError
+from protocol.feature_points import landmark
+from protocol.vocabulary import FAPU_DIVISOR
+
+
+@dataclass(frozen=True)
+class NeutralFace:
+    """shape_model, points: (478, 3) float64 face frame, cm-like model units; fapus: name -> units."""
+
+    shape_model: np.ndarray
+    points: np.ndarray
+    fapus: dict[str, float]
+    description: str
+
+
+def _y(p: np.ndarray, name: str) -> float:
+    return float(p[landmark(name), 1])
+
+
+def _x(p: np.ndarray, name: str) -> float:
+    return float(p[landmark(name), 0])
+
+
+def fapus_from_points(points: np.ndarray) -> dict[str, float]:
+    """Table II from pose-free neutral points (478, 3): IRISD, ES, ENS, MNS, MW (and AU).
+
+    IRISD is the mean of both eyes' lid distances Dy(3.1, 3.3), Dy(3.2, 3.4); ENS uses the
+    pupils' mean height against 9.15.  Distances are absolute (units must be positive).
+    """
+    irisd = (abs(_y(points, "3.1") - _y(points, "3.3")) + abs(_y(points, "3.2") - _y(points, "3.4"))) / 2
+    es = abs(_x(points, "3.5") - _x(points, "3.6"))
+    ens = abs((_y(points, "3.5") + _y(points, "3.6")) / 2 - _y(points, "9.15"))
+    mns = abs(_y(points, "9.15") - _y(points, "2.2"))
+    mw = abs(_x(points, "8.3") - _x(points, "8.4"))
+    units = {"IRISD": irisd, "ES": es, "ENS": ens, "MNS": mns, "MW": mw}
+    for name, value in units.items():
+        if not value > 1e-6:
+            raise NeutralError(f"neutral face gives a degenerate {name} ({value:.3g}): eyes closed or no face?")
+    out = {k: v / FAPU_DIVISOR for k, v in units.items()}
+    out["AU"] = 1e-5
+    return out
+
+
+def generic_neutral() -> NeutralFace:
+    """The population-average neutral face: MediaPipe's canonical mesh, uncalibrated."""
+    canon = load_canonical_face().vertices
+    points = np.array(canon)
+    return NeutralFace(np.array(canon), points, fapus_from_points(points), "generic (canonical face)")
+
+
+def neutral_from_detections(detections: Sequence[Detection], description: str = "") -> NeutralFace:
+    """A neutral face from one or more detections of the same (neutral, near-frontal) face.
+
+    Each detection calibrates the generic model (x, y from the image, depth kept), and the
+    median over detections is the shape model; the neutral points are then the median of
+    each detection's pose-free points against that model.  The median resists a blink or
+    a tracking glitch in one of the frames.
+    """
+    if not detections:
+        raise NeutralError(f"no face found in the neutral {description or 'frames'}")
+    generic = load_canonical_face().vertices
+    shapes = np.stack([calibrate_shape(to_up_frame(d.pixels), generic) for d in detections])
+    shape_model = np.median(shapes, axis=0)
+    points = np.median(np.stack([face_frame_points(d.pixels, shape_model)[1] for d in detections]), axis=0)
+    return NeutralFace(shape_model, points, fapus_from_points(points),
+                       description or f"median of {len(detections)} frames")

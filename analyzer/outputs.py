@@ -1,0 +1,118 @@
+"""Where each frame's result goes: the CSV table, the recording, the stage statistics.
+
+All of these are thin: they take a `FrameResult` and write it.  The network client is in
+`analyzer.client`.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import statistics
+from collections.abc import Iterable
+from pathlib import Path
+
+from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.vocabulary import EXPRESSIONS
+
+STAGES = ("decode", "track", "pose", "faps", "dbn", "send")
+FAP_COLUMNS = tuple(MEASURES[k].column for k in MEASURED_KEYS)
+PROBABILITY_COLUMNS = tuple(f"p_{e}" for e in EXPRESSIONS)
+BASE_COLUMNS = ("frame", "timestamp_s", "success", "confidence", "yaw_deg", "pitch_deg", "roll_deg")
+
+
+def csv_columns(stills: bool = False) -> tuple[str, ...]:
+    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + PROBABILITY_COLUMNS
+
+
+def _num(value: float | None, digits: int) -> str:
+    return "" if value is None else f"{value:.{digits}f}"
+
+
+class CsvSink:
+    """One row per frame, OpenFace style; empty cells for missing values. Flushed per row."""
+
+    def __init__(self, path: str | Path, stills: bool = False):
+        self.path = Path(path)
+        self.stills = stills
+        self._file = open(self.path, "w", newline="", buffering=1)
+        self._writer = csv.writer(self._file)
+        self._writer.writerow(csv_columns(stills))
+
+    def write(self, r) -> None:
+        angles = r.pose_angles or (None, None, None)
+        row = [r.name] if self.stills else []
+        row += [r.index, f"{r.timestamp_s:.4f}", int(r.success), f"{r.confidence:.3f}"]
+        row += [_num(a, 3) for a in angles]
+        faps = r.faps or {}
+        row += [_num(faps.get(k), 2) for k in MEASURED_KEYS]
+        probs = r.probabilities
+        row += [_num(None if probs is None else float(p), 6) for p in (probs if probs is not None else [None] * 6)]
+        self._writer.writerow(row)
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+
+class StageStats:
+    """Per-stage milliseconds and the processing rate (start-up excluded)."""
+
+    def __init__(self) -> None:
+        self.ms: dict[str, list[float]] = {s: [] for s in STAGES}
+        self.frames = 0
+        self.frames_with_face = 0
+        self.first_done: float | None = None
+        self.last_done: float | None = None
+        self.latencies_ms: list[float] = []  # capture -> frame bytes ready (encoded)
+
+    def add(self, r, done: float) -> None:
+        self.frames += 1
+        self.frames_with_face += int(r.success)
+        for stage, value in r.timings.items():
+            self.ms[stage].append(value)
+        if self.first_done is None:
+            self.first_done = done
+        self.last_done = done
+        self.latencies_ms.append((done - r.captured) * 1000.0)
+
+    @property
+    def fps(self) -> float:
+        # From the first result to the last: model loading, tracker start-up and the
+        # neutral-frame warm-up happen before the first result and are not counted.
+        if self.frames < 2 or self.last_done == self.first_done:
+            return 0.0
+        return (self.frames - 1) / (self.last_done - self.first_done)
+
+    def medians(self) -> dict[str, float | None]:
+        return {s: (round(statistics.median(v), 3) if v else None) for s, v in self.ms.items()}
+
+    def as_dict(self, extra: dict | None = None) -> dict:
+        out = {
+            "frames": self.frames,
+            "frames_with_face": self.frames_with_face,
+            "fps": round(self.fps, 2),
+            "stage_ms": self.medians(),
+            "latency_ms": round(statistics.median(self.latencies_ms), 3) if self.latencies_ms else None,
+        }
+        out.update(extra or {})
+        return out
+
+    def summary_line(self, extra: dict | None = None) -> str:
+        med = self.medians()
+        stages = " ".join(f"{s}={med[s]:.2f}" if med[s] is not None else f"{s}=-" for s in STAGES)
+        line = (f"frames={self.frames} with_face={self.frames_with_face} fps={self.fps:.1f} "
+                f"stage_ms(median): {stages}")
+        for k, v in (extra or {}).items():
+            if not isinstance(v, (dict, list)):
+                line += f" {k}={v}"
+        return line
+
+
+def write_stats_json(path: str | Path, stats: dict) -> None:
+    Path(path).write_text(json.dumps(stats, indent=2) + "\n")
+
+
+def median(values: Iterable[float]) -> float | None:
+    values = list(values)
+    return statistics.median(values) if values else None

@@ -1,0 +1,185 @@
+"""Head pose the paper's way (Sec. IV-C, Eqs. 2-5): weak perspective from a 3D face shape model.
+
+Pure numpy, no I/O.  Shapes: landmarks are (478, 2) or (478, 3) float64 arrays.
+
+Image points are taken in an "up" image frame: u to the image right, v *up* (pixels, the
+row axis flipped), so that a frontal face gives M ~ scale * [[1, 0, 0], [0, 1, 0]] against
+the face frame of `protocol.vocabulary` (x face's left = image right, y up, z forward).
+
+1. `fit_weak_perspective` (Eq. 3): M (2x3) by least squares on the control points,
+   both sides centred on the control points' centroids.
+2. `pose_from_projection`: the nearest scaled rotation rows (SVD of M), scale lambda,
+   third row by the cross product, and yaw/pitch/roll in the shared convention of
+   `protocol.pose_convention`.
+3. `remove_pose` (Eq. 4): every feature point's pose-free (x, y) in the face frame, with
+   the depth z taken from the shape model.
+4. `calibrate_shape`: the 3D-FSM calibrated on a neutral face: x, y from the detected
+   points (pose removed), depth kept from the generic model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.feature_points import POSE_CONTROL_POINTS, landmark
+from protocol.pose_convention import angles_from_rotation
+
+CONTROL_LANDMARKS = np.array([landmark(p) for p in POSE_CONTROL_POINTS], dtype=np.intp)
+
+
+@dataclass(frozen=True)
+class Pose:
+    """One frame's head pose.
+
+    M: (2, 3) the least-squares weak-perspective matrix of Eq. 2/3 (pixels per model unit).
+    rotation: (3, 3) face frame -> camera frame, R = Ry(yaw) Rx(pitch) Rz(roll).
+    scale: lambda, pixels per model unit.
+    image_centroid: (2,) u0, v0 of the control points ("up" image frame).
+    model_centroid: (3,) x0, y0, z0 of the control points in the shape model.
+    yaw, pitch, roll: degrees, `protocol.pose_convention`.
+    residual: RMS reprojection error of the control points, in model units (scale-free).
+    """
+
+    M: np.ndarray
+    rotation: np.ndarray
+    scale: float
+    image_centroid: np.ndarray
+    model_centroid: np.ndarray
+    yaw: float
+    pitch: float
+    roll: float
+    residual: float
+
+    @property
+    def angles(self) -> tuple[float, float, float]:
+        return self.yaw, self.pitch, self.roll
+
+    @property
+    def projection(self) -> np.ndarray:
+        """(2, 3) the scaled-rotation projection lambda * R[:2], the pose Eq. 4 removes."""
+        return self.scale * self.rotation[:2]
+
+
+def to_up_frame(landmarks_px: np.ndarray) -> np.ndarray:
+    """(N, >=2) pixel coordinates with v down -> (N, 2) with v up."""
+    out = np.empty((landmarks_px.shape[0], 2))
+    out[:, 0] = landmarks_px[:, 0]
+    out[:, 1] = -landmarks_px[:, 1]
+    return out
+
+
+def fit_weak_perspective(image_pts: np.ndarray, model_pts: np.ndarray,
+                         weights: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eq. 3 by (weighted) least squares.
+
+    image_pts: (K, 2) "up"-frame points; model_pts: (K, 3) the same points on the shape model.
+    Returns (M (2, 3), u0 (2,), x0 (3,)).
+    """
+    w = np.ones(len(image_pts)) if weights is None else np.asarray(weights, float)
+    w = w / w.sum()
+    u0 = w @ image_pts
+    x0 = w @ model_pts
+    A = (model_pts - x0) * np.sqrt(w)[:, None]  # (K, 3)
+    B = (image_pts - u0) * np.sqrt(w)[:, None]  # (K, 2)
+    Mt, *_ = np.linalg.lstsq(A, B, rcond=None)  # A @ M.T = B
+    return Mt.T, u0, x0
+
+
+def pose_from_projection(M: np.ndarray) -> tuple[np.ndarray, float]:
+    """Nearest scaled rotation to M: (R (3, 3), lambda).
+
+    The paper asks m1, m2 to be orthogonal and of equal length; the SVD gives the
+    closest pair of orthonormal rows (polar factor) and lambda as the mean singular value.
+    """
+    U, s, Vt = np.linalg.svd(M, full_matrices=False)
+    rows = U @ Vt  # (2, 3), orthonormal rows
+    R = np.empty((3, 3))
+    R[:2] = rows
+    R[2] = np.cross(rows[0], rows[1])
+    return R, float(s.mean())
+
+
+def estimate_pose(image_pts: np.ndarray, shape_model: np.ndarray,
+                  control: np.ndarray = CONTROL_LANDMARKS,
+                  weights: np.ndarray | None = None) -> Pose:
+    """Pose of one frame from its "up"-frame landmarks (N, 2) and the shape model (N, 3)."""
+    img = image_pts[control]
+    mdl = shape_model[control]
+    M, u0, x0 = fit_weak_perspective(img, mdl, weights)
+    R, scale = pose_from_projection(M)
+    yaw, pitch, roll = angles_from_rotation(R)
+    reproj = (mdl - x0) @ (scale * R[:2]).T + u0
+    residual = float(np.sqrt(np.mean(np.sum((reproj - img) ** 2, axis=1)))) / max(scale, 1e-12)
+    return Pose(M, R, scale, u0, x0, yaw, pitch, roll, residual)
+
+
+def remove_pose(image_pts: np.ndarray, shape_model: np.ndarray, pose: Pose,
+                out: np.ndarray | None = None) -> np.ndarray:
+    """Eq. 4 for every point: (N, 3) pose-free points in the face frame (model units).
+
+    x, y come from the image through the inverse of the 2x2 part of the projection; z is
+    the shape model's depth (the paper's generic depth), which Eq. 4 needs to undo the
+    out-of-plane part m13, m23.
+    """
+    P = pose.projection
+    inv = np.linalg.inv(P[:, :2])  # (2, 2), Eq. 5
+    if out is None:
+        out = np.empty((len(image_pts), 3))
+    dz = shape_model[:, 2] - pose.model_centroid[2]
+    # (x - x0, y - y0) = M22^-1 (u - u0) - M22^-1 m3 (z - z0), all points at once.
+    out[:, :2] = (image_pts - pose.image_centroid) @ inv.T - np.outer(dz, inv @ P[:, 2])
+    out[:, :2] += pose.model_centroid[:2]
+    out[:, 2] = shape_model[:, 2]
+    return out
+
+
+def calibrate_shape(neutral_up_pts: np.ndarray, generic_shape: np.ndarray,
+                    control: np.ndarray = CONTROL_LANDMARKS) -> np.ndarray:
+    """The 3D-FSM calibrated on a neutral face (Sec. IV-C).
+
+    x, y of every point from the detected neutral face (its pose removed with the generic
+    model, Eq. 4, so a slightly turned neutral face still calibrates), depth preserved
+    from the generic model.  The result is in the generic model's units (cm).
+    """
+    pose = estimate_pose(neutral_up_pts, generic_shape, control)
+    return remove_pose(neutral_up_pts, generic_shape, pose)
+
+
+def depth_pose_free(landmarks_3d_px: np.ndarray, pose: Pose, out: np.ndarray | None = None) -> np.ndarray:
+    """The landmarker's own 3D points rotated into the face frame, in model units: (N, 3).
+
+    landmarks_3d_px: (N, 3) in pixels, u right, v down, z as MediaPipe gives it (scaled like
+    x, smaller = nearer the camera).  Used only for the z-axis FAPs (16/17, push lips forward),
+    which Eq. 4 cannot see.
+    """
+    if out is None:
+        out = np.empty((len(landmarks_3d_px), 3))
+    out[:, 0] = landmarks_3d_px[:, 0]
+    out[:, 1] = -landmarks_3d_px[:, 1]
+    out[:, 2] = -landmarks_3d_px[:, 2]
+    out -= out.mean(axis=0)
+    out[:] = out @ pose.rotation / pose.scale  # R^T applied to row vectors
+    return out
+
+
+def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    """Geodesic angle between two rotations, degrees."""
+    c = (np.trace(a.T @ b) - 1.0) / 2.0
+    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+
+
+def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray,
+                      control: np.ndarray = CONTROL_LANDMARKS,
+                      weights: np.ndarray | None = None) -> tuple[Pose, np.ndarray]:
+    """One frame's pose and its (N, 3) pose-free points, the input of every FAP measure.
+
+    pixels: (N, 3) the landmarker's points in pixels (v down).  x, y are Eq. 4's; z is the
+    landmarker's own depth rotated into the face frame (for the forward-moving FAPs 16/17).
+    """
+    up = to_up_frame(pixels)
+    pose = estimate_pose(up, shape_model, control, weights)
+    points = remove_pose(up, shape_model, pose)
+    points[:, 2] = depth_pose_free(pixels, pose)[:, 2]
+    return pose, points

@@ -1,0 +1,346 @@
+"""Frame sources: a V4L2 camera, a video file, one image, or a folder of images.
+
+A source yields `Frame`s: BGR uint8 images (OpenCV's layout) with an index, a media
+timestamp and the monotonic time the frame was captured.  `open_source(spec)` picks the
+kind from the spec.  Every open checks that a first frame can actually be decoded, so a
+text file named .mp4 fails at open with a `SourceError`, not later.
+
+Timing:
+* Live sources (cameras) run in real time and never queue: `LatestFrameGrabber` reads
+  in its own thread and keeps only the newest frame (MediaPipe's flow-limiter idea), so a
+  slow consumer drops frames instead of falling behind.  Dropped frames are counted.
+* Files run as fast as the consumer takes them; `Prefetcher` decodes ahead in a thread
+  (bounded, lossless) so decoding overlaps tracking.  ``realtime=True`` paces a file at
+  its frame rate and then behaves like a live source (drops when behind).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import queue
+import re
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from analyzer.errors import SourceError
+
+log = logging.getLogger(__name__)
+
+IMAGE_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff", ".ppm", ".pgm"})
+
+
+@dataclass(frozen=True)
+class Frame:
+    """One decoded frame.
+
+    image: (H, W, 3) uint8 BGR.
+    index: 0-based position in the source (counts frames the source produced, dropped ones included).
+    timestamp_s: media time (file: index / fps; live: seconds since the source opened).
+    captured: time.perf_counter() when the frame left the decoder (latency is measured from it).
+    name: file name for image sources, else "".
+    """
+
+    image: np.ndarray
+    index: int
+    timestamp_s: float
+    captured: float
+    name: str = ""
+    decode_ms: float = 0.0  # time spent decoding this frame (the "decode" stage)
+
+
+class Source:
+    """Base of the frame sources. Iterate it for frames; close it when done (or use `with`)."""
+
+    live = False
+    still = False  # each frame is an unrelated picture (single image, folder)
+
+    def __init__(self, name: str, fps: float, size: tuple[int, int], frame_count: int | None):
+        self.name = name
+        self.fps = fps
+        self.size = size  # (width, height) of the first frame
+        self.frame_count = frame_count  # None when unknown (live)
+        self.dropped = 0  # frames thrown away because the consumer was behind
+
+    def frames(self) -> Iterator[Frame]:
+        raise NotImplementedError
+
+    def __iter__(self) -> Iterator[Frame]:
+        return self.frames()
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _natural_key(name: str):
+    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
+
+
+def read_image(path: Path) -> np.ndarray:
+    """BGR uint8 image, or a SourceError naming the file."""
+    if not path.is_file():
+        raise SourceError(f"{path}: no such image file")
+    data = np.fromfile(str(path), dtype=np.uint8)
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
+    if image is None:
+        raise SourceError(f"{path}: not an image OpenCV can decode")
+    return image
+
+
+class ImageSource(Source):
+    """One still image, or a folder of images taken in name order (natural sort: 2 before 10)."""
+
+    still = True
+
+    def __init__(self, path: str | Path, fps: float = 30.0):
+        path = Path(path)
+        if path.is_dir():
+            self.paths = sorted((p for p in path.iterdir() if p.suffix.lower() in IMAGE_EXTENSIONS),
+                                key=lambda p: _natural_key(p.name))
+            if not self.paths:
+                raise SourceError(f"{path}: folder holds no images ({', '.join(sorted(IMAGE_EXTENSIONS))})")
+        else:
+            self.paths = [path]
+        first = read_image(self.paths[0])
+        super().__init__(str(path), fps, (first.shape[1], first.shape[0]), len(self.paths))
+
+    def frames(self) -> Iterator[Frame]:
+        for i, p in enumerate(self.paths):
+            t0 = time.perf_counter()
+            try:
+                image = read_image(p)
+            except SourceError as exc:  # one bad picture in a folder is skipped, not fatal
+                log.warning("%s", exc)
+                continue
+            now = time.perf_counter()
+            yield Frame(image, i, i / self.fps, now, p.name, (now - t0) * 1000.0)
+
+
+class VideoFileSource(Source):
+    """A video file anything OpenCV's FFmpeg backend reads."""
+
+    def __init__(self, path: str | Path, realtime: bool = False, fps: float | None = None):
+        path = Path(path)
+        if not path.exists():
+            raise SourceError(f"{path}: no such file")
+        if not path.is_file():
+            raise SourceError(f"{path}: not a regular file")
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+        t0 = time.perf_counter()
+        ok, first = cap.read() if cap.isOpened() else (False, None)
+        self._first_ms = (time.perf_counter() - t0) * 1000.0
+        if not ok or first is None:
+            cap.release()
+            raise SourceError(f"{path}: no video stream OpenCV/FFmpeg can decode")
+        self._cap = cap
+        self._first = first
+        native = cap.get(cv2.CAP_PROP_FPS)
+        count = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+        super().__init__(str(path), fps or (native if 1.0 <= native <= 1000.0 else 30.0),
+                         (first.shape[1], first.shape[0]), count if count > 0 else None)
+        self.realtime = realtime
+        self.live = realtime
+
+    def _decode(self) -> Iterator[Frame]:
+        frame, index, spent = self._first, 0, self._first_ms
+        self._first = None
+        while frame is not None:
+            yield Frame(frame, index, index / self.fps, time.perf_counter(), decode_ms=spent)
+            t0 = time.perf_counter()
+            ok, frame = self._cap.read()
+            spent = (time.perf_counter() - t0) * 1000.0
+            if not ok:
+                break
+            index += 1
+
+    def frames(self) -> Iterator[Frame]:
+        if not self.realtime:
+            return self._decode()
+        return _paced(self._decode(), self.fps)
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+def _paced(frames: Iterator[Frame], fps: float) -> Iterator[Frame]:
+    """Release each frame at its media time, as a camera would."""
+    start = time.perf_counter()
+    for f in frames:
+        wait = start + f.index / fps - time.perf_counter()
+        if wait > 0:
+            time.sleep(wait)
+        yield Frame(f.image, f.index, f.timestamp_s, time.perf_counter(), f.name, f.decode_ms)
+
+
+class CameraSource(Source):
+    """A V4L2 camera: ``/dev/videoN`` or an index N, with a requested size and rate."""
+
+    live = True
+
+    def __init__(self, device: str | int, width: int | None = None, height: int | None = None,
+                 fps: float | None = None):
+        if isinstance(device, str) and not os.path.exists(device):
+            raise SourceError(f"{device}: no such camera device")
+        target = device if isinstance(device, int) else str(device)
+        cap = cv2.VideoCapture(target, cv2.CAP_V4L2)
+        if not cap.isOpened():
+            cap.release()
+            raise SourceError(f"{device}: cannot open camera (missing device, busy, or no permission)")
+        if width:
+            cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
+        if height:
+            cap.set(cv2.CAP_PROP_FRAME_HEIGHT, height)
+        if fps:
+            cap.set(cv2.CAP_PROP_FPS, fps)
+        ok, first = cap.read()
+        if not ok or first is None:
+            cap.release()
+            raise SourceError(f"{device}: camera opened but gave no frame")
+        self._cap = cap
+        native = cap.get(cv2.CAP_PROP_FPS)
+        super().__init__(str(device), fps or (native if native > 0 else 30.0), (first.shape[1], first.shape[0]), None)
+
+    def frames(self) -> Iterator[Frame]:
+        start = time.perf_counter()
+        index = 0
+        while True:
+            t0 = time.perf_counter()
+            ok, image = self._cap.read()
+            if not ok:
+                raise SourceError(f"{self.name}: camera stopped delivering frames")
+            now = time.perf_counter()
+            yield Frame(image, index, now - start, now, decode_ms=(now - t0) * 1000.0)
+            index += 1
+
+    def close(self) -> None:
+        self._cap.release()
+
+
+def open_source(spec: str | int, *, realtime: bool = False, fps: float | None = None,
+                width: int | None = None, height: int | None = None) -> Source:
+    """A source from a spec: int or digits or /dev/videoN -> camera; image or folder -> stills; else video."""
+    if isinstance(spec, int) or (isinstance(spec, str) and spec.isdigit()):
+        return CameraSource(int(spec), width, height, fps)
+    if spec.startswith("/dev/video"):
+        return CameraSource(spec, width, height, fps)
+    path = Path(spec)
+    if path.is_dir() or path.suffix.lower() in IMAGE_EXTENSIONS:
+        return ImageSource(path, fps or 30.0)
+    return VideoFileSource(path, realtime=realtime, fps=fps)
+
+
+_END = object()
+
+
+class _Worker:
+    """A daemon thread that iterates a source's frames and hands them over; errors travel too."""
+
+    def __init__(self, frames: Iterator[Frame], name: str):
+        self._frames = frames
+        self._stop = threading.Event()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def _run(self) -> None:
+        try:
+            for frame in self._frames:
+                if self._stop.is_set():
+                    break
+                self.put(frame)
+        except BaseException as exc:  # handed to the consumer, re-raised there
+            self.error = exc
+        finally:
+            self.put(_END)
+
+    def put(self, item) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+class Prefetcher(_Worker):
+    """Decode ahead in a thread, lossless, at most `depth` frames buffered."""
+
+    def __init__(self, frames: Iterator[Frame], depth: int = 4):
+        super().__init__(frames, "decode")
+        self._q: queue.Queue = queue.Queue(maxsize=depth)
+        self._thread.start()
+
+    def put(self, item) -> None:
+        while not self._stop.is_set():
+            try:
+                self._q.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def __iter__(self) -> Iterator[Frame]:
+        while True:
+            item = self._q.get()
+            if item is _END:
+                if self.error is not None:
+                    raise self.error
+                return
+            yield item
+
+    def close(self) -> None:
+        self.stop()
+        self._thread.join(timeout=2.0)
+
+
+class LatestFrameGrabber(_Worker):
+    """Read a live source in a thread and keep only the newest frame (drop, never queue)."""
+
+    def __init__(self, frames: Iterator[Frame]):
+        super().__init__(frames, "capture")
+        self._cond = threading.Condition()
+        self._latest: Frame | None = None
+        self._ended = False
+        self.dropped = 0
+        self._thread.start()
+
+    def put(self, item) -> None:
+        with self._cond:
+            if item is _END:
+                self._ended = True
+            else:
+                if self._latest is not None:
+                    self.dropped += 1
+                self._latest = item
+            self._cond.notify()
+
+    def __iter__(self) -> Iterator[Frame]:
+        while True:
+            with self._cond:
+                while self._latest is None and not self._ended:
+                    self._cond.wait()
+                item, self._latest = self._latest, None
+            if item is None:  # ended and nothing left
+                if self.error is not None:
+                    raise self.error
+                return
+            yield item
+
+    def close(self) -> None:
+        self.stop()
+        self._thread.join(timeout=2.0)
+
+
+def threaded_frames(source: Source, depth: int = 4):
+    """The source's frames through the right thread: newest-only for live, prefetch for files."""
+    if source.live:
+        return LatestFrameGrabber(source.frames())
+    return Prefetcher(source.frames(), depth)

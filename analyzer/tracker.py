@@ -1,0 +1,111 @@
+"""Face and feature tracking: MediaPipe Tasks FaceLandmarker, one face, 478 landmarks (iris included).
+
+VIDEO running mode for frame sequences (the landmarker tracks between frames; timestamps
+must increase, which `FaceTracker.track` enforces), IMAGE mode for unrelated stills.
+"No face" is said explicitly: `track` returns None, never an empty array.
+
+The blendshapes and the facial transformation matrix are kept on each `Detection`; the
+matrix is only a reference to evaluate our own pose (`analyzer.evaluate_pose`).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One tracked face.
+
+    normalized: (478, 3) float64, MediaPipe's x, y in [0, 1] of the image and z (scaled like x).
+    pixels: (478, 3) float64, x*W, y*H, z*W (pixels; v down).
+    size: (W, H) of the image.
+    blendshapes: (52,) float32 scores in `mediapipe`'s Blendshapes order, or None if not asked for.
+    transform: (4, 4) the landmarker's facial transformation matrix (canonical -> camera), or None.
+    """
+
+    normalized: np.ndarray
+    pixels: np.ndarray
+    size: tuple[int, int]
+    blendshapes: np.ndarray | None
+    transform: np.ndarray | None
+
+    def in_frame(self, margin: float = 0.0) -> np.ndarray:
+        """(478,) bool: landmarks inside the image (landmarks outside are guesses)."""
+        xy = self.normalized[:, :2]
+        return np.all((xy >= -margin) & (xy <= 1.0 + margin), axis=1)
+
+
+class FaceTracker:
+    """A FaceLandmarker owned for a session; close it explicitly (or use `with`)."""
+
+    def __init__(self, *, video: bool = True, model_path: str | Path | None = None,
+                 blendshapes: bool = True, transform: bool = True,
+                 min_detection_confidence: float = 0.5, min_presence_confidence: float = 0.5,
+                 min_tracking_confidence: float = 0.5):
+        # Quieten the C++ side's start-up chatter unless the user asked for it.
+        os.environ.setdefault("GLOG_minloglevel", "2")
+        from mediapipe.tasks.python import BaseOptions, vision
+
+        if model_path is None:
+            from protocol.assets import asset_path
+
+            model_path = asset_path("face_landmarker.task")
+        self._mp_image = __import__("mediapipe").Image
+        self._srgb = __import__("mediapipe").ImageFormat.SRGB
+        options = vision.FaceLandmarkerOptions(
+            base_options=BaseOptions(model_asset_path=str(model_path)),
+            running_mode=vision.RunningMode.VIDEO if video else vision.RunningMode.IMAGE,
+            num_faces=1,
+            min_face_detection_confidence=min_detection_confidence,
+            min_face_presence_confidence=min_presence_confidence,
+            min_tracking_confidence=min_tracking_confidence,
+            output_face_blendshapes=blendshapes,
+            output_facial_transformation_matrixes=transform,
+        )
+        self.video = video
+        self._landmarker = vision.FaceLandmarker.create_from_options(options)
+        self._last_ms = -1
+        self._closed = False
+
+    def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
+        """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
+        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        image = self._mp_image(image_format=self._srgb, data=rgb)
+        if self.video:
+            ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
+            self._last_ms = ms
+            result = self._landmarker.detect_for_video(image, ms)
+        else:
+            result = self._landmarker.detect(image)
+        if not result.face_landmarks:
+            return None
+        h, w = bgr.shape[:2]
+        norm = np.array([(p.x, p.y, p.z) for p in result.face_landmarks[0]], dtype=np.float64)
+        px = norm * np.array([w, h, w], dtype=np.float64)
+        shapes = None
+        if result.face_blendshapes:
+            shapes = np.array([c.score for c in result.face_blendshapes[0]], dtype=np.float32)
+        matrix = None
+        if result.facial_transformation_matrixes:
+            matrix = np.asarray(result.facial_transformation_matrixes[0], dtype=np.float64).reshape(4, 4)
+        return Detection(norm, px, (w, h), shapes, matrix)
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._landmarker.close()
+
+    def __enter__(self) -> "FaceTracker":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
