@@ -1,0 +1,66 @@
+"""docker-compose.yml: valid by the Compose Specification's schema, and wired as documented.
+
+No Docker engine runs here, so the file is checked with the specification's own JSON
+schema (pinned asset, from the docker-compose 1.29.2 wheel) plus the wiring the
+README promises: camera into the analyzer, the analyzer pointed at the synthesizer
+by service name, the synthesizer's port and output folder mapped.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from pathlib import Path
+
+import jsonschema
+import pytest
+import yaml
+
+from protocol.assets import asset_path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def compose() -> dict:
+    return yaml.safe_load((ROOT / "docker-compose.yml").read_text())
+
+
+@pytest.fixture(scope="module")
+def validator() -> jsonschema.Validator:
+    schema = json.loads(asset_path("compose_spec.json").read_text())
+    with warnings.catch_warnings():  # the schema names draft 2019-09; its keywords are all draft-7
+        warnings.simplefilter("ignore")
+        return jsonschema.Draft7Validator(schema)
+
+
+def test_compose_file_is_valid_by_the_specification(compose, validator):
+    errors = sorted(validator.iter_errors(compose), key=str)
+    assert not errors, [e.message for e in errors]
+
+
+def test_the_schema_really_rejects_a_broken_file(compose, validator):
+    broken = json.loads(json.dumps(compose))
+    broken["services"]["analyzer"]["devices"] = "/dev/video0"  # must be a list
+    broken["services"]["synthesizer"]["bogus_key"] = 1
+    messages = [e.message for e in validator.iter_errors(broken)]
+    assert any("is not of type 'array'" in m for m in messages)
+    assert any("bogus_key" in m for m in messages)
+
+
+def test_services_are_wired_as_documented(compose):
+    services = compose["services"]
+    assert set(services) == {"analyzer", "synthesizer"}
+    for svc in services.values():  # both built from this repository, one Dockerfile
+        assert svc["build"]["context"] == "."
+        assert (ROOT / svc["build"]["dockerfile"]).is_file()
+    analyzer, synthesizer = services["analyzer"], services["synthesizer"]
+    assert any(d.split(":")[0] == "/dev/video0" for d in analyzer["devices"])
+    host, port = analyzer["environment"]["NINEBYTE_CONNECT"].rsplit(":", 1)
+    assert host == "synthesizer"
+    listen_port = synthesizer["environment"]["NINEBYTE_LISTEN"].rsplit(":", 1)[1]
+    assert port == listen_port
+    assert any(p.rsplit(":", 1)[-1] == listen_port for p in synthesizer["ports"])
+    out = synthesizer["environment"]["NINEBYTE_OUT"]
+    assert any(v.split(":")[1] == out for v in synthesizer["volumes"])
+    assert "synthesizer" in analyzer["depends_on"]
