@@ -213,7 +213,7 @@ class ReplyDecoder(_BufferedDecoder):
 
     _initial_state = _State.EXPECT_REPLY
 
-    def __init__(self, max_buffer: int = MAX_REPLY_SIZE) -> None:
+    def __init__(self, max_buffer: int = DEFAULT_MAX_BUFFER) -> None:
         super().__init__(max_buffer)
         self.reply: Accept | Reject | None = None
 

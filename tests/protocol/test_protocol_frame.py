@@ -104,10 +104,16 @@ def test_quantisation_ignores_the_input_scale(p, exponent):
     assert quantize_probabilities(scaled) == quantize_probabilities(p)
 
 
+def _parts_of_255(cuts):
+    """Six non-negative ints summing to 255, from five sorted cut points in 0..255."""
+    bounds = [0, *sorted(cuts), 255]
+    return [b - a for a, b in zip(bounds, bounds[1:])]
+
+
 valid_frames = st.tuples(
-    st.lists(st.integers(0, 255), min_size=5, max_size=5).filter(lambda v: sum(v) <= 255),
+    st.lists(st.integers(0, 255), min_size=5, max_size=5).map(_parts_of_255),
     st.lists(st.integers(-127, 127), min_size=3, max_size=3),
-).map(lambda t: bytes(t[0] + [255 - sum(t[0])]) + bytes(a & 0xFF for a in t[1]))
+).map(lambda t: bytes(t[0]) + bytes(a & 0xFF for a in t[1]))
 
 
 @settings(max_examples=500, deadline=None)
