@@ -29,8 +29,9 @@ then give the missing units to the largest remainders, ties going to the lower
 index.  The arithmetic is exact (integers built from the floats' exact binary
 values), so the result depends on nothing but the input.
 
-Bound (proved here, checked by the tests).  Let x_i = 255 p_i, r_i in [0, 1) its
-fractional part, r_(1) >= ... >= r_(n) the sorted remainders (n = 6) and
+Bound (proved here, checked by the tests).  Let x_i = 255 p_i (p normalised to
+sum 1), r_i in [0, 1) its fractional part, r_(1) >= ... >= r_(n) the sorted
+remainders (n = 6) and
 k = sum r_i, an integer with 0 <= k <= n - 1.  Largest remainder rounds up the
 values holding r_(1) .. r_(k) and rounds the others down.
 
@@ -92,8 +93,9 @@ _ANGLE_NAMES = ("yaw", "pitch", "roll")
 class Frame:
     """One decoded (or to-be-encoded) frame.
 
-    probabilities: six floats in `vocabulary.EXPRESSIONS` order; a decoded frame
-        holds multiples of 1/255 that sum to 1.
+    probabilities: six floats >= 0 in `vocabulary.EXPRESSIONS` order; a decoded
+        frame holds multiples of 1/255 that sum to 1, one built to be encoded may
+        hold any weights (encoding normalises them).
     yaw, pitch, roll: degrees, sign convention of `protocol.pose_convention`.
     """
 
@@ -104,6 +106,8 @@ class Frame:
 
     def __post_init__(self) -> None:
         probabilities = tuple(_finite(p, "probability") for p in _checked_length(self.probabilities))
+        if any(p < 0 for p in probabilities):
+            raise LocalProtocolError(f"probabilities must be >= 0, got {probabilities}")
         object.__setattr__(self, "probabilities", probabilities)
         for name in _ANGLE_NAMES:
             object.__setattr__(self, name, _finite(getattr(self, name), name))
