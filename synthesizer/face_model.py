@@ -1,0 +1,309 @@
+"""The generic 3D face the synthesizer animates: mesh, colours, eyes, mouth cavity, FAPUs.
+
+Built once from the tracker's 468-vertex canonical face mesh (`canonical_mesh`), so the
+MPEG-4 feature points sit on the same landmark indices the analyzer reads
+(`protocol.feature_points`):
+
+1. the triangles that fill the lip opening and the two eye openings are removed, so
+   the jaw can open the mouth and the lids can close;
+2. two rounds of Loop subdivision (trimesh) refine it to 7257 vertices / ~14k
+   triangles; Loop keeps the original vertices first, so landmark i < 468 is still
+   vertex i;
+3. colour regions (lips, brows) are painted from the landmark contours;
+4. two eyeballs (icospheres with an iris and a pupil) sit behind the eye openings,
+   their fronts are feature points 3.5/3.6 (MediaPipe's iris centres 473/468);
+5. a mouth cavity behind the lips: a static dark back with the upper teeth, and a
+   jaw plate with the lower teeth that the jaw FAP rotates.
+
+Axes are the face frame of `protocol.vocabulary` (x the face's left, y up, z forward);
+the canonical mesh already uses them (checked: landmark 263, the face's left outer eye
+corner, has x > 0).  Units are the canonical mesh's centimetres.
+
+Everything is plain arrays (trimesh style): ``vertices`` (n, 3) float64, ``faces``
+(m, 3) int64, ``colors`` (n, 4) float32 (rgb + specular strength).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from dataclasses import dataclass, field
+
+import numpy as np
+import trimesh
+from matplotlib.path import Path as PolygonPath
+from scipy.spatial import cKDTree
+
+from protocol.feature_points import FEATURE_POINTS
+from protocol.vocabulary import FAPU_DIVISOR
+
+from .canonical_mesh import CanonicalMesh, load_canonical_mesh
+
+# Landmark contours of the canonical mesh (MediaPipe's FACEMESH_* connection sets), ordered
+# from the face's right to its left.  Inner lips: upper and lower share the two corners.
+INNER_LIP_UPPER = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308)
+INNER_LIP_LOWER = (78, 95, 88, 178, 87, 14, 317, 402, 318, 324, 308)
+OUTER_LIP_UPPER = (61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291)
+OUTER_LIP_LOWER = (61, 146, 91, 181, 84, 17, 314, 405, 321, 375, 291)
+# Eyes, outer corner first for the face's right eye (33), inner corner first for the left (362).
+RIGHT_EYE_UPPER = (33, 246, 161, 160, 159, 158, 157, 173, 133)
+RIGHT_EYE_LOWER = (33, 7, 163, 144, 145, 153, 154, 155, 133)
+LEFT_EYE_UPPER = (362, 398, 384, 385, 386, 387, 388, 466, 263)
+LEFT_EYE_LOWER = (362, 382, 381, 380, 374, 373, 390, 249, 263)
+RIGHT_BROW = (70, 63, 105, 66, 107, 55, 65, 52, 53, 46)  # upper edge out->in, lower edge in->out
+LEFT_BROW = (300, 293, 334, 296, 336, 285, 295, 282, 283, 276)
+
+SKIN = (0.86, 0.66, 0.55)
+LIP = (0.70, 0.33, 0.33)
+BROW = (0.24, 0.16, 0.12)
+SCLERA = (0.93, 0.92, 0.89)
+IRIS = (0.40, 0.28, 0.16)
+PUPIL = (0.03, 0.03, 0.03)
+CAVITY = (0.22, 0.06, 0.07)
+TEETH = (0.90, 0.88, 0.82)
+
+EYEBALL_SUBDIVISIONS = 3  # 642 vertices a ball: a round iris edge
+IRIS_ANGLE = np.radians(34.0)  # iris radius as seen from the eyeball centre
+PUPIL_ANGLE = np.radians(14.0)
+OPEN_UPPER_LIDS = 380.0  # IRISD of the canonical face: how much wider the generic face's eyes are
+OPEN_LOWER_LIDS = 120.0
+
+
+@dataclass(frozen=True)
+class Eye:
+    side: str  # "left" / "right", the face's own
+    centre: np.ndarray  # (3,) eyeball centre
+    radius: float
+    front_vertex: int  # vertex index of the pupil centre (feature point 3.5 / 3.6)
+    vertices: slice  # this eyeball's vertex range in the model
+
+
+@dataclass(frozen=True)
+class FaceModel:
+    vertices: np.ndarray  # (n, 3) float64, neutral positions
+    faces: np.ndarray  # (m, 3) int64, counter-clockwise seen from outside
+    colors: np.ndarray  # (n, 4) float32: rgb in [0, 1], specular strength
+    face_vertices: slice  # the skin surface (vertex i < 468 is landmark i)
+    eyes: tuple[Eye, Eye]  # (left, right)
+    cavity_back: slice  # static mouth back with the upper teeth
+    cavity_jaw: slice  # jaw plate with the lower teeth (moves with FAP 3)
+    feature_vertices: dict[str, int]  # MPEG-4 feature point "2.1" -> vertex index
+    fapu: dict[str, float] = field(default_factory=dict)  # FAPU name -> centimetres per unit
+    head_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # pose rotation pivot
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.vertices)
+
+    def point(self, name: str) -> np.ndarray:
+        """Neutral position of an MPEG-4 feature point."""
+        return self.vertices[self.feature_vertices[name]]
+
+
+# --- helpers on arrays -------------------------------------------------------------------
+
+def _remove_filling(triangles: np.ndarray, loops: list[tuple[int, ...]]) -> np.ndarray:
+    """Drop triangles whose three corners all lie on one opening's contour (they fill the hole)."""
+    keep = np.ones(len(triangles), bool)
+    for loop in loops:
+        on = np.isin(triangles, np.asarray(loop)).all(axis=1)
+        keep &= ~on
+    return triangles[keep]
+
+
+def contour_y(vertices: np.ndarray, contour: tuple[int, ...], x: np.ndarray) -> np.ndarray:
+    """y of a left-to-right landmark polyline at abscissae x (held flat beyond its ends)."""
+    p = vertices[list(contour)]
+    order = np.argsort(p[:, 0])
+    return np.interp(x, p[order, 0], p[order, 1])
+
+
+def lip_line_y(vertices: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """The line between the lips: midway between the inner upper and lower lip contours."""
+    return 0.5 * (contour_y(vertices, INNER_LIP_UPPER, x) + contour_y(vertices, INNER_LIP_LOWER, x))
+
+
+def smoothstep(edge0: float | np.ndarray, edge1: float | np.ndarray, x: np.ndarray) -> np.ndarray:
+    t = np.clip((x - edge0) / (edge1 - edge0), 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def _inside(points_xy: np.ndarray, polygon_xy: np.ndarray) -> np.ndarray:
+    return PolygonPath(polygon_xy).contains_points(points_xy)
+
+
+def _smooth_field(values: np.ndarray, faces: np.ndarray, n: int, rounds: int) -> np.ndarray:
+    """Average a per-vertex field with its neighbours a few times (soft region borders)."""
+    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    import scipy.sparse as sp
+    adj = sp.coo_matrix((np.ones(len(edges) * 2), (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])),
+                        shape=(n, n)).tocsr()
+    adj.data[:] = 1.0
+    adj = adj + sp.identity(n, format="csr")
+    deg = np.asarray(adj.sum(axis=1)).ravel()
+    for _ in range(rounds):
+        values = adj @ values / deg[:, None] if values.ndim == 2 else adj @ values / deg
+    return values
+
+
+def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """An icosphere turned so one vertex looks straight forward (+z): that vertex is the pupil centre."""
+    ball = trimesh.creation.icosphere(subdivisions=EYEBALL_SUBDIVISIONS, radius=1.0)
+    v = np.asarray(ball.vertices, dtype=np.float64)
+    top = int(np.argmax(v[:, 2]))
+    rot = trimesh.geometry.align_vectors(v[top], [0.0, 0.0, 1.0])[:3, :3]
+    v = v @ rot.T
+    angle = np.arccos(np.clip(v[:, 2], -1, 1))  # from the gaze axis
+    colors = np.empty((len(v), 4), np.float32)
+    colors[:, :3] = SCLERA
+    colors[:, 3] = 0.9
+    iris = smoothstep(IRIS_ANGLE + 0.04, IRIS_ANGLE - 0.04, angle)[:, None]
+    pupil = smoothstep(PUPIL_ANGLE + 0.03, PUPIL_ANGLE - 0.03, angle)[:, None]
+    rgb = (1 - iris) * np.asarray(SCLERA) + iris * np.asarray(IRIS)
+    rgb = (1 - pupil) * rgb + pupil * np.asarray(PUPIL)
+    # a limbal ring: the iris darkens toward its edge, which makes the eye read as an eye
+    ring = np.exp(-((angle - IRIS_ANGLE + 0.03) / 0.05) ** 2)[:, None]
+    rgb = rgb * (1 - 0.5 * ring)
+    colors[:, :3] = rgb
+    return centre + radius * v, np.asarray(ball.faces, dtype=np.int64), colors, top
+
+
+def _grid(x0: float, x1: float, y0: float, y1: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """A flat (nx x ny) vertex grid in xy, triangles facing +z."""
+    xs, ys = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny))
+    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
+    idx = np.arange(nx * ny).reshape(ny, nx)
+    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
+    faces = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
+    return v, faces
+
+
+def _behind_surface(plate: np.ndarray, skin: np.ndarray, depth: float) -> np.ndarray:
+    """Give each plate vertex the z of the nearest skin vertex (in xy) minus depth: it follows the face inside."""
+    tree = cKDTree(skin[:, :2])
+    _, nearest = tree.query(plate[:, :2], k=6)
+    out = plate.copy()
+    out[:, 2] = skin[nearest, 2].mean(axis=1) - depth
+    return out
+
+
+# --- building ----------------------------------------------------------------------------
+
+def build_face_model(canonical: CanonicalMesh | None = None, open_eyes: bool = True) -> FaceModel:
+    canonical = canonical or load_canonical_mesh()
+    base = canonical.vertices
+    tri = _remove_filling(canonical.triangles, [
+        INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
+    skin_v, skin_f = trimesh.remesh.subdivide_loop(base, tri, iterations=2)
+    skin_v = np.asarray(skin_v, np.float64)
+    skin_f = np.asarray(skin_f, np.int64)
+    n_skin = len(skin_v)
+
+    # Colours: skin, lips (inside the outer lip contour), brows; borders softened on the mesh.
+    xy = skin_v[:, :2]
+    lips = _inside(xy, skin_v[list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1]), :2]).astype(float)
+    brows = (_inside(xy, skin_v[list(RIGHT_BROW), :2]) | _inside(xy, skin_v[list(LEFT_BROW), :2])).astype(float)
+    lips = _smooth_field(lips, skin_f, n_skin, 2)
+    brows = _smooth_field(brows, skin_f, n_skin, 1)
+    rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
+    rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
+    skin_c = np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
+
+    parts_v, parts_f, parts_c = [skin_v], [skin_f], [skin_c]
+    offset = n_skin
+
+    def add(v: np.ndarray, f: np.ndarray, c: np.ndarray) -> slice:
+        nonlocal offset
+        parts_v.append(v)
+        parts_f.append(f + offset)
+        parts_c.append(c)
+        s = slice(offset, offset + len(v))
+        offset += len(v)
+        return s
+
+    # Eyes: centred behind each opening, the ball wide enough to fill it corner to corner.
+    eyes = []
+    for side, upper, lower in (("left", LEFT_EYE_UPPER, LEFT_EYE_LOWER), ("right", RIGHT_EYE_UPPER, RIGHT_EYE_LOWER)):
+        contour = skin_v[list(upper + lower)]
+        width = np.ptp(contour[:, 0])
+        radius = 0.56 * width
+        mid_top, mid_bottom = skin_v[upper[len(upper) // 2]], skin_v[lower[len(lower) // 2]]
+        centre = np.array([contour[:, 0].mean(), 0.5 * (mid_top[1] + mid_bottom[1]),
+                           0.5 * (mid_top[2] + mid_bottom[2]) - 0.10 - radius])
+        v, f, c, front = _eyeball(centre, radius)
+        s = add(v, f, c)
+        eyes.append(Eye(side, centre, radius, s.start + front, s))
+
+    # Mouth cavity, following the face inside: a static back (upper teeth along the lip line)
+    # and in front of it the jaw plate with the lower teeth, which the jaw FAP rotates down.
+    corner_l, corner_r = skin_v[291], skin_v[61]
+    half_w = 0.5 * (corner_l[0] - corner_r[0])
+    y_line = lip_line_y(skin_v, np.array([0.0]))[0]
+    y_top, y_chin = skin_v[2][1], skin_v[152][1]
+    mouth_scale = skin_v[0][1] - skin_v[17][1]  # outer lip height
+
+    back_v, back_f = _grid(-1.05 * half_w, 1.05 * half_w, y_chin + 1.0, y_top - 0.3, 13, 12)
+    back_v = _behind_surface(back_v, skin_v, 1.7)
+    teeth_up = smoothstep(y_line - 0.05, y_line + 0.05, back_v[:, 1]) * smoothstep(
+        y_line + 0.25 * mouth_scale + 0.1, y_line + 0.25 * mouth_scale, back_v[:, 1])
+    teeth_up *= smoothstep(0.85 * half_w, 0.6 * half_w, np.abs(back_v[:, 0]))
+    back_c = np.c_[np.asarray(CAVITY) * (1 - teeth_up[:, None]) + np.asarray(TEETH) * teeth_up[:, None],
+                   0.1 + 0.5 * teeth_up].astype(np.float32)
+    cavity_back = add(back_v, back_f, back_c)
+
+    jaw_v, jaw_f = _grid(-0.95 * half_w, 0.95 * half_w, y_chin + 1.2, y_line - 0.02, 13, 8)
+    jaw_v = _behind_surface(jaw_v, skin_v, 1.2)
+    teeth_low = smoothstep(y_line - 0.22 * mouth_scale - 0.1, y_line - 0.22 * mouth_scale, jaw_v[:, 1])
+    teeth_low *= smoothstep(0.8 * half_w, 0.55 * half_w, np.abs(jaw_v[:, 0]))
+    jaw_c = np.c_[np.asarray(CAVITY) * 1.2 * (1 - teeth_low[:, None]) + np.asarray(TEETH) * teeth_low[:, None],
+                  0.1 + 0.5 * teeth_low].astype(np.float32)
+    cavity_jaw = add(jaw_v, jaw_f, jaw_c)
+
+    vertices = np.concatenate(parts_v)
+    faces = np.concatenate(parts_f)
+    colors = np.concatenate(parts_c).astype(np.float32)
+
+    left, right = eyes
+    feature_vertices = {}
+    for name, fp in FEATURE_POINTS.items():
+        if fp.landmark < 468:
+            feature_vertices[name] = fp.landmark
+        elif name == "3.5":
+            feature_vertices[name] = left.front_vertex
+        elif name == "3.6":
+            feature_vertices[name] = right.front_vertex
+        else:  # pragma: no cover - a new iris point in protocol would need a home here
+            raise ValueError(f"feature point {name}: landmark {fp.landmark} is neither a mesh vertex nor a pupil")
+
+    fapu = measure_fapus(vertices, feature_vertices)
+    # Pivot of the head pose: about the middle of the head, behind the face (the face is a mask).
+    head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min() - 3.0])
+    model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
+                      feature_vertices, fapu, head_centre)
+    if open_eyes:
+        # The canonical mesh is a mean face with half-lidded eyes; open them a little with the
+        # model's own eyelid tables (FAPs 19-22 negative), then measure the FAPUs on that face.
+        from .deformation import FaceRig
+        rig = FaceRig(model, faps=(19, 20, 21, 22))
+        opened = rig.deform({19: -OPEN_UPPER_LIDS, 20: -OPEN_UPPER_LIDS, 21: -OPEN_LOWER_LIDS, 22: -OPEN_LOWER_LIDS})
+        model = dataclasses.replace(model, vertices=opened, fapu=measure_fapus(opened, feature_vertices))
+    return model
+
+
+def measure_fapus(vertices: np.ndarray, feature_vertices: dict[str, int]) -> dict[str, float]:
+    """Table II on a neutral face: centimetres per FAPU."""
+    p = {n: vertices[i] for n, i in feature_vertices.items()}
+    return {
+        "IRISD": 0.5 * ((p["3.1"][1] - p["3.3"][1]) + (p["3.2"][1] - p["3.4"][1])) / FAPU_DIVISOR,
+        "ES": (p["3.5"][0] - p["3.6"][0]) / FAPU_DIVISOR,
+        "ENS": (0.5 * (p["3.5"][1] + p["3.6"][1]) - p["9.15"][1]) / FAPU_DIVISOR,
+        "MNS": (p["9.15"][1] - p["2.2"][1]) / FAPU_DIVISOR,
+        "MW": (p["8.3"][0] - p["8.4"][0]) / FAPU_DIVISOR,
+        "AU": 1e-5,
+    }
+
+
+@functools.lru_cache(maxsize=1)
+def default_face_model() -> FaceModel:
+    """The face model, built once per process (about 0.2 s)."""
+    return build_face_model()

@@ -1,0 +1,179 @@
+"""Offscreen rendering of the face with moderngl over EGL (Mesa llvmpipe on this machine).
+
+One `Renderer` owns one GL context, its program, buffers and framebuffers, all made
+once; a frame only writes the vertex buffer (positions + normals), draws and reads
+back.  GL is touched only from the thread that built the renderer (an EGL context is
+current in one thread): build it inside the worker thread that uses it.
+
+Shading: Blinn-Phong with a warm key light, a cool fill and a rim light, "wrapped"
+diffuse for skin (a cheap stand-in for light bleeding under the skin), per-vertex
+colour and specular strength.  Anti-aliasing: an MSAA framebuffer resolved into a
+plain one before read-back.  The projection flips y so the read-back rows are already
+top-down (no copy to flip the image), which is why the front face is clockwise.
+"""
+
+from __future__ import annotations
+
+import math
+
+import moderngl
+import numpy as np
+import scipy.sparse as sp
+
+VERTEX_SHADER = """
+#version 330
+uniform mat4 mvp;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec4 in_color;
+out vec3 v_pos;
+out vec3 v_normal;
+out vec4 v_color;
+void main() {
+    v_pos = in_pos;
+    v_normal = in_normal;
+    v_color = in_color;
+    gl_Position = mvp * vec4(in_pos, 1.0);
+}
+"""
+
+FRAGMENT_SHADER = """
+#version 330
+uniform vec3 eye_pos;
+uniform int bgr;
+in vec3 v_pos;
+in vec3 v_normal;
+in vec4 v_color;
+out vec4 f_color;
+
+vec3 light(vec3 n, vec3 v, vec3 dir, vec3 colour, float spec) {
+    vec3 l = normalize(dir);
+    float wrap = 0.25;
+    float diffuse = max((dot(n, l) + wrap) / (1.0 + wrap), 0.0);
+    vec3 h = normalize(l + v);
+    float s = pow(max(dot(n, h), 0.0), 40.0) * spec * step(0.0, dot(n, l));
+    return colour * (diffuse * v_color.rgb + s * vec3(1.0));
+}
+
+void main() {
+    vec3 n = normalize(v_normal);
+    vec3 base = v_color.rgb;
+    float inside = 0.0;
+    if (!gl_FrontFacing) { n = -n; inside = 1.0; }  // the face is a mask: its back side shows when turned
+    vec3 v = normalize(eye_pos - v_pos);
+    vec3 c = 0.16 * base;  // ambient
+    c += light(n, v, vec3(-0.45, 0.55, 0.75), vec3(1.00, 0.95, 0.88), v_color.a);
+    c += light(n, v, vec3(0.65, 0.05, 0.60), vec3(0.30, 0.33, 0.40), 0.3 * v_color.a);
+    c += light(n, v, vec3(0.0, 0.3, -1.0), vec3(0.20, 0.20, 0.22), 0.0);
+    c = mix(c, 0.35 * base, inside);
+    c = pow(clamp(c, 0.0, 1.0), vec3(1.0 / 1.15));
+    f_color = vec4(bgr == 1 ? c.bgr : c, 1.0);
+}
+"""
+
+BACKGROUND = (0.20, 0.23, 0.27)
+
+
+def look_at_perspective(eye: np.ndarray, target: np.ndarray, fov_y_deg: float, aspect: float,
+                        near: float = 1.0, far: float = 200.0, flip_y: bool = True) -> np.ndarray:
+    """(4, 4) float32 model-view-projection, column vectors, row-major numpy."""
+    f = target - eye
+    f = f / np.linalg.norm(f)
+    up = np.array([0.0, 1.0, 0.0])
+    s = np.cross(f, up)
+    s /= np.linalg.norm(s)
+    u = np.cross(s, f)
+    view = np.eye(4)
+    view[0, :3], view[1, :3], view[2, :3] = s, u, -f
+    view[:3, 3] = -view[:3, :3] @ eye
+    t = 1.0 / math.tan(math.radians(fov_y_deg) / 2)
+    proj = np.zeros((4, 4))
+    proj[0, 0] = t / aspect
+    proj[1, 1] = -t if flip_y else t
+    proj[2, 2] = (far + near) / (near - far)
+    proj[2, 3] = 2 * far * near / (near - far)
+    proj[3, 2] = -1.0
+    return (proj @ view).astype(np.float32)
+
+
+def incidence_matrix(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
+    """(n_vertices, n_faces) sparse 0/1: vertex normal = incidence @ face normals."""
+    rows = faces.ravel()
+    cols = np.repeat(np.arange(len(faces)), 3)
+    return sp.csr_matrix((np.ones(len(rows), np.float32), (rows, cols)), shape=(n_vertices, len(faces)))
+
+
+class NormalEstimator:
+    """Area-weighted vertex normals, vectorised: cross products, then one sparse product."""
+
+    def __init__(self, faces: np.ndarray, n_vertices: int):
+        self.faces = np.ascontiguousarray(faces, dtype=np.int64)
+        self.incidence = incidence_matrix(self.faces, n_vertices)
+
+    def __call__(self, vertices: np.ndarray) -> np.ndarray:
+        v = vertices[self.faces]  # (m, 3, 3)
+        fn = np.cross(v[:, 1] - v[:, 0], v[:, 2] - v[:, 0])  # |fn| = 2 * area: area weighting for free
+        vn = self.incidence @ fn
+        vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-12)
+        return vn
+
+
+class Renderer:
+    """Draws one mesh (fixed topology and colours, moving vertices) to (h, w, 3) uint8 images."""
+
+    def __init__(self, faces: np.ndarray, colors: np.ndarray, n_vertices: int, width: int = 640,
+                 height: int = 480, samples: int = 4, channel_order: str = "rgb",
+                 eye: tuple[float, float, float] = (0.0, -0.3, 62.0),
+                 target: tuple[float, float, float] = (0.0, -0.3, 1.0), fov_y_deg: float = 20.0):
+        if width <= 0 or height <= 0:
+            raise ValueError(f"image size {width}x{height} must be positive")
+        if channel_order not in ("rgb", "bgr"):
+            raise ValueError(f"channel_order must be 'rgb' or 'bgr', not {channel_order!r}")
+        self.width, self.height, self.n_vertices = width, height, n_vertices
+        self.ctx = moderngl.create_standalone_context(backend="egl")
+        ctx = self.ctx
+        max_samples = ctx.info.get("GL_MAX_SAMPLES", 4)
+        self.samples = int(min(samples, max_samples)) if samples > 1 else 0
+        self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
+        eye_v = np.asarray(eye, float)
+        self.program["mvp"].write(look_at_perspective(eye_v, np.asarray(target, float), fov_y_deg,
+                                                      width / height).T.tobytes())  # GL wants column-major
+        self.program["eye_pos"].value = tuple(eye_v)
+        self.program["bgr"].value = 1 if channel_order == "bgr" else 0
+        self.dynamic = ctx.buffer(reserve=n_vertices * 6 * 4, dynamic=True)
+        self.static = ctx.buffer(np.ascontiguousarray(colors, dtype="f4").tobytes())
+        self.index = ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
+        self.vao = ctx.vertex_array(self.program, [(self.dynamic, "3f 3f", "in_pos", "in_normal"),
+                                                   (self.static, "4f", "in_color")], self.index)
+        size = (width, height)
+        if self.samples:
+            self.msaa = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
+                                        depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples))
+        else:
+            self.msaa = None
+        self.target = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)],
+                                      depth_attachment=None if self.msaa else ctx.depth_renderbuffer(size))
+        ctx.enable(moderngl.DEPTH_TEST)
+        ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
+        self._interleaved = np.empty((n_vertices, 6), np.float32)
+
+    def render(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Draw with these (n, 3) positions and normals; return a new (h, w, 3) uint8 image, top row first."""
+        self._interleaved[:, :3] = vertices
+        self._interleaved[:, 3:] = normals
+        self.dynamic.write(self._interleaved)
+        fbo = self.msaa or self.target
+        fbo.use()
+        fbo.clear(*BACKGROUND, 1.0, depth=1.0)
+        self.vao.render(moderngl.TRIANGLES)
+        if self.msaa:
+            self.ctx.copy_framebuffer(self.target, self.msaa)
+        data = self.target.read(components=3, alignment=1)
+        return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)
+
+    def release(self) -> None:
+        """Free the GL objects (call from the owning thread)."""
+        for obj in (self.vao, self.dynamic, self.static, self.index, self.program, self.target, self.msaa):
+            if obj is not None:
+                obj.release()
+        self.ctx.release()
