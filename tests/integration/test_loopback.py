@@ -19,7 +19,7 @@ from protocol.model import FapSynthesizer, load_default_model
 from protocol.recording import read_recording
 from protocol.vocabulary import EXPRESSIONS
 
-from .conftest import CountingRelay, count_video_frames, run_analyzer, start_analyzer, wait_until
+from loopback_helpers import CountingRelay, count_video_frames, run_analyzer, start_analyzer, wait_until
 
 
 def _rows(path):
