@@ -47,6 +47,8 @@ def build_parser() -> argparse.ArgumentParser:
     out = p.add_argument_group("outputs")
     out.add_argument("--connect", metavar="HOST:PORT", default=_env("NINEBYTE_CONNECT"),
                      help="stream the session to a synthesizer (reconnects with backoff)")
+    out.add_argument("--wait-connect", type=float, default=0.0, metavar="SECONDS",
+                     help="with --connect: wait up to SECONDS for the synthesizer before the first frame")
     out.add_argument("--record", metavar="FILE", default=_env("NINEBYTE_RECORD"),
                      help="write the same bytes to a recording (.nb), flushed per frame")
     out.add_argument("--csv", metavar="FILE", default=_env("NINEBYTE_CSV"), help="one row per frame")
@@ -93,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
         neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
         session_name=args.session_name, use_model=not args.no_model, quiet=args.quiet,
-        overwrite=not args.no_overwrite,
+        overwrite=not args.no_overwrite, wait_connect_s=args.wait_connect,
     )
     analyzer = Analyzer(config)
     try:

@@ -128,16 +128,15 @@ def ideal_course(frames_per_expression: int = 40, gap: int = 8) -> tuple[np.ndar
 
 
 def _expression_faps(expression: str) -> list[str]:
-    """FAP numbers (as labels) the expression's AUs move (Tables V and III)."""
+    """FAP nodes (as plot labels) the expression's AUs move (Tables V and III)."""
     aus = {au for g in TABLE_V[expression].primary + TABLE_V[expression].auxiliary for au in g}
-    faps = sorted({MEASURES[k].fap for au in aus for k in AU_FAPS[au]})
-    return [f"FAP{n}" for n in faps]
+    keys = {k for au in aus for k in AU_FAPS[au]}
+    return [f"FAP{k}" for k in MEASURES if k in keys]
 
 
 def _intensity_series(p_run: np.ndarray, model) -> dict[str, np.ndarray]:
     rows = [synthesized_fap_intensities(p, model) for p in p_run]
-    faps = sorted(rows[0])
-    return {f"FAP{n}": np.array([r[n] for r in rows]) for n in faps}
+    return {f"FAP{k}": np.array([r[k] for r in rows]) for k in rows[0]}
 
 
 def temporal_course(ctx: Context) -> Section:

@@ -89,10 +89,13 @@ def synthesized_measures(p: Sequence[float], model=None) -> dict[str, float]:
     return out
 
 
-def synthesized_fap_intensities(p: Sequence[float], model=None) -> dict[int, float]:
-    """P(FAP = true | p) per FAP number: the reconstructed FAP intensity scale (Figs. 16, 21)."""
+def synthesized_fap_intensities(p: Sequence[float], model=None) -> dict[str, float]:
+    """P(FAP = true | p) per FAP node (measure key, cheeks 41/42 included): the reconstructed
+    FAP intensity scale of Figs. 16 and 21."""
     model = model if model is not None else load_model()
-    return {int(k): float(v) for k, v in _synthesizer(model).fap_values(np.asarray(p, dtype=float)).items()}
+    synth = _synthesizer(model)
+    values = synth.probabilities(np.asarray(p, dtype=float))
+    return {str(k): float(v) for k, v in zip(synth.measure_keys, values)}
 
 
 def nine_byte_round_trip(p: np.ndarray, pose_deg: np.ndarray) -> tuple[np.ndarray, int]:

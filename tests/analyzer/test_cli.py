@@ -1,0 +1,111 @@
+"""The CLI as users run it: bad sources give one line and a non-zero exit, never a traceback."""
+
+import csv
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+from tests.analyzer.conftest import PROJECT_ROOT, SHARED_DATA, asset
+
+
+def run_cli(*args, env=None, timeout=120):
+    full_env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT), **(env or {}))
+    return subprocess.run([sys.executable, "-m", "analyzer", *args], capture_output=True, text=True,
+                          cwd=PROJECT_ROOT, env=full_env, timeout=timeout)
+
+
+def assert_one_line_error(proc, *needles):
+    assert proc.returncode not in (0, None)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("analyzer: error:")]
+    assert len(errors) == 1, proc.stderr
+    for n in needles:
+        assert n in errors[0]
+
+
+def test_missing_file(tmp_path):
+    assert_one_line_error(run_cli(str(tmp_path / "nothing.mp4")), "nothing.mp4", "no such file")
+
+
+def test_text_file_named_mp4(tmp_path):
+    fake = tmp_path / "fake.mp4"
+    fake.write_text("this is not a video\n" * 100)
+    assert_one_line_error(run_cli(str(fake)), "fake.mp4", "no video stream")
+
+
+def test_missing_camera():
+    assert_one_line_error(run_cli("/dev/video9"), "/dev/video9")
+
+
+def test_folder_without_images(tmp_path):
+    (tmp_path / "notes.txt").write_text("x")
+    assert_one_line_error(run_cli(str(tmp_path), "--stills"), "no images")
+
+
+def test_bad_connect_value():
+    proc = run_cli(str(asset("single_face.mp4")), "--connect", "nowhere", "--max-frames", "1")
+    assert_one_line_error(proc, "HOST:PORT")
+
+
+def test_environment_supplies_the_source(tmp_path):
+    proc = run_cli(env={"NINEBYTE_SOURCE": str(tmp_path / "from_env.mp4")})
+    assert_one_line_error(proc, "from_env.mp4")
+
+
+def test_help_lists_environment_variables():
+    proc = run_cli("--help")
+    assert proc.returncode == 0
+    for name in ("NINEBYTE_CONNECT", "NINEBYTE_SOURCE", "NINEBYTE_RECORD"):
+        assert name in proc.stdout
+
+
+def test_stills_folder_one_row_per_image(tmp_path):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    src = asset("single_face.jpg")
+    for name in ("b.jpg", "a.jpg", "c.jpg"):
+        shutil.copy(src, photos / name)
+    (photos / "blank.png").write_bytes(
+        __import__("cv2").imencode(".png", __import__("numpy").zeros((64, 64, 3), "uint8"))[1].tobytes())
+    out = tmp_path / "stills.csv"
+    proc = run_cli(str(photos), "--stills", "--neutral", "generic", "--csv", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.DictReader(open(out)))
+    assert [r["source"] for r in rows] == ["a.jpg", "b.jpg", "blank.png", "c.jpg"]
+    assert [r["success"] for r in rows] == ["1", "1", "0", "1"]
+    # Each still is its own session from the prior: identical pictures, identical rows.
+    assert rows[0]["p_happiness"] == rows[1]["p_happiness"] == rows[3]["p_happiness"] != ""
+    assert rows[0]["fap_3"] == rows[3]["fap_3"] != ""
+    assert rows[2]["fap_3"] == "" and rows[2]["yaw_deg"] == ""
+    assert "frames=4 with_face=3" in proc.stdout
+
+
+@pytest.mark.skipif(not (SHARED_DATA / "tcce_dev" / "labels_all.tsv").is_file(),
+                    reason="../shared/data/tcce_dev not present")
+def test_stills_neutral_from_labels(tmp_path):
+    """Each photo measured against its own performer's neutral photos (tcce_dev)."""
+    tsv = SHARED_DATA / "tcce_dev" / "labels_all.tsv"
+    rows = list(csv.DictReader(open(tsv), delimiter="\t"))
+    performer = rows[0]["performer"]
+    mine = [r for r in rows if r["performer"] == performer][:6]
+    photos = tmp_path / "p"
+    photos.mkdir()
+    for r in mine:
+        shutil.copy(SHARED_DATA / "tcce_dev" / r["path"], photos)
+    out = tmp_path / "t.csv"
+    proc = run_cli(str(photos), "--stills", "--neutral-from-labels", str(tsv), "--csv", str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    got = {r["source"]: r for r in csv.DictReader(open(out))}
+    assert set(got) == {os.path.basename(r["path"]) for r in mine}
+    neutral = [os.path.basename(r["path"]) for r in mine if r["posed_label"] == "neutral"]
+    expressive = [os.path.basename(r["path"]) for r in mine if r["posed_label"] != "neutral"]
+    assert neutral and expressive
+
+    def spread(row):
+        return sum(abs(float(row[c])) for c in row if c.startswith("fap_") and row[c] != "")
+
+    # Neutral photos sit near their own median; posed expressions move away from it.
+    assert max(spread(got[n]) for n in neutral) < max(spread(got[e]) for e in expressive)

@@ -1,0 +1,117 @@
+"""Loopback against a real TCP server: header check, frame counts, reconnect, reject."""
+
+import threading
+
+import pytest
+
+from analyzer.client import StreamClient, parse_endpoint
+from analyzer.pipeline import Analyzer, AnalyzerConfig
+from protocol.frame import FRAME_SIZE, encode_frame
+from protocol.header import Accept, RejectCode, SessionHeader
+from tests.analyzer.conftest import asset, wait_for
+
+
+def test_parse_endpoint():
+    assert parse_endpoint("127.0.0.1:9000") == ("127.0.0.1", 9000)
+    assert parse_endpoint(":9000") == ("127.0.0.1", 9000)
+    assert parse_endpoint("[::1]:9000") == ("::1", 9000)
+    with pytest.raises(ValueError):
+        parse_endpoint("localhost")
+
+
+def test_loopback_streams_every_frame(frame_server, model_and_fingerprint):
+    server = frame_server()
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{server.port}",
+                         max_frames=30, quiet=True, session_name="loop", wait_connect_s=10)
+    stats = Analyzer(cfg).run()
+    assert wait_for(lambda: server.sessions and server.sessions[0].ended or
+                    (server.sessions and len(server.sessions[0].frames) == stats["network"]["sent"]))
+    session = server.sessions[0]
+    assert isinstance(session.reply, Accept)
+    assert session.header.session_name == "loop"
+    assert session.header.model_fingerprint == model_and_fingerprint[1]
+    assert all(len(f) == FRAME_SIZE for f in session.frames)
+    net = stats["network"]
+    assert net["connections"] == 1
+    assert len(session.frames) == net["sent"]
+    assert net["dropped_offline"] == 0  # --wait-connect: the session was up before the first frame
+    assert net["sent"] + net["dropped"] == stats["frames"] == 30
+    assert net["dropped"] == 0  # a local peer keeps up with 30 frames
+
+
+def _header(fingerprint):
+    return SessionHeader(fps=30.0, model_fingerprint=fingerprint, session_name="unit").encode()
+
+
+def test_client_reconnects_after_the_peer_restarts(frame_server, model_and_fingerprint):
+    fingerprint = model_and_fingerprint[1]
+    first = frame_server(close_after=5)
+    port = first.port
+    client = StreamClient("127.0.0.1", port, _header(fingerprint), backoff_initial_s=0.02, backoff_max_s=0.2).start()
+    frame = encode_frame([1, 0, 0, 0, 0, 0], 0, 0, 0)
+    stop = threading.Event()
+
+    def produce():  # a capture loop: never waits for the network
+        while not stop.is_set():
+            client.submit(frame)
+            stop.wait(0.005)
+
+    producer = threading.Thread(target=produce, daemon=True)
+    producer.start()
+    try:
+        assert wait_for(lambda: first.closed_listening.is_set(), 10)
+        second = frame_server(port=port)  # same port, a fresh synthesizer
+        assert wait_for(lambda: second.sessions and len(second.sessions[0].frames) >= 5, 10)
+        assert second.sessions[0].header.session_name == "unit"  # a fresh header opened it
+        assert isinstance(second.sessions[0].reply, Accept)
+        assert client.stats.connections >= 2  # (the closing server may still take one more)
+    finally:
+        stop.set()
+        producer.join()
+        client.close()
+    assert len(first.sessions[0].frames) == 5
+
+
+def test_client_keeps_trying_while_nobody_listens(frame_server, model_and_fingerprint):
+    import socket
+
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()  # a port nobody listens on (yet)
+    client = StreamClient("127.0.0.1", port, _header(model_and_fingerprint[1]),
+                          backoff_initial_s=0.02, backoff_max_s=0.1).start()
+    try:
+        for _ in range(20):
+            client.submit(encode_frame([0, 1, 0, 0, 0, 0], 0, 0, 0))  # must not block
+        assert wait_for(lambda: client.stats.attempts >= 3, 5)
+        assert client.stats.dropped_offline == 20 and client.stats.sent == 0
+        server = frame_server(port=port)
+        assert wait_for(lambda: client.streaming.is_set(), 5)
+        for _ in range(3):
+            client.submit(encode_frame([0, 1, 0, 0, 0, 0], 0, 0, 0))
+        assert wait_for(lambda: server.sessions and len(server.sessions[0].frames) == 3, 5)
+    finally:
+        client.close()
+
+
+def test_model_mismatch_is_fatal_for_the_connection(frame_server):
+    server = frame_server()
+    client = StreamClient("127.0.0.1", server.port, _header(b"\x01" * 32), backoff_initial_s=0.02).start()
+    try:
+        assert wait_for(lambda: client.fatal is not None, 5)
+        assert "MODEL_MISMATCH" in client.fatal
+        assert server.sessions[0].reply.code == RejectCode.MODEL_MISMATCH
+        client.submit(encode_frame([1, 0, 0, 0, 0, 0], 0, 0, 0))  # ignored, no error
+        assert len(server.sessions) == 1  # it does not retry the same header
+    finally:
+        client.close()
+
+
+def test_slow_network_drops_oldest_frames_not_the_capture_loop(model_and_fingerprint):
+    client = StreamClient("127.0.0.1", 9, _header(model_and_fingerprint[1]), queue_size=4)
+    client.streaming.set()  # pretend a session is up, but no thread drains the queue
+    for i in range(10):
+        client.submit(bytes([i]) * 9)
+    assert client.stats.dropped == 6
+    assert [f[0] for f, _ in client._queue] == [6, 7, 8, 9]  # the newest survive

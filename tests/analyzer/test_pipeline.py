@@ -1,0 +1,79 @@
+"""End to end on real clips: CSV and recording agree; no face -> neutral drift, no crash."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from analyzer.outputs import FAP_COLUMNS, PROBABILITY_COLUMNS, csv_columns
+from analyzer.pipeline import Analyzer, AnalyzerConfig, analyze_frames, load_expression_filter
+from protocol.frame import ANGLE_STEP_DEG
+from protocol.recording import read_recording
+from tests.analyzer.conftest import asset
+
+
+def test_csv_and_recording_agree(tmp_path, model_and_fingerprint):
+    rec, table, stats_path = tmp_path / "s.nb", tmp_path / "s.csv", tmp_path / "s.json"
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), record=str(rec), csv=str(table),
+                         stats_json=str(stats_path), max_frames=40, quiet=True, session_name="golden")
+    stats = Analyzer(cfg).run()
+    rows = list(csv.DictReader(open(table)))
+    assert tuple(rows[0].keys()) == csv_columns()
+    recording = read_recording(rec)
+    assert recording.truncated_bytes == 0
+    assert len(rows) == len(recording.frames) == stats["frames"] == 40
+    assert recording.header.session_name == "golden"
+    assert recording.header.model_fingerprint == model_and_fingerprint[1]
+    assert recording.header.fps == pytest.approx(30.0, abs=0.01)
+    assert json.loads(stats_path.read_text()) == stats
+    assert set(stats) >= {"frames", "frames_with_face", "fps", "stage_ms"}
+    assert set(stats["stage_ms"]) == {"decode", "track", "pose", "faps", "dbn", "send"}
+    assert stats["frames_with_face"] == sum(r["success"] == "1" for r in rows) > 30
+    for row, frame in zip(rows, recording.frames):
+        p = np.array([float(row[c]) for c in PROBABILITY_COLUMNS])
+        assert p.sum() == pytest.approx(1.0, abs=1e-5)
+        q = np.array([frame.as_dict()[c[2:]] for c in PROBABILITY_COLUMNS])
+        assert np.abs(q - p).max() <= 1 / 306 + 1e-9  # the codec's proven bound
+        if row["success"] == "1":
+            for axis, value in zip(("yaw_deg", "pitch_deg", "roll_deg"), (frame.yaw, frame.pitch, frame.roll)):
+                assert value == pytest.approx(float(row[axis]), abs=ANGLE_STEP_DEG / 2 + 1e-9)
+            assert all(row[c] != "" for c in FAP_COLUMNS)  # a frontal webcam face: everything measured
+    # The clip goes from neutral to a smile: the open-jaw/lip-corner measures grow.
+    first = np.mean([float(r["fap_53"]) + float(r["fap_54"]) for r in rows[:5]])
+    last = np.mean([float(r["fap_53"]) + float(r["fap_54"]) for r in rows[-5:]])
+    assert last > first
+
+
+def test_no_face_drifts_to_neutral_without_crashing():
+    filt, _ = load_expression_filter()
+    filt_results = list(analyze_frames(str(asset("no_face.mp4")), expression_filter=filt, max_frames=30))
+    assert len(filt_results) == 30
+    assert not any(r.success for r in filt_results)
+    assert all(r.faps is None and r.pose_angles is None for r in filt_results)
+    final = filt_results[-1].probabilities
+    assert np.abs(final - 1 / 6).max() < 0.02
+    assert all(len(r.frame_bytes) == 9 for r in filt_results)
+
+
+def test_face_then_no_face_relaxes_toward_uniform():
+    filt, _ = load_expression_filter()
+    results = list(analyze_frames(str(asset("face_noface.mov")), expression_filter=filt))
+    success = [r.success for r in results]
+    assert any(success) and not all(success)
+    last_face = max(i for i, s in enumerate(success) if s)
+    if last_face >= len(results) - 5:
+        pytest.skip("clip ends with a face")
+    def distance(p):
+        return float(np.abs(p - 1 / 6).sum())
+    at_loss = distance(results[last_face].probabilities)
+    at_end = distance(results[-1].probabilities)
+    assert at_end <= at_loss + 1e-9
+    assert results[-1].pose_angles is None and results[-1].faps is None
+
+
+def test_analyze_frames_without_model_gives_faps_only():
+    results = list(analyze_frames(str(asset("single_face.mp4")), max_frames=8, neutral="generic"))
+    assert len(results) == 8 and all(r.success for r in results)
+    assert all(r.probabilities is None and r.frame_bytes is None for r in results)
+    assert all(isinstance(r.faps, dict) and r.faps["3"] is not None for r in results)
