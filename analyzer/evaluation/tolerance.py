@@ -156,13 +156,13 @@ def tolerance(ctx: Context) -> Section:
     s.figure("Largest frame-to-frame move of the mouth corners (8.3/8.4) per frame; dotted lines = corrupted frames.",
              plots.jump_traces(ctx.figures / "fig24_corner_jumps.png", traces, touched,
                                f"Fig. 24: mouth-corner motion under FAP errors, clip {clip.name}"))
-    frames = [f for f in range(12, 26) if f < clip.n_frames][::2] or list(range(min(6, clip.n_frames)))
+    frames = [f for f in (12, 13, 14, 15, 16, 18, 21, 24) if f < clip.n_frames] or list(range(min(6, clip.n_frames)))
     pics = _render_rows(face, {"this system": vertices["this system"], "direct FAPs": vertices["direct FAPs"]},
                         frames)
     if pics is None:
         s.unavailable("rendered frames: no GL context (EGL) on this machine; the numbers above do not need one")
     else:
-        crops = {name: [(label, img[150:430, 90:390]) for label, img in imgs] for name, imgs in pics.items()}
+        crops = {name: [(label, img[110:470, 40:440]) for label, img in imgs] for name, imgs in pics.items()}
         s.figure("Fig. 24: rendered frames around the corrupted ones (top: this system; bottom: the face driven "
                  "directly by the corrupted FAPs).",
                  plots.image_rows(ctx.figures / "fig24_frames.png", crops,
