@@ -356,9 +356,15 @@ def bitrate_section(ctx: Context) -> Section:
     for label, coder in _baseline_coders(seqs):
         t0 = time.perf_counter()
         results, fids, errs = {}, {}, []
+        try:
+            for name in clips:
+                results[name] = coder(name, seqs[name])
+        except Unavailable as exc:
+            table.append([label, *(["n/a"] * 7)])
+            s.text(f"{label}: not available: {exc}.")
+            continue
         for name, clip in clips.items():
-            r = coder(name, seqs[name])
-            results[name] = r
+            r = results[name]
             p = ctx.analysis_probabilities(clip)
             p_dec = filter_probabilities([measures_from_faps(v) for v in r.decoded], model)
             f = fidelity(p, p_dec)

@@ -88,7 +88,7 @@ def fap_curves(ax, series: Mapping[str, np.ndarray], highlight: Sequence[str], t
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
     ax.set_title(title)
-    ax.legend(fontsize=7, ncol=2, loc="upper left")
+    ax.legend(fontsize=7, ncol=1, loc="upper left", bbox_to_anchor=(1.01, 1.0))
 
 
 def ideal_and_faps(path: Path, p: np.ndarray, series: Mapping[str, np.ndarray], highlight: Sequence[str],
@@ -103,7 +103,7 @@ def ideal_and_faps(path: Path, p: np.ndarray, series: Mapping[str, np.ndarray], 
 
 def six_fap_panels(path: Path, panels: Mapping[str, tuple[Mapping[str, np.ndarray], Sequence[str]]],
                    title: str, ylabel: str) -> Path:
-    fig, axes = plt.subplots(2, 3, figsize=(15, 7), squeeze=False)
+    fig, axes = plt.subplots(2, 3, figsize=(18, 7.5), squeeze=False)
     for ax, (name, (series, highlight)) in zip(axes.ravel(), panels.items()):
         fap_curves(ax, series, highlight, name, ylabel)
     fig.suptitle(title)
