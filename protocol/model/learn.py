@@ -17,6 +17,7 @@
    smoothing; the structural zeros and the deterministic FACS ORs stay fixed, which keeps the
    learned model inside the family the exact fast filter handles. (pyAgrum's
    BNLearner/useEM would smooth the zeros away, so we do not use it here.)
+4. Neutral calibration of the onsets (`protocol.model.calibrate`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.facs import AU_FAPS, MEASURES, TABLE_V
+from protocol.model.calibrate import calibrate_neutral
 from protocol.model.data import DataError, FapTable, read_fap_csv, read_labels_tsv
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
 from protocol.model.prior import expert_model
@@ -149,6 +151,7 @@ def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
     staged = start.replace(thresholds=thresholds, f_max=f_max)
     levels = staged.discretize_array(data.values)
     model, history = fit_cpts(levels, data.theta_index(), staged, strength=strength, iterations=iterations)
+    model = calibrate_neutral(model)
     counts = {lb: sum(1 for x in data.labels if x == lb) for lb in (*EXPRESSIONS, "neutral", None)}
     desc = ", ".join(f"{k or 'unlabelled'} {v}" for k, v in counts.items() if v)
     prov = dict(start.provenance)

@@ -4,9 +4,10 @@ These numbers are our reading of the paper's qualitative tables, not measurement
 learner (`protocol.model.learn`) uses them as the starting point and as a Dirichlet prior.
 
 * P(expression node = yes | Theta = its expression) = ONSET; 0 for any other Theta.
-  ONSET < 1 leaves room for "the expression is intended but not (yet) visible", which makes
-  a neutral face (every FAP low) nearly equally likely under all six states, so it gives a
-  near-uniform (= neutral) posterior, as the paper defines neutral.
+  ONSET < 1 leaves room for "the expression is intended but not (yet) visible", so a
+  neutral face (every FAP low) is about equally likely under all six states; the onsets are
+  then lowered per expression until it is exactly equally likely
+  (`protocol.model.calibrate`), so neutral evidence gives the uniform (= neutral) posterior.
 * Groups: primary group present with the expression with GROUP_PRIMARY, auxiliary with
   GROUP_AUXILIARY (auxiliary AUs only accompany primary ones, Sec. V-A); AU nodes present
   with their group with AU_PRIMARY / AU_AUXILIARY - a primary AU is a stronger cue, which
@@ -51,7 +52,7 @@ STAY = 0.95
 PROVENANCE = {
     "structure": "Fig. 8 from Tables III (AU->FAP, protocol.facs.AU_FAPS) and V (expression->AU, "
                  "protocol.facs.TABLE_V); FACS AU nodes are deterministic ORs (protocol.model.structure).",
-    "cpt.expression_au_layers": f"expert prior (protocol.model.prior): onset {ONSET}, groups "
+    "cpt.expression_au_layers": f"expert prior (protocol.model.prior): onset <= {ONSET} (neutral-calibrated), groups "
                                 f"{GROUP_PRIMARY}/{GROUP_AUXILIARY}, AUs {AU_PRIMARY}/{AU_AUXILIARY} "
                                 "(primary/auxiliary), structural zeros elsewhere.",
     "cpt.fap_layer": f"expert prior: noisy-MAX, leak {LEAK.tolist()}, push distributions {dict((k, v.tolist()) for k, v in PUSH.items())}.",
@@ -120,5 +121,6 @@ def expert_thresholds() -> dict[str, tuple[float, float]]:
 
 
 def expert_model():
+    from protocol.model.calibrate import calibrate_neutral
     from protocol.model.model import ExpressionModel
-    return ExpressionModel(expert_cpts(), expert_thresholds(), expert_f_max(), STAY, PROVENANCE)
+    return calibrate_neutral(ExpressionModel(expert_cpts(), expert_thresholds(), expert_f_max(), STAY, PROVENANCE))

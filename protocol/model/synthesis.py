@@ -24,6 +24,7 @@ from protocol.model.model import ExpressionModel
 
 _INTENSITY = np.array([0.0, 0.5, 1.0])  # E[level] / 2
 _GUARD = 1e-9  # p_a - p_n below this: the FAP does not move with the expression
+_ROUNDING = 1e-12  # p_c - p_n below this is float rounding of "equal"
 
 
 class FapSynthesizer:
@@ -67,7 +68,9 @@ class FapSynthesizer:
         span = self.span[dominant]
         f_max = self.f_max[dominant]
         ok = span > _GUARD
-        ratio = np.where(ok, (p_c - self.neutral) / np.where(ok, span, 1.0), 0.0)
+        rise = p_c - self.neutral
+        rise = np.where(rise > _ROUNDING, rise, 0.0)  # p_c <= p_n (up to float rounding) -> 0
+        ratio = np.where(ok, rise / np.where(ok, span, 1.0), 0.0)
         return np.clip(ratio, 0.0, 1.0) * f_max
 
     def fap_values_many(self, p_theta) -> np.ndarray:

@@ -1,0 +1,14 @@
+import numpy as np
+import pytest
+
+from protocol.model import load_default_model
+
+
+@pytest.fixture(scope="session")
+def model():
+    return load_default_model()
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(1234)

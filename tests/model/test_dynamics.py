@@ -1,0 +1,87 @@
+"""DBN behaviour over time: no face, neutral -> apex -> neutral (Figs. 13, 20), missing FAPs."""
+
+import numpy as np
+import pytest
+
+from protocol.model import ExpressionFilter
+from protocol.model.structure import MEASURE_KEYS
+from protocol.vocabulary import EXPRESSIONS
+
+MEASURED = [k for k in MEASURE_KEYS if k not in ("41", "42")]
+
+
+def apex_values(model, expression):
+    """A synthetic apex: every FAP the expression makes more intense than neutral is set to
+    its more likely moving level (middle or high) under that expression, the rest to 0."""
+    t = EXPRESSIONS.index(expression)
+    dist = model.compiled.fap_given_theta  # (6, n_fap, 3)
+    intensity = dist @ np.array([0.0, 0.5, 1.0])
+    rises = intensity[t] > intensity.mean(axis=0) + 0.02
+    high = dist[t, :, 2] > dist[t, :, 1]
+    mid = model.thresholds.mean(axis=1)
+    top = model.thresholds[:, 1] * 1.2
+    return np.where(rises, np.where(high, top, mid), 0.0)
+
+
+def test_no_face_relaxes_toward_uniform(model):
+    f = ExpressionFilter(model)
+    apex = apex_values(model, "surprise")
+    for _ in range(20):
+        p = f.update(dict(zip(MEASURE_KEYS, apex)))
+    assert p.argmax() == EXPRESSIONS.index("surprise")
+    distances = []
+    for _ in range(60):
+        p = f.update(None)
+        distances.append(np.abs(p - 1 / 6).max())
+    assert all(b < a for a, b in zip(distances, distances[1:]))  # strictly toward neutral
+    assert distances[-1] < 0.1 * distances[0]
+    np.testing.assert_allclose(p.sum(), 1.0)
+
+
+@pytest.mark.parametrize("expression", EXPRESSIONS)
+def test_neutral_apex_neutral_rises_then_falls(model, expression):
+    t = EXPRESSIONS.index(expression)
+    apex = apex_values(model, expression)
+    ramp = np.concatenate([np.zeros(10), np.linspace(0, 1, 15), np.ones(10), np.linspace(1, 0, 15), np.zeros(60)])
+    values = ramp[:, None] * apex[None, :]
+    values[:, [MEASURE_KEYS.index("41"), MEASURE_KEYS.index("42")]] = np.nan
+    p = ExpressionFilter(model).run(values)[:, t]
+    peak = int(p.argmax())
+    assert 10 <= peak <= 50  # during the apex, not before
+    assert p[peak] > 0.8
+    assert p[5] < 0.3 and p[-1] < 0.3  # near neutral (1/6) before and after
+    assert p[peak] > p[12] and p[peak] > p[-1]
+    assert np.all(np.diff(p[-60:]) <= 1e-12)  # relaxing back once neutral again
+
+
+def test_missing_fap_is_not_low(model):
+    """Dropping an observation leaves more belief than observing it as low."""
+    apex = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
+    f = ExpressionFilter(model)
+    h = EXPRESSIONS.index("happiness")
+    observed = f.classify(apex)
+    partial = {k: v for k, v in apex.items() if k not in ("59", "60")}
+    as_low = {**partial, "59": 0.0, "60": 0.0}
+    assert f.classify(partial)[h] > f.classify(as_low)[h]
+    assert observed[h] >= f.classify(partial)[h] - 1e-12
+    # And a frame with every FAP missing is exactly a prediction step.
+    g = ExpressionFilter(model)
+    g.update(apex)
+    prior = model.predict(g.posterior)
+    np.testing.assert_allclose(g.update({}), prior, atol=1e-15)
+
+
+def test_neutral_face_is_near_uniform(model):
+    p = ExpressionFilter(model).classify({k: 0.0 for k in MEASURED})
+    assert np.abs(p - 1 / 6).max() < 0.05
+
+
+def test_reset_and_classify_do_not_leak_state(model):
+    f = ExpressionFilter(model)
+    apex = dict(zip(MEASURE_KEYS, apex_values(model, "anger")))
+    c1 = f.classify(apex)
+    f.update(apex)
+    f.update(apex)
+    np.testing.assert_array_equal(f.classify(apex), c1)
+    f.reset()
+    np.testing.assert_allclose(f.posterior, np.full(6, 1 / 6))

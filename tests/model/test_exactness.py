@@ -1,0 +1,70 @@
+"""The hand-written filter and synthesis map equal pyAgrum's exact inference on the BIF."""
+
+import numpy as np
+import pyagrum as gum
+
+from protocol.model import ExpressionFilter, FapSynthesizer
+from protocol.model.sampling import sample_levels, levels_to_values
+from protocol.model.structure import FAP_NODES, MEASURE_KEYS, NODES
+from tests.model.reference import fap_marginals, load_bn, posterior_theta
+
+
+def test_bif_round_trip_read_by_pyagrum(model, tmp_path):
+    bn = load_bn(model, tmp_path)
+    assert set(bn.names()) == set(NODES)
+    for name, node in NODES.items():
+        assert {bn.variable(p).name() for p in bn.parents(name)} == set(node.parents)
+        cpt = bn.cpt(name)
+        # toarray()'s axes run over cpt.names in reverse order: ask for (parents..., child).
+        arr = cpt.reorganize([name] + list(reversed(node.parents))).toarray()
+        np.testing.assert_array_equal(arr.reshape(model.cpts[name].shape), model.cpts[name])
+
+
+def test_filter_step_equals_pyagrum_with_missing_evidence(model, tmp_path, rng):
+    bn = load_bn(model, tmp_path)
+    theta = rng.integers(0, 6, 12)
+    levels = sample_levels(model, theta, rng).astype(int)
+    levels[rng.random(levels.shape) < 0.35] = -1  # missing FAPs are unobserved, not "low"
+    levels[:, [MEASURE_KEYS.index("41"), MEASURE_KEYS.index("42")]] = -1
+    levels[0] = -1  # nothing observed at all
+    f = ExpressionFilter(model)
+    previous = f.posterior
+    for lv in levels:
+        mine = f.update_levels(lv)
+        prior = model.predict(previous)
+        ref = posterior_theta(bn, prior, lv)
+        np.testing.assert_allclose(mine, ref, atol=1e-9, rtol=0)
+        previous = mine
+
+
+def test_update_with_values_matches_levels(model, rng):
+    theta = rng.integers(0, 6, 5)
+    levels = sample_levels(model, theta, rng)
+    values = levels_to_values(model, levels, rng)
+    np.testing.assert_array_equal(model.discretize_array(values), levels)
+    a, b = ExpressionFilter(model), ExpressionFilter(model)
+    for lv, v in zip(levels, values):
+        d = {k: float(x) for k, x in zip(MEASURE_KEYS, v)}
+        np.testing.assert_array_equal(a.update(d), b.update_levels(lv))
+
+
+def test_synthesis_linear_map_equals_full_inference(model, tmp_path, rng):
+    bn = load_bn(model, tmp_path)
+    s = FapSynthesizer(model)
+    for p in [np.full(6, 1 / 6), np.eye(6)[2], rng.dirichlet(np.ones(6)), rng.dirichlet(np.ones(6) * 0.3)]:
+        marg = fap_marginals(bn, p)
+        ref = marg @ np.array([0.0, 0.5, 1.0])
+        np.testing.assert_allclose(s.probabilities(p), ref, atol=1e-9, rtol=0)
+        np.testing.assert_allclose(p @ model.compiled.fap_given_theta.transpose(1, 0, 2), marg, atol=1e-9, rtol=0)
+
+
+def test_virtual_evidence_on_theta_gives_the_same_map(model, tmp_path, rng):
+    """Soft evidence (a likelihood on Theta) under a uniform prior is the same as a prior."""
+    bn = load_bn(model, tmp_path)
+    p = rng.dirichlet(np.ones(6))
+    bn.cpt("Theta").fillWith([1 / 6] * 6)  # the file's 1/6 is float32-rounded
+    ie = gum.LazyPropagation(bn)
+    ie.addEvidence("Theta", p.tolist())
+    ie.makeInference()
+    ref = np.array([ie.posterior(n).toarray() for n in FAP_NODES]) @ np.array([0.0, 0.5, 1.0])
+    np.testing.assert_allclose(FapSynthesizer(model).probabilities(p), ref, atol=1e-9, rtol=0)
