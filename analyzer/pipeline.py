@@ -158,9 +158,11 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
     src = open_source(source) if own else source
     fixed = neutral if isinstance(neutral, NeutralFace) else resolve_neutral(neutral, neutral_frames)
     m = measurer or FrameMeasurer(expression_filter)
+    # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
+    tracker = FaceTracker(video=True, blendshapes=blendshapes)
     frames = threaded_frames(src)
     try:
-        with FaceTracker(video=True, blendshapes=blendshapes) as tracker:
+        with tracker:
             collector = None if fixed is not None else NeutralCollector(neutral_frames)
             held: list[tuple[Frame, Detection | None, float]] = []
             current = fixed
@@ -201,10 +203,11 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
     own = isinstance(source, str)
     src = open_source(source) if own else source
     m = measurer or FrameMeasurer(expression_filter)
+    tracker = FaceTracker(video=False, blendshapes=blendshapes)
     frames = threaded_frames(src)
     folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
     try:
-        with FaceTracker(video=False, blendshapes=blendshapes) as tracker:
+        with tracker:
             if neutral_from_labels:
                 provider = LabelledNeutrals(neutral_from_labels, tracker).for_image
             elif neutral_map:
