@@ -7,8 +7,9 @@ current in one thread): build it inside the worker thread that uses it.
 
 Shading: Blinn-Phong with a warm key light, a cool fill and a rim light, "wrapped"
 diffuse for skin (a cheap stand-in for light bleeding under the skin), per-vertex
-colour and specular strength.  Anti-aliasing: an MSAA framebuffer resolved into a
-plain one before read-back.  The projection flips y so the read-back rows are already
+colour and specular strength.  Anti-aliasing: FXAA by default (a post pass over the
+drawn image; on llvmpipe an MSAA framebuffer makes the frame 3-4x slower), or an MSAA
+framebuffer resolved into a plain one (``antialias="msaa"``), or none.  The projection flips y so the read-back rows are already
 top-down (no copy to flip the image), which is why the front face is clockwise.
 """
 
@@ -71,7 +72,55 @@ void main() {
 }
 """
 
+# FXAA (after T. Lottes' FXAA 2): blur only across edges the luma says are there, along
+# the edge.  On llvmpipe an MSAA framebuffer costs 3-4x the frame; this pass costs a fraction.
+FULLSCREEN_VERTEX_SHADER = """
+#version 330
+out vec2 uv;
+void main() {
+    vec2 p = vec2((gl_VertexID << 1) & 2, gl_VertexID & 2);  // one triangle covering the screen
+    uv = p;
+    gl_Position = vec4(p * 2.0 - 1.0, 0.0, 1.0);
+}
+"""
+
+FXAA_SHADER = """
+#version 330
+uniform sampler2D scene;
+uniform vec2 texel;
+uniform int bgr;
+in vec2 uv;
+out vec4 f_color;
+const float REDUCE_MIN = 1.0 / 128.0;
+const float REDUCE_MUL = 1.0 / 8.0;
+const float SPAN_MAX = 8.0;
+float luma(vec3 c) { return dot(c, vec3(0.299, 0.587, 0.114)); }
+void main() {
+    vec3 m = texture(scene, uv).rgb;
+    float lnw = luma(texture(scene, uv + vec2(-1.0, -1.0) * texel).rgb);
+    float lne = luma(texture(scene, uv + vec2(1.0, -1.0) * texel).rgb);
+    float lsw = luma(texture(scene, uv + vec2(-1.0, 1.0) * texel).rgb);
+    float lse = luma(texture(scene, uv + vec2(1.0, 1.0) * texel).rgb);
+    float lm = luma(m);
+    float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
+    float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
+    vec3 c = m;
+    if (lmax - lmin > 0.03) {
+        vec2 dir = vec2(-((lnw + lne) - (lsw + lse)), (lnw + lsw) - (lne + lse));
+        float reduce = max((lnw + lne + lsw + lse) * 0.25 * REDUCE_MUL, REDUCE_MIN);
+        float rcp = 1.0 / (min(abs(dir.x), abs(dir.y)) + reduce);
+        dir = clamp(dir * rcp, -SPAN_MAX, SPAN_MAX) * texel;
+        vec3 a = 0.5 * (texture(scene, uv + dir * (1.0 / 3.0 - 0.5)).rgb + texture(scene, uv + dir * (2.0 / 3.0 - 0.5)).rgb);
+        vec3 b = a * 0.5 + 0.25 * (texture(scene, uv - dir * 0.5).rgb + texture(scene, uv + dir * 0.5).rgb);
+        float lb = luma(b);
+        c = (lb < lmin || lb > lmax) ? a : b;
+    }
+    f_color = vec4(bgr == 1 ? c.bgr : c, 1.0);
+}
+"""
+
 BACKGROUND = (0.20, 0.23, 0.27)
+ANTIALIASING = ("fxaa", "msaa", "none")
 
 
 def look_at_perspective(eye: np.ndarray, target: np.ndarray, fov_y_deg: float, aspect: float,
@@ -122,37 +171,53 @@ class Renderer:
     """Draws one mesh (fixed topology and colours, moving vertices) to (h, w, 3) uint8 images."""
 
     def __init__(self, faces: np.ndarray, colors: np.ndarray, n_vertices: int, width: int = 640,
-                 height: int = 480, samples: int = 4, channel_order: str = "rgb",
+                 height: int = 480, antialias: str = "fxaa", samples: int = 4, channel_order: str = "rgb",
                  eye: tuple[float, float, float] = (0.0, -0.3, 62.0),
                  target: tuple[float, float, float] = (0.0, -0.3, 1.0), fov_y_deg: float = 20.0):
         if width <= 0 or height <= 0:
             raise ValueError(f"image size {width}x{height} must be positive")
         if channel_order not in ("rgb", "bgr"):
             raise ValueError(f"channel_order must be 'rgb' or 'bgr', not {channel_order!r}")
+        if antialias not in ANTIALIASING:
+            raise ValueError(f"antialias must be one of {ANTIALIASING}, not {antialias!r}")
         self.width, self.height, self.n_vertices = width, height, n_vertices
+        self.antialias = antialias
         self.ctx = moderngl.create_standalone_context(backend="egl")
         ctx = self.ctx
         max_samples = ctx.info.get("GL_MAX_SAMPLES", 4)
-        self.samples = int(min(samples, max_samples)) if samples > 1 else 0
+        self.samples = int(min(samples, max_samples)) if antialias == "msaa" and samples > 1 else 0
         self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         eye_v = np.asarray(eye, float)
         self.program["mvp"].write(look_at_perspective(eye_v, np.asarray(target, float), fov_y_deg,
                                                       width / height).T.tobytes())  # GL wants column-major
         self.program["eye_pos"].value = tuple(eye_v)
-        self.program["bgr"].value = 1 if channel_order == "bgr" else 0
+        bgr = 1 if channel_order == "bgr" else 0
+        self.program["bgr"].value = 0 if antialias == "fxaa" else bgr  # FXAA swaps channels itself
         self.dynamic = ctx.buffer(reserve=n_vertices * 6 * 4, dynamic=True)
         self.static = ctx.buffer(np.ascontiguousarray(colors, dtype="f4").tobytes())
         self.index = ctx.buffer(np.ascontiguousarray(faces, dtype="u4").tobytes())
         self.vao = ctx.vertex_array(self.program, [(self.dynamic, "3f 3f", "in_pos", "in_normal"),
                                                    (self.static, "4f", "in_color")], self.index)
         size = (width, height)
-        if self.samples:
-            self.msaa = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
-                                        depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples))
-        else:
-            self.msaa = None
+        self.msaa = self.scene = self.fxaa = self.fxaa_vao = None
+        if self.samples:  # draw multisampled, resolve into the target
+            self.draw_fbo = self.msaa = ctx.framebuffer(
+                color_attachments=[ctx.renderbuffer(size, 4, samples=self.samples)],
+                depth_attachment=ctx.depth_renderbuffer(size, samples=self.samples))
+        elif antialias == "fxaa":  # draw into a texture, FXAA it into the target
+            self.scene = ctx.texture(size, 4)
+            self.scene.filter = (moderngl.LINEAR, moderngl.LINEAR)
+            self.scene.repeat_x = self.scene.repeat_y = False
+            self.draw_fbo = ctx.framebuffer(color_attachments=[self.scene], depth_attachment=ctx.depth_renderbuffer(size))
+            self.fxaa = ctx.program(vertex_shader=FULLSCREEN_VERTEX_SHADER, fragment_shader=FXAA_SHADER)
+            self.fxaa["texel"].value = (1.0 / width, 1.0 / height)
+            self.fxaa["bgr"].value = bgr
+            self.fxaa["scene"].value = 0
+            self.fxaa_vao = ctx.vertex_array(self.fxaa, [])
         self.target = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)],
-                                      depth_attachment=None if self.msaa else ctx.depth_renderbuffer(size))
+                                      depth_attachment=None if self.msaa or self.scene else ctx.depth_renderbuffer(size))
+        if antialias == "none":
+            self.draw_fbo = self.target
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
         self._interleaved = np.empty((n_vertices, 6), np.float32)
@@ -162,18 +227,24 @@ class Renderer:
         self._interleaved[:, :3] = vertices
         self._interleaved[:, 3:] = normals
         self.dynamic.write(self._interleaved)
-        fbo = self.msaa or self.target
-        fbo.use()
-        fbo.clear(*BACKGROUND, 1.0, depth=1.0)
+        self.draw_fbo.use()
+        self.draw_fbo.clear(*BACKGROUND, 1.0, depth=1.0)
+        self.ctx.enable(moderngl.DEPTH_TEST)
         self.vao.render(moderngl.TRIANGLES)
         if self.msaa:
             self.ctx.copy_framebuffer(self.target, self.msaa)
+        elif self.fxaa_vao:
+            self.target.use()
+            self.ctx.disable(moderngl.DEPTH_TEST)
+            self.scene.use(0)
+            self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
         data = self.target.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)
 
     def release(self) -> None:
         """Free the GL objects (call from the owning thread)."""
-        for obj in (self.vao, self.dynamic, self.static, self.index, self.program, self.target, self.msaa):
+        for obj in (self.vao, self.fxaa_vao, self.dynamic, self.static, self.index, self.program, self.fxaa,
+                    self.target, self.draw_fbo, self.scene):
             if obj is not None:
                 obj.release()
         self.ctx.release()

@@ -1,0 +1,139 @@
+"""``python -m synthesizer serve | replay | inspect`` (see ``--help`` of each)."""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import signal
+import sys
+from pathlib import Path
+
+log = logging.getLogger("synthesizer")
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+        if w <= 0 or h <= 0 or w > 8192 or h > 8192:
+            raise ValueError
+        return w, h
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
+
+
+def _listen(text: str) -> tuple[str, int]:
+    host, sep, port = text.rpartition(":")
+    if not sep:
+        host, port = "127.0.0.1", text
+    try:
+        p = int(port)
+        if not 0 <= p <= 65535:
+            raise ValueError
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--listen must be HOST:PORT, got {text!r}") from None
+    return host or "127.0.0.1", p
+
+
+def _write_stats(path: str | None, stats: dict) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(stats, indent=2) + "\n")
+
+
+def _print_summary(kind: str, stats: dict) -> None:
+    stage = ", ".join(f"{k} {v:.3f}" for k, v in stats["stage_ms"].items())
+    print(f"{kind}: {stats['frames']} frames, {stats['fps']:.1f} fps rendering; ms/frame: {stage}")
+
+
+async def _serve(args) -> int:
+    from .server import SynthesizerServer
+    host, port = args.listen
+    server = SynthesizerServer(args.out, host, port, width=args.size[0], height=args.size[1],
+                               antialias=args.antialias, idle_timeout=args.idle_timeout,
+                               handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
+                               preview_port=args.preview, max_sessions=args.max_sessions)
+    try:
+        await server.start()
+    except OSError as exc:
+        print(f"cannot listen on {host}:{port}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    print(f"synthesizer listening on {host}:{server.port}, writing to {args.out}"
+          + (f"; preview at http://{host}:{server.preview_port}/" if server.preview_port else ""), flush=True)
+    stop = asyncio.Event()
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        loop.add_signal_handler(sig, stop.set)
+    await stop.wait()
+    print("shutting down ...", flush=True)
+    await server.close()
+    stats = server.stats()
+    for s in stats["sessions"]:
+        print(f"  {s['session']}: {s['frames']} frames, {s['reason']}")
+    _print_summary("serve", stats)
+    _write_stats(args.stats_json, stats)
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m synthesizer", description="ninebyte synthesizer")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("--size", type=_size, default=(640, 480), help="output WxH (default 640x480)")
+        p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default="fxaa")
+        p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
+        p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
+
+    s = sub.add_parser("serve", help="accept sessions over TCP, render each to DIR/<session>.mp4 + .faps.csv")
+    s.add_argument("--listen", type=_listen, default=("127.0.0.1", 9999), help="HOST:PORT (default 127.0.0.1:9999)")
+    s.add_argument("--out", type=Path, required=True, help="output folder")
+    s.add_argument("--idle-timeout", type=float, default=10.0, help="seconds without bytes before a session ends")
+    s.add_argument("--handshake-timeout", type=float, default=5.0, help="seconds to send the session header")
+    s.add_argument("--max-sessions", type=int, default=16)
+    s.add_argument("--preview", type=int, default=None, metavar="PORT", help="serve a live preview page on PORT")
+    common(s)
+
+    r = sub.add_parser("replay", help="render a recording to an MP4")
+    r.add_argument("recording", type=Path)
+    r.add_argument("--out", type=Path, required=True, help="the MP4 to write")
+    r.add_argument("--realtime", action="store_true", help="pace at the recording's frame rate")
+    r.add_argument("--csv", type=Path, default=None, help="also write the reconstructed FAPs")
+    common(r)
+
+    i = sub.add_parser("inspect", help="pictures of the face model for people to look at")
+    i.add_argument("--out", type=Path, required=True, help="output folder")
+
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.command == "serve":
+        return asyncio.run(_serve(args))
+    if args.command == "replay":
+        from .replay import ReplayError, render_recording
+        try:
+            stats = render_recording(args.recording, args.out, width=args.size[0], height=args.size[1],
+                                     realtime=args.realtime, frames_dir=args.frames, csv_path=args.csv,
+                                     antialias=args.antialias)
+        except ReplayError as exc:
+            print(f"replay failed: {exc}", file=sys.stderr)
+            return 1
+        _print_summary(f"replay {args.recording} -> {args.out}", stats)
+        if stats["truncated_bytes"]:
+            print(f"  {stats['truncated_bytes']} trailing bytes of an incomplete frame ignored")
+        if stats["error"]:
+            print(f"  stopped at bad bytes: {stats['error']}")
+        _write_stats(args.stats_json, stats)
+        return 0 if not stats["error"] else 1
+    if args.command == "inspect":
+        from .pictures import write_pictures
+        for path in write_pictures(args.out):
+            print(f"wrote {path}")
+        return 0
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,143 @@
+"""One frame's way from the wire to pixels: P(Theta) + pose -> FAPs -> mesh -> image.
+
+The six steps at the end of the paper's Section VI, steps 4-6 here:
+
+4. P(X = true | e) by the synthesis BN, 5. the amplitudes by Eq. 11
+   (`protocol.model.FapSynthesizer`);
+6. the FAP animation tables deform the frontal face (`deformation.FaceRig`, one sparse
+   product), then the head turns by the received yaw/pitch/roll
+   (`protocol.pose_convention.rotation_matrix`, eyes and mouth with it), then the
+   renderer draws it.
+
+`FaceAnimator` is the CPU part (no GL, safe to share between threads: read-only
+arrays).  `FrameRenderer` adds a `Renderer`, so it belongs to the one thread that
+made it.  The live server, ``replay`` and the demo all call `FrameRenderer.render_frame`
+or `FrameRenderer.render`: one code path for every output.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from protocol.pose_convention import rotation_matrix
+
+from .deformation import FaceRig, rotate_head
+from .face_model import FaceModel, default_face_model
+from .renderer import NormalEstimator, Renderer
+
+STAGES = ("decode", "bn", "deform", "render", "write")
+
+
+class StageTimer:
+    """Wall time per pipeline stage; thread-confined (one per session or run)."""
+
+    def __init__(self) -> None:
+        self.total = {s: 0.0 for s in STAGES}
+        self.count = {s: 0 for s in STAGES}
+
+    def add(self, stage: str, seconds: float) -> None:
+        self.total[stage] = self.total.get(stage, 0.0) + seconds
+        self.count[stage] = self.count.get(stage, 0) + 1
+
+    def merge(self, other: "StageTimer") -> None:
+        for s in other.total:
+            self.total[s] = self.total.get(s, 0.0) + other.total[s]
+            self.count[s] = self.count.get(s, 0) + other.count[s]
+
+    def mean_ms(self) -> dict[str, float]:
+        """Mean milliseconds per frame for each stage (0 for a stage that never ran)."""
+        return {s: (1000.0 * self.total[s] / self.count[s]) if self.count[s] else 0.0 for s in self.total}
+
+
+@functools.lru_cache(maxsize=1)
+def default_rig() -> FaceRig:
+    return FaceRig(default_face_model())
+
+
+@functools.lru_cache(maxsize=1)
+def _default_synthesizer():
+    from protocol.model import FapSynthesizer, load_default_model
+    return FapSynthesizer(load_default_model())
+
+
+def default_fingerprint() -> bytes:
+    """The fingerprint of the expression model this synthesizer reconstructs FAPs with."""
+    return bytes(_default_synthesizer().model.fingerprint)
+
+
+@dataclass(frozen=True)
+class PosedFace:
+    fap_values: dict[int, float]  # signed MPEG-4 FAP values, FAPU
+    vertices: np.ndarray  # (n, 3) posed
+    normals: np.ndarray  # (n, 3)
+
+
+class FaceAnimator:
+    """P(Theta) and pose to a posed, shaded-ready mesh.  No GL."""
+
+    def __init__(self, face: FaceModel | None = None, synthesizer=None):
+        self.face = face or default_face_model()
+        self.rig = default_rig() if face is None else FaceRig(self.face)
+        self.synthesizer = synthesizer or _default_synthesizer()
+        self.normals = NormalEstimator(self.face.faces, self.face.n_vertices)
+
+    def fap_values(self, probabilities: Sequence[float]) -> dict[int, float]:
+        """Steps 4-5: signed FAP values (FAPU) by FAP number, incl. the inferred cheeks 41/42."""
+        return self.synthesizer.fap_values(np.asarray(probabilities, dtype=np.float64))
+
+    def pose(self, fap_values: Mapping[int, float], yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
+        """Step 6: deform the frontal face, then turn the head; (vertices, normals), each (n, 3)."""
+        frontal = self.rig.deform(fap_values)
+        rotation = np.asarray(rotation_matrix(yaw, pitch, roll))
+        posed = rotate_head(frontal, rotation, self.face.head_centre)
+        return posed, self.normals(posed)
+
+
+class FrameRenderer:
+    """Draws the avatar for one frame: ``render(probabilities, yaw, pitch, roll) -> (h, w, 3) uint8``.
+
+    Builds its own GL context: make and use it in one thread.  ``channel_order="bgr"``
+    gives OpenCV's order (what the video and JPEG sinks want) at no cost.
+    """
+
+    def __init__(self, width: int = 640, height: int = 480, *, channel_order: str = "rgb",
+                 antialias: str = "fxaa", animator: FaceAnimator | None = None, timer: StageTimer | None = None):
+        self.animator = animator or FaceAnimator()
+        face = self.animator.face
+        self.renderer = Renderer(face.faces, face.colors, face.n_vertices, width, height,
+                                 antialias=antialias, channel_order=channel_order)
+        self.timer = timer or StageTimer()
+        self.width, self.height = width, height
+        self.last_fap_values: dict[int, float] = {}
+
+    def render_faps(self, fap_values: Mapping[int, float], yaw: float = 0.0, pitch: float = 0.0,
+                    roll: float = 0.0) -> np.ndarray:
+        t0 = time.perf_counter()
+        vertices, normals = self.animator.pose(fap_values, yaw, pitch, roll)
+        t1 = time.perf_counter()
+        image = self.renderer.render(vertices, normals)
+        t2 = time.perf_counter()
+        self.timer.add("deform", t1 - t0)
+        self.timer.add("render", t2 - t1)
+        return image
+
+    def render(self, probabilities: Sequence[float], yaw: float = 0.0, pitch: float = 0.0,
+               roll: float = 0.0) -> np.ndarray:
+        t0 = time.perf_counter()
+        faps = self.animator.fap_values(probabilities)
+        self.timer.add("bn", time.perf_counter() - t0)
+        self.last_fap_values = faps
+        return self.render_faps(faps, yaw, pitch, roll)
+
+    def render_frame(self, frame) -> tuple[np.ndarray, dict[int, float]]:
+        """A `protocol.frame.Frame` -> (image, the FAP values it was drawn with)."""
+        image = self.render(frame.probabilities, frame.yaw, frame.pitch, frame.roll)
+        return image, self.last_fap_values
+
+    def close(self) -> None:
+        self.renderer.release()

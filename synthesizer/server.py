@@ -1,0 +1,173 @@
+"""The synthesizer's TCP server: several sessions at once, each rendered to DIR/<id>.mp4 + .faps.csv.
+
+`SynthesizerServer` keeps its sessions' handler tasks, puts a timeout on each
+handshake, contains a failing session (logged; the others carry on), and closes in
+order — stop accepting, end the sessions (each closes its outputs), wait — idempotently.
+
+Library use::
+
+    server = SynthesizerServer("out", port=0)
+    await server.start(); print(server.port)
+    ...
+    await server.close(); print(server.stats())
+
+or from synchronous code ``port, stop = run_in_thread("out")`` ... ``stats = stop()``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import threading
+import time
+from pathlib import Path
+
+from .pipeline import STAGES, FaceAnimator, StageTimer, default_fingerprint
+from .preview import PreviewServer
+from .session import SessionConfig, SessionResult, run_session
+from .sinks import PreviewHub
+
+log = logging.getLogger(__name__)
+
+DEFAULT_PORT = 9999
+
+
+class SynthesizerServer:
+    def __init__(self, out_dir: Path | str, host: str = "127.0.0.1", port: int = DEFAULT_PORT, *,
+                 width: int = 640, height: int = 480, antialias: str = "fxaa", idle_timeout: float = 10.0,
+                 handshake_timeout: float = 5.0, frames_dir: Path | str | None = None, max_sessions: int = 16,
+                 preview_port: int | None = None, preview_host: str | None = None,
+                 fingerprint: bytes | None = None, animator: FaceAnimator | None = None):
+        self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
+                                    Path(frames_dir) if frames_dir is not None else None)
+        self.host, self.port = host, port
+        self.max_sessions = max_sessions
+        self.fingerprint = fingerprint if fingerprint is not None else default_fingerprint()
+        self.animator = animator or FaceAnimator()  # shared: read-only arrays, built once
+        self.preview_hub = PreviewHub() if preview_port is not None else None
+        self.preview = PreviewServer(self.preview_hub, preview_host or host, preview_port) \
+            if self.preview_hub is not None else None
+        self.results: list[SessionResult] = []
+        self._tasks: set[asyncio.Task] = set()
+        self._server: asyncio.base_events.Server | None = None
+        self._counter = 0
+        self._closed = False
+        self._live = 0
+
+    @property
+    def preview_port(self) -> int | None:
+        return self.preview.port if self.preview else None
+
+    async def start(self) -> None:
+        self.config.out_dir.mkdir(parents=True, exist_ok=True)
+        self._server = await asyncio.start_server(self._handle, self.host, self.port)
+        self.port = self._server.sockets[0].getsockname()[1]
+        if self.preview is not None:
+            await self.preview.start()
+        log.info("synthesizer listening on %s:%d, writing to %s", self.host, self.port, self.config.out_dir)
+
+    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+        task = asyncio.current_task()
+        self._tasks.add(task)  # type: ignore[arg-type]
+        self._counter += 1
+        busy = self._live >= self.max_sessions
+        self._live += 1
+        try:
+            await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.animator,
+                              self.preview_hub, busy=busy, on_result=self.results.append)
+        except asyncio.CancelledError:
+            pass
+        except Exception:  # contain it: this session is over, the server is not
+            log.exception("session handler crashed")
+        finally:
+            self._live -= 1
+            self._tasks.discard(task)  # type: ignore[arg-type]
+            writer.close()
+
+    async def close(self) -> None:
+        """Stop accepting, end every session (outputs closed and playable), wait for them."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._server is not None:
+            self._server.close()
+        for task in list(self._tasks):
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._server is not None:
+            await self._server.wait_closed()
+        if self.preview is not None:
+            await self.preview.close()
+        log.info("synthesizer closed after %d session(s)", len(self.results))
+
+    async def wait_idle(self, timeout: float) -> bool:
+        """Until no session is running (True) or the timeout passes (False)."""
+        deadline = time.monotonic() + timeout
+        while self._tasks and time.monotonic() < deadline:
+            await asyncio.wait(list(self._tasks), timeout=max(0.0, deadline - time.monotonic()))
+        return not self._tasks
+
+    def stats(self) -> dict:
+        """``{"frames", "fps", "stage_ms", "sessions"}`` over every finished session."""
+        return aggregate_stats(self.results)
+
+
+def aggregate_stats(results: list[SessionResult]) -> dict:
+    frames = sum(r.frames for r in results)
+    timer = StageTimer()
+    for r in results:
+        timer.merge(r.timer)
+    starts = [r.first_frame_at for r in results if r.first_frame_at is not None]
+    ends = [r.last_frame_at for r in results if r.last_frame_at is not None]
+    span = (max(ends) - min(starts)) if starts and ends else 0.0
+    return {
+        "frames": frames,
+        "fps": round(frames / span, 2) if span > 0 else 0.0,  # rendering rate, start-up excluded
+        "stage_ms": {s: round(timer.mean_ms().get(s, 0.0), 4) for s in STAGES},
+        "sessions": [r.summary() for r in results],
+    }
+
+
+def run_in_thread(out_dir: Path | str, host: str = "127.0.0.1", port: int = 0, **kwargs):
+    """Run a `SynthesizerServer` on its own event loop thread.
+
+    Returns ``(port, stop)``; ``stop()`` closes the server (sessions' outputs closed) and
+    returns its `stats`.  ``kwargs`` go to `SynthesizerServer` (e.g. ``preview_port=0``);
+    the server object is ``stop.server``.
+    """
+    ready = threading.Event()
+    box: dict = {}
+
+    def main() -> None:
+        loop = asyncio.new_event_loop()
+        box["loop"] = loop
+        try:
+            server = SynthesizerServer(out_dir, host, port, **kwargs)
+            loop.run_until_complete(server.start())
+            box["server"] = server
+        except BaseException as exc:
+            box["error"] = exc
+            ready.set()
+            loop.close()
+            return
+        ready.set()
+        loop.run_forever()
+        loop.run_until_complete(server.close())
+        loop.close()
+
+    thread = threading.Thread(target=main, name="synthesizer-server", daemon=True)
+    thread.start()
+    ready.wait()
+    if "error" in box:
+        raise box["error"]
+    server: SynthesizerServer = box["server"]
+
+    def stop() -> dict:
+        loop = box["loop"]
+        if not loop.is_closed():
+            loop.call_soon_threadsafe(loop.stop)
+        thread.join()
+        return server.stats()
+
+    stop.server = server  # type: ignore[attr-defined]
+    return server.port, stop

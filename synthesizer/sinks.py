@@ -1,0 +1,164 @@
+"""Where rendered frames go: an MP4 file, PNG files, the FAP CSV, the live preview.
+
+Every sink has ``write(index, image, frame, fap_values)`` and ``close()`` (idempotent;
+closing is what makes an MP4 playable, so sessions close in ``finally``).  Images are
+BGR (OpenCV's order; the session renders in that order directly).  Sinks run in the
+session's render thread, except `PreviewSink`, which only hands the newest image to the
+preview page (it never queues: a slow viewer skips frames, the video never does).
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from protocol.facs import MEASURES
+from protocol.vocabulary import EXPRESSIONS
+
+from .deformation import USED_FAPS
+
+log = logging.getLogger(__name__)
+
+
+class SinkError(RuntimeError):
+    """An output could not be opened or written."""
+
+
+class Mp4Sink:
+    """MP4 (mp4v) via OpenCV; one video frame per written image."""
+
+    def __init__(self, path: Path | str, fps: float, size: tuple[int, int]):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.size = size
+        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
+        if not self._writer.isOpened():
+            raise SinkError(f"cannot open {self.path} for writing (OpenCV mp4v)")
+        self.frames = 0
+
+    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
+        self._writer.write(image)
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None
+
+
+class PngSink:
+    """One PNG per frame: DIR/frame_000000.png (the received frame index)."""
+
+    def __init__(self, directory: Path | str, prefix: str = "frame"):
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.prefix = prefix
+
+    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
+        path = self.directory / f"{self.prefix}_{index:06d}.png"
+        if not cv2.imwrite(str(path), image):
+            raise SinkError(f"cannot write {path}")
+
+    def close(self) -> None:
+        pass
+
+
+FAP_COLUMNS = tuple(f"fap_{n}" for n in USED_FAPS)
+AMPLITUDE_COLUMNS = tuple(f"amp_{k}" for k in MEASURES)
+CSV_COLUMNS = ("frame", *(f"p_{e}" for e in EXPRESSIONS), "yaw", "pitch", "roll", *FAP_COLUMNS, *AMPLITUDE_COLUMNS)
+
+
+class FapCsvSink:
+    """DIR/<session>.faps.csv: per frame its index, the six received probabilities, the pose,
+    every reconstructed signed FAP value (FAPU, columns fap_3 ... fap_62) and the Eq. 11
+    amplitude of every measure (amp_3, amp_5_, ...)."""
+
+    def __init__(self, path: Path | str, amplitudes=None):
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "w", newline="")
+        self._csv = csv.writer(self._file)
+        self._csv.writerow(CSV_COLUMNS)
+        self._amplitudes = amplitudes  # callable: probabilities -> {measure key: amplitude}
+        self.rows = 0
+
+    def write(self, index: int, image, frame, fap_values) -> None:
+        amps = self._amplitudes(frame.probabilities) if self._amplitudes else {}
+        row = [index, *(f"{p:.6f}" for p in frame.probabilities), f"{frame.yaw:.3f}", f"{frame.pitch:.3f}",
+               f"{frame.roll:.3f}", *(f"{fap_values.get(n, 0.0):.3f}" for n in USED_FAPS),
+               *(f"{amps.get(k, 0.0):.3f}" for k in MEASURES)]
+        self._csv.writerow(row)
+        self.rows += 1
+        if self.rows % 30 == 0:
+            self._file.flush()  # a crash loses at most a second of rows
+
+    def close(self) -> None:
+        if not self._file.closed:
+            self._file.close()
+
+
+class PreviewSink:
+    """Hands the newest image of one session to a `PreviewHub` (no queue, no copy)."""
+
+    def __init__(self, hub: "PreviewHub", session_id: str):
+        self.hub, self.session_id = hub, session_id
+        hub.open(session_id)
+
+    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
+        self.hub.publish(self.session_id, index, image)
+
+    def close(self) -> None:
+        self.hub.close(self.session_id)
+
+
+class PreviewHub:
+    """Newest frame per live session, shared between render threads and the preview server."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._frames: dict[str, tuple[int, np.ndarray | None]] = {}
+        self._listeners: list = []  # callables(session_id) run on every publish (thread-safe wakeups)
+
+    def open(self, session_id: str) -> None:
+        with self._lock:
+            self._frames[session_id] = (-1, None)
+
+    def close(self, session_id: str) -> None:
+        with self._lock:
+            self._frames.pop(session_id, None)
+        self._notify(session_id)
+
+    def publish(self, session_id: str, index: int, image: np.ndarray) -> None:
+        with self._lock:
+            if session_id not in self._frames:
+                return
+            self._frames[session_id] = (index, image)
+        self._notify(session_id)
+
+    def sessions(self) -> list[str]:
+        with self._lock:
+            return sorted(self._frames)
+
+    def newest(self, session_id: str) -> tuple[int, np.ndarray | None] | None:
+        """(frame index, BGR image) of the newest frame, (-1, None) before the first, None if gone."""
+        with self._lock:
+            return self._frames.get(session_id)
+
+    def add_listener(self, callback) -> None:
+        self._listeners.append(callback)
+
+    def remove_listener(self, callback) -> None:
+        if callback in self._listeners:
+            self._listeners.remove(callback)
+
+    def _notify(self, session_id: str) -> None:
+        for cb in list(self._listeners):
+            try:
+                cb(session_id)
+            except Exception:  # a dead listener must not break rendering
+                log.exception("preview listener failed")
