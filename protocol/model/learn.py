@@ -4,7 +4,8 @@
 
 1. Thresholds per FAP (FAPU), from measured statistics: "rest" values are the FAP in
    frames whose expression has no Table V AU coding it (plus neutral frames); "moving" values
-   are the FAP in frames whose expression does. low|middle = the REST_QUANTILE quantile of
+   are the FAP in frames whose expression does (if fewer than MIN_VALUES rest values, as for
+   FAPs 3/5_ that every expression codes through AU25/26: only primary AUs count). low|middle = the REST_QUANTILE quantile of
    rest (a motion bigger than most faces show by chance); middle|high = the median of the
    moving values above that cut (halving the moving faces). Too few values: prior kept.
 2. f_max per FAP per expression: the F_MAX_QUANTILE quantile of that expression's values
@@ -46,20 +47,27 @@ MIN_VALUES = 5
 MIN_CUT = 1.0  # FAPU: a cut point below this is measurement noise
 
 
-def _coded_by(expression: str) -> set[str]:
+def _coded_by(expression: str, primary_only: bool = False) -> set[str]:
     t = TABLE_V[expression]
-    return {k for g in t.primary + t.auxiliary for au in g for k in AU_FAPS[au]}
+    groups = t.primary if primary_only else t.primary + t.auxiliary
+    return {k for g in groups for au in g for k in AU_FAPS[au]}
 
 
 def estimate_thresholds(data: FapTable, prior: ExpressionModel) -> tuple[dict[str, tuple[float, float]], int]:
     """Cut points per FAP from data (see module doc); returns them and how many were estimated."""
     out, estimated = {}, 0
     for j, k in enumerate(MEASURE_KEYS):
-        rest, moving = [], []
-        for v, lb in zip(data.values[:, j], data.labels):
-            if np.isnan(v) or lb is None:
-                continue
-            (moving if lb in EXPRESSIONS and k in _coded_by(lb) else rest).append(v)
+        if not MEASURES[k].measured:
+            out[k] = tuple(prior.thresholds[j])
+            continue
+        for primary_only in (False, True):  # FAP 3 / 5_: every expression codes them (AU25/26)
+            rest, moving = [], []
+            for v, lb in zip(data.values[:, j], data.labels):
+                if np.isnan(v) or lb is None:
+                    continue
+                (moving if lb in EXPRESSIONS and k in _coded_by(lb, primary_only) else rest).append(v)
+            if len(rest) >= MIN_VALUES:
+                break
         rest_a, moving_a = np.array(rest), np.array(moving)
         if len(rest_a) >= MIN_VALUES and len(moving_a) >= MIN_VALUES:
             t1 = max(float(np.quantile(rest_a, REST_QUANTILE)), MIN_CUT)
