@@ -71,6 +71,8 @@ def build_parser() -> argparse.ArgumentParser:
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
     misc = p.add_argument_group("misc")
     misc.add_argument("--session-name", default=_env("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
+    misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="paper",
+                      help="pose control points: the paper's 7 rigid points (default) or the landmarker's 33 weighted ones")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")
@@ -94,7 +96,7 @@ def main(argv: list[str] | None = None) -> int:
         stills=args.stills, neutral=args.neutral, neutral_frames=args.neutral_frames,
         neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
-        session_name=args.session_name, use_model=not args.no_model, quiet=args.quiet,
+        session_name=args.session_name, use_model=not args.no_model, pose_points=args.pose_points, quiet=args.quiet,
         overwrite=not args.no_overwrite, wait_connect_s=args.wait_connect,
     )
     analyzer = Analyzer(config)
@@ -110,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 1
     print(analyzer.summary)
-    return 130 if analyzer.stats_dict.get("interrupted") else 0
+    return 0  # also after SIGINT/SIGTERM: the shutdown was clean and the outputs are complete
 
 
 if __name__ == "__main__":

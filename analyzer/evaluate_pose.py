@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from analyzer.canonical_face import load_canonical_face
-from analyzer.pipeline import analyze_frames
-from analyzer.pose import estimate_pose, to_up_frame
+from analyzer.pipeline import FrameMeasurer, analyze_frames
+from analyzer.pose import POSE_POINT_SETS, control_set, estimate_pose, to_up_frame
 from analyzer.sources import read_image
 from analyzer.tracker import FaceTracker
 from protocol.pose_convention import angles_from_rotation
@@ -46,14 +46,16 @@ def _row(name: str, ours: np.ndarray, ref: np.ndarray, mask: np.ndarray | None =
     if mask is not None:
         ours, ref = ours[mask], ref[mask]
     e = _mae(ours, ref)
-    return f"{name:<34} {len(ours):>5} {e[0]:>8.2f} {e[1]:>8.2f} {e[2]:>8.2f}"
+    return f"{name:<40} {len(ours):>5} {e[0]:>8.2f} {e[1]:>8.2f} {e[2]:>8.2f}"
 
 
 def evaluate_aflw(folder: Path) -> list[str]:
     import scipy.io
 
     generic = load_canonical_face().vertices
-    ours, truth, tracker_ref = [], [], []
+    sets = {name: control_set(name) for name in POSE_POINT_SETS}
+    ours: dict[str, list] = {name: [] for name in sets}
+    truth, tracker_ref = [], []
     with FaceTracker(video=False, blendshapes=False) as tracker:
         for mat in sorted((folder / "annotations_mat").glob("*.mat")):
             image = folder / "images" / (mat.stem + ".jpg")
@@ -63,27 +65,31 @@ def evaluate_aflw(folder: Path) -> list[str]:
                 continue
             pitch, yaw, roll = np.degrees(scipy.io.loadmat(str(mat))["Pose_Para"][0, :3])
             truth.append((AFLW_SIGNS["yaw"] * yaw, AFLW_SIGNS["pitch"] * pitch, AFLW_SIGNS["roll"] * roll))
-            ours.append(estimate_pose(to_up_frame(det.pixels), generic).angles)
+            for name, (idx, w) in sets.items():
+                ours[name].append(estimate_pose(to_up_frame(det.pixels), generic, idx, w).angles)
             tracker_ref.append(angles_from_rotation(det.transform[:3, :3]))
-    ours, truth, tracker_ref = map(np.array, (ours, truth, tracker_ref))
+    truth, tracker_ref = np.array(truth), np.array(tracker_ref)
     n_total = len(list((folder / "annotations_mat").glob("*.mat")))
     within = np.all(np.abs(truth) <= 40, axis=1)
-    return [
-        f"AFLW2000-3D sample: {len(ours)} of {n_total} faces found; generic shape model; "
-        f"3DDFA signs yaw {AFLW_SIGNS['yaw']:+.0f}, pitch {AFLW_SIGNS['pitch']:+.0f}, roll {AFLW_SIGNS['roll']:+.0f}",
-        _row("ours vs ground truth (all)", ours, truth),
-        _row("ours vs ground truth (|angles|<=40)", ours, truth, within),
-        _row("landmarker matrix vs ground truth", tracker_ref, truth),
-        _row("  (|angles|<=40)", tracker_ref, truth, within),
-    ]
+    lines = [f"AFLW2000-3D sample: {len(truth)} of {n_total} faces found; generic shape model; "
+             f"3DDFA signs yaw {AFLW_SIGNS['yaw']:+.0f}, pitch {AFLW_SIGNS['pitch']:+.0f}, roll {AFLW_SIGNS['roll']:+.0f}"]
+    for name in sets:
+        o = np.array(ours[name])
+        lines.append(_row(f"ours [{name}] vs truth (all)", o, truth))
+        lines.append(_row(f"ours [{name}] vs truth (<=40)", o, truth, within))
+    lines.append(_row("landmarker matrix vs truth (all)", tracker_ref, truth))
+    lines.append(_row("landmarker matrix vs truth (<=40)", tracker_ref, truth, within))
+    return lines
 
 
-def evaluate_videos(folder: Path, max_frames: int | None) -> list[str]:
-    lines = [f"video_dev: ours (shape calibrated on the first 5 faces) vs the landmarker's matrix"]
+def evaluate_videos(folder: Path, max_frames: int | None, pose_points: str) -> list[str]:
+    lines = [f"video_dev: ours [{pose_points}] (shape calibrated on the first 5 faces) vs the landmarker's matrix"]
     all_ours, all_ref = [], []
+    control, weights = control_set(pose_points)
     for clip in sorted(folder.glob("*.mp4")):
         ours, ref = [], []
-        for r in analyze_frames(str(clip), neutral=None, max_frames=max_frames, blendshapes=False):
+        measurer = FrameMeasurer(control=control, weights=weights)
+        for r in analyze_frames(str(clip), neutral=None, max_frames=max_frames, blendshapes=False, measurer=measurer):
             if r.success and r.detection.transform is not None:
                 ours.append(r.pose_angles)
                 ref.append(angles_from_rotation(r.detection.transform[:3, :3]))
@@ -103,9 +109,11 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m analyzer.evaluate_pose", description=__doc__.splitlines()[0])
     p.add_argument("--data", type=Path, default=DATA, help="shared data folder (default ../shared/data)")
     p.add_argument("--max-frames", type=int, default=None, help="per video clip")
+    p.add_argument("--pose-points", nargs="+", choices=POSE_POINT_SETS, default=list(POSE_POINT_SETS),
+                   help="control-point sets to evaluate on the videos (default: both)")
     args = p.parse_args(argv)
     logging.basicConfig(level="WARNING")
-    header = f"{'comparison':<34} {'n':>5} {'yaw':>8} {'pitch':>8} {'roll':>8}   (mean absolute error, degrees)"
+    header = f"{'comparison':<40} {'n':>5} {'yaw':>8} {'pitch':>8} {'roll':>8}   (mean absolute error, degrees)"
     print(header)
     done = False
     if (args.data / "aflw2000_sample" / "annotations_mat").is_dir():
@@ -114,11 +122,14 @@ def main(argv: list[str] | None = None) -> int:
     else:
         print(f"skipped: {args.data / 'aflw2000_sample'} not present")
     if (args.data / "video_dev").is_dir():
-        print("\n".join(evaluate_videos(args.data / "video_dev", args.max_frames)))
+        for name in args.pose_points:
+            print("\n".join(evaluate_videos(args.data / "video_dev", args.max_frames, name)))
         done = True
     else:
         print(f"skipped: {args.data / 'video_dev'} not present")
-    return 0 if done or True else 1
+    if not done:
+        print("nothing to evaluate (no shared data); exit 0")
+    return 0
 
 
 if __name__ == "__main__":

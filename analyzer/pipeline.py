@@ -28,7 +28,7 @@ from analyzer.errors import AnalyzerError, ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
-from analyzer.pose import CONTROL_LANDMARKS, Pose, face_frame_points
+from analyzer.pose import CONTROL_LANDMARKS, Pose, control_set, face_frame_points
 from analyzer.sources import Frame, Source, open_source, threaded_frames
 from analyzer.tracker import Detection, FaceTracker
 from protocol.frame import encode_frame
@@ -246,6 +246,7 @@ class AnalyzerConfig:
     height: int | None = None
     session_name: str | None = None
     use_model: bool = True
+    pose_points: str = "paper"  # "paper" (Sec. IV-C's 7 points) or "procrustes" (see analyzer.pose.control_set)
     quiet: bool = False
     overwrite: bool = True
     queue_size: int = 64
@@ -316,7 +317,8 @@ class Analyzer:
                 if cfg.max_frames is not None and total is not None:
                     total = min(total, cfg.max_frames)
                 bar = tqdm(total=total, unit="frame", desc=Path(str(source.name)).name, leave=False)
-            measurer = FrameMeasurer(filt)
+            control, weights = control_set(cfg.pose_points)
+            measurer = FrameMeasurer(filt, control=control, weights=weights)
             if cfg.stills:
                 results = analyze_stills(source, neutral=cfg.neutral or GENERIC,
                                          neutral_from_labels=cfg.neutral_from_labels, neutral_map=cfg.neutral_map,

@@ -183,3 +183,25 @@ def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray,
     points = remove_pose(up, shape_model, pose)
     points[:, 2] = depth_pose_free(pixels, pose)[:, 2]
     return pose, points
+
+
+POSE_POINT_SETS = ("paper", "procrustes")
+
+
+def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
+    """(landmark indices, weights or None) of a named control-point set.
+
+    "paper": the seven rigid points of Sec. IV-C (`POSE_CONTROL_POINTS`), equal weights.
+    "procrustes": the landmarker's own rigid set (33 landmarks of the canonical mesh with
+    its procrustes weights).  It agrees better with the landmarker's own head transform
+    (see `analyzer.evaluate_pose`); the paper's set is the default.
+    """
+    if name == "paper":
+        return CONTROL_LANDMARKS, None
+    if name == "procrustes":
+        from analyzer.canonical_face import load_canonical_face
+
+        w = load_canonical_face().procrustes_weights
+        idx = np.nonzero(w)[0]
+        return idx, w[idx]
+    raise ValueError(f"unknown pose point set {name!r}; choose from {', '.join(POSE_POINT_SETS)}")

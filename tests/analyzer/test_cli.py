@@ -109,3 +109,29 @@ def test_stills_neutral_from_labels(tmp_path):
 
     # Neutral photos sit near their own median; posed expressions move away from it.
     assert max(spread(got[n]) for n in neutral) < max(spread(got[e]) for e in expressive)
+
+
+def test_sigterm_closes_the_recording_and_prints_the_summary(tmp_path):
+    import signal
+
+    from protocol.recording import read_recording
+    from tests.analyzer.conftest import wait_for
+
+    rec = tmp_path / "r.nb"
+    full_env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
+    proc = subprocess.Popen([sys.executable, "-m", "analyzer", str(asset("single_face.mp4")), "--realtime",
+                             "--record", str(rec), "--quiet"], cwd=PROJECT_ROOT, env=full_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        # Wait for a few frames to land (header 42+ bytes, then 9 per frame).
+        assert wait_for(lambda: rec.exists() and rec.stat().st_size > 200, 60)
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    assert "Traceback" not in err
+    assert "frames=" in out and "interrupted=True" in out
+    recording = read_recording(rec)
+    assert recording.truncated_bytes == 0 and 0 < len(recording.frames) < 72

@@ -1,0 +1,87 @@
+"""Sources: typed errors at open, name order for folders, live sources drop instead of queueing."""
+
+import threading
+import time
+
+import cv2
+import numpy as np
+import pytest
+
+from analyzer.errors import SourceError
+from analyzer.sources import Frame, ImageSource, LatestFrameGrabber, Prefetcher, VideoFileSource, open_source
+from tests.analyzer.conftest import asset, wait_for
+
+
+def test_folder_in_natural_name_order(tmp_path):
+    for name in ("img10.png", "img2.png", "img1.png", "notes.txt"):
+        if name.endswith(".png"):
+            cv2.imwrite(str(tmp_path / name), np.full((8, 8, 3), int(name[3:-4]), np.uint8))
+        else:
+            (tmp_path / name).write_text("x")
+    src = open_source(str(tmp_path))
+    assert src.still and [f.name for f in src.frames()] == ["img1.png", "img2.png", "img10.png"]
+
+
+def test_errors_are_typed(tmp_path):
+    with pytest.raises(SourceError, match="no such file"):
+        open_source(str(tmp_path / "missing.mp4"))
+    (tmp_path / "bad.mp4").write_bytes(b"\x00" * 1000)
+    with pytest.raises(SourceError, match="no video stream"):
+        open_source(str(tmp_path / "bad.mp4"))
+    with pytest.raises(SourceError, match="no such camera"):
+        open_source("/dev/video9")
+    (tmp_path / "bad.jpg").write_text("no")
+    with pytest.raises(SourceError, match="not an image"):
+        ImageSource(tmp_path / "bad.jpg")
+
+
+def test_video_file_reports_its_properties():
+    with VideoFileSource(asset("single_face.mp4")) as src:
+        frames = list(src.frames())
+    assert src.fps == pytest.approx(30.0, abs=0.1)
+    assert src.size == (frames[0].image.shape[1], frames[0].image.shape[0])
+    assert [f.index for f in frames] == list(range(len(frames)))
+    assert frames[10].timestamp_s == pytest.approx(10 / src.fps)
+
+
+def _slow_producer(n, period):
+    for i in range(n):
+        time.sleep(period)
+        yield Frame(np.zeros((2, 2, 3), np.uint8), i, i * period, time.perf_counter())
+
+
+def test_latest_frame_grabber_keeps_only_the_newest():
+    grabber = LatestFrameGrabber(_slow_producer(40, 0.002))
+    seen = []
+    for f in grabber:
+        seen.append(f.index)
+        time.sleep(0.02)  # a consumer ten times slower than the camera
+    assert seen[-1] == 39  # the last frame is never lost
+    assert len(seen) < 40 and grabber.dropped == 40 - len(seen)
+    assert seen == sorted(seen)
+
+
+def test_prefetcher_is_lossless_and_passes_errors_on():
+    def broken():
+        yield from _slow_producer(3, 0.0)
+        raise SourceError("camera unplugged")
+
+    pf = Prefetcher(broken(), depth=2)
+    got = []
+    with pytest.raises(SourceError, match="unplugged"):
+        for f in pf:
+            got.append(f.index)
+    assert got == [0, 1, 2]
+
+
+def test_realtime_file_is_paced_and_live():
+    src = VideoFileSource(asset("single_face.mp4"), realtime=True)
+    assert src.live
+    t0 = time.perf_counter()
+    frames = []
+    for f in src.frames():
+        frames.append(f)
+        if len(frames) == 10:
+            break
+    src.close()
+    assert time.perf_counter() - t0 >= 9 / 30 - 0.01  # ten frames take at least nine periods
