@@ -85,6 +85,7 @@ class FaceAnimator:
         self.rig = default_rig() if face is None else FaceRig(self.face)
         self.synthesizer = synthesizer or _default_synthesizer()
         self.normals = NormalEstimator(self.face.faces, self.face.n_vertices)
+        self._centre = self.face.head_centre.astype(np.float32)
 
     def fap_values(self, probabilities: Sequence[float]) -> dict[int, float]:
         """Steps 4-5: signed FAP values (FAPU) by FAP number, incl. the inferred cheeks 41/42."""
@@ -92,9 +93,9 @@ class FaceAnimator:
 
     def pose(self, fap_values: Mapping[int, float], yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
         """Step 6: deform the frontal face, then turn the head; (vertices, normals), each (n, 3)."""
-        frontal = self.rig.deform(fap_values)
-        rotation = np.asarray(rotation_matrix(yaw, pitch, roll))
-        posed = rotate_head(frontal, rotation, self.face.head_centre)
+        frontal = self.rig.deform(fap_values).astype(np.float32)  # float32 from here: half the work
+        rotation = np.asarray(rotation_matrix(yaw, pitch, roll), dtype=np.float32)
+        posed = rotate_head(frontal, rotation, self._centre)
         return posed, self.normals(posed)
 
 

@@ -1,0 +1,73 @@
+"""The canonical mesh reader and the face model built from it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from protocol.feature_points import FEATURE_POINTS
+from synthesizer.canonical_mesh import MeshFormatError, load_canonical_mesh, parse_metadata
+from synthesizer.face_model import (INNER_LIP_LOWER, INNER_LIP_UPPER, LEFT_EYE_LOWER, LEFT_EYE_UPPER,
+                                    default_face_model)
+
+
+def test_canonical_mesh_has_the_trackers_468_vertices_and_face_frame_axes():
+    mesh = load_canonical_mesh()
+    assert mesh.vertices.shape == (468, 3) and mesh.uv.shape == (468, 2)
+    assert mesh.triangles.shape[1] == 3 and mesh.triangles.max() < 468
+    assert len(mesh.procrustes) > 10
+    v = mesh.vertices
+    assert v[263, 0] > v[33, 0]  # the face's left outer eye corner is on +x
+    assert v[10, 1] > v[152, 1]  # forehead above chin: y up
+    assert v[1, 2] > v[234, 2]  # nose tip in front of the cheek edge: z forward
+
+
+@pytest.mark.parametrize("data", [b"\x0a\xff\xff\xff\x0f", b"\x0a\x05abc", b"\x0f", b""])
+def test_malformed_metadata_is_a_clear_error(data):
+    with pytest.raises(MeshFormatError):
+        parse_metadata(data)
+
+
+def test_face_model_size_and_feature_points():
+    face = default_face_model()
+    skin = face.face_vertices
+    assert skin.stop - skin.start >= 3000
+    assert face.n_vertices == len(face.colors) and face.faces.max() < face.n_vertices
+    assert set(face.feature_vertices) == set(FEATURE_POINTS)
+    # Landmarks below 468 keep their index; the pupils are the eyeballs' front vertices.
+    canonical = load_canonical_mesh().vertices
+    for name, fp in FEATURE_POINTS.items():
+        if fp.landmark < 468:
+            assert face.feature_vertices[name] == fp.landmark
+            assert np.linalg.norm(face.vertices[fp.landmark] - canonical[fp.landmark]) < 0.6
+    left, right = face.eyes
+    assert face.point("3.5")[0] > 0 > face.point("3.6")[0]
+    assert face.feature_vertices["3.5"] in range(left.vertices.start, left.vertices.stop)
+    for fapu, value in face.fapu.items():
+        assert value > 0, fapu
+
+
+def _shares_triangle(faces, a, b):
+    return bool(((faces == a).any(axis=1) & (faces == b).any(axis=1)).any())
+
+
+def test_lip_and_eye_openings_are_open():
+    faces = default_face_model().faces
+    # No triangle joins the upper and lower inner lip (away from the corners), nor the two lids.
+    for up, low in zip(INNER_LIP_UPPER[2:-2], INNER_LIP_LOWER[2:-2]):
+        assert not _shares_triangle(faces, up, low)
+    for up, low in zip(LEFT_EYE_UPPER[2:-2], LEFT_EYE_LOWER[2:-2]):
+        assert not _shares_triangle(faces, up, low)
+
+
+def test_eyeballs_sit_behind_the_eye_openings_and_lips_are_coloured():
+    face = default_face_model()
+    for eye, top, bottom in ((face.eyes[0], "3.1", "3.3"), (face.eyes[1], "3.2", "3.4")):
+        front = face.vertices[eye.front_vertex]
+        assert face.point(bottom)[1] < front[1] < face.point(top)[1]
+        assert front[2] < min(face.point(top)[2], face.point(bottom)[2])  # behind the lids
+        iris = face.colors[eye.front_vertex, :3]
+        assert iris.mean() < 0.2  # the pupil is dark, the sclera light
+        assert face.colors[eye.vertices, :3].max() > 0.85
+    lip, cheek = face.colors[14, :3], face.colors[205, :3]
+    assert lip[0] - lip[1] > cheek[0] - cheek[1]  # lips are redder than skin
