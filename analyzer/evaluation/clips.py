@@ -175,4 +175,7 @@ def analyse(path: Path, cache_dir: Path, max_frames: int | None = None) -> Analy
             last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
             raise ClipUnavailable(f"{name}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
         tmp.replace(cached)
+        for stale in cache_dir.glob(f"{name}-*.csv"):  # older code versions of this clip
+            if stale != cached and stale.name.count("-") == cached.name.count("-"):
+                stale.unlink(missing_ok=True)
     return read_analyzer_csv(cached, name, _fps(path), path)

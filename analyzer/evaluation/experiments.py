@@ -235,7 +235,7 @@ def missing_features(ctx: Context) -> Section:
     lo, hi = np.nanmin(target), np.nanmax(target)
     onset = int(np.argmax(target >= lo + 0.5 * (hi - lo)))
     n = clip.n_frames
-    isolated = [f for f in (onset + 4, onset + 6) if f < n]  # the paper's "frames 5 and 7"
+    isolated = [f for f in (onset - 1, onset + 1) if 0 < f < n]  # two single frames while it rises
     run = [f for f in range(onset + 14, onset + 19) if f < n]  # a longer loss, 5 frames
     blank_all = isolated + run
     rows_all = [None if t in blank_all else m for t, m in enumerate(clip.measures)]
@@ -262,15 +262,20 @@ def missing_features(ctx: Context) -> Section:
                 continue
             dip = float(np.max(diff[frames]))
             rec = _recovery(diff, frames[-1])
-            step = float(np.max(np.abs(np.diff(p[:, d])[min(frames) - 1: max(frames) + 1])))
-            rows.append([label, group, f"{frames[0]}..{frames[-1]}", float(p_full[frames, d].mean()), dip,
-                         step, "never" if rec is None else rec])
+            window = slice(min(frames) - 1, max(frames) + 1)
+            step = float(np.max(np.abs(np.diff(p[:, d])[window])))
+            step_full = float(np.max(np.abs(np.diff(p_full[:, d])[window])))
+            rows.append([label, group, ", ".join(map(str, frames)), float(p_full[frames, d].mean()), dip,
+                         float(np.max(np.abs(diff[frames]))), step, step_full,
+                         "never" if rec is None else rec])
     s.text(f"Clip {clip.name}, dominant expression {EXPRESSIONS[d]} (its probability runs {lo:.2f} → {hi:.2f}; "
            f"half-way at frame {onset}).  Dip = largest drop of P({EXPRESSIONS[d]}) below the complete run "
-           "during the gap; step = largest frame-to-frame change of P in and around the gap; recovery = frames "
+           "during the gap (negative: it rose instead); step = largest frame-to-frame change of P in and around the gap, "
+           "for the blanked and for the complete run; recovery = frames "
            "after the gap until P is back within 0.02 of the complete run.  A direct FAP stream would instead "
            "show the missing FAPs' full values vanishing (a jump of the whole FAP amplitude) or freeze them.")
-    s.table(["what is missing", "frames", "range", f"P({EXPRESSIONS[d]}) complete", "dip", "largest step",
+    s.table(["what is missing", "gap", "frames", f"mean P({EXPRESSIONS[d]}), complete run", "dip (negative = rose)",
+             "max |Δp| vs complete", "largest step, blanked run", "largest step, complete run",
              "recovery (frames)"], rows)
     return s
 
@@ -325,7 +330,8 @@ class CoderRun:
     fidelities: dict[str, tuple[float, float]]  # clip -> (corr, MAD)
 
 
-def _baseline_coders(train: dict[str, np.ndarray]) -> list[tuple[str, Callable[[str, np.ndarray], CodingResult]]]:
+def _baseline_coders(train: dict[str, np.ndarray]) -> list[tuple[str, str, Callable[[str, np.ndarray], CodingResult]]]:
+    """(table label, plot label or "" to leave it off the plot, coder)."""
     def pca_coder(k: int, bits: int):
         def run(name: str, seq: np.ndarray) -> CodingResult:
             others = [v for n, v in train.items() if n != name]
@@ -335,15 +341,15 @@ def _baseline_coders(train: dict[str, np.ndarray]) -> list[tuple[str, Callable[[
         return run
 
     return [
-        ("MPEG-4 predictive + arithmetic, Q=1, per-frame packets", lambda n, s: predictive.code(s, 1, True)),
-        ("MPEG-4 predictive + arithmetic, Q=1, one stream", lambda n, s: predictive.code(s, 1, False)),
-        ("MPEG-4 predictive + arithmetic, Q=4, per-frame packets", lambda n, s: predictive.code(s, 4, True)),
-        ("MPEG-4 predictive + arithmetic, Q=16, per-frame packets", lambda n, s: predictive.code(s, 16, True)),
-        ("MPEG-4 DCT 16-frame segments, Q=1", lambda n, s: dct.code(s, 1)),
-        ("MPEG-4 DCT 16-frame segments, Q=4", lambda n, s: dct.code(s, 4)),
-        ("PCA intraframe, k=10, 8 bits", pca_coder(10, 8)),
-        ("PCA intraframe, k=6, 8 bits", pca_coder(6, 8)),
-        ("PCA intraframe, k=3, 6 bits", pca_coder(3, 6)),
+        ("MPEG-4 predictive + arithmetic, Q=1, per-frame packets", "PC Q=1", lambda n, s: predictive.code(s, 1, True)),
+        ("MPEG-4 predictive + arithmetic, Q=1, one stream", "", lambda n, s: predictive.code(s, 1, False)),
+        ("MPEG-4 predictive + arithmetic, Q=4, per-frame packets", "PC Q=4", lambda n, s: predictive.code(s, 4, True)),
+        ("MPEG-4 predictive + arithmetic, Q=16, per-frame packets", "PC Q=16", lambda n, s: predictive.code(s, 16, True)),
+        ("MPEG-4 DCT 16-frame segments, Q=1", "DCT Q=1", lambda n, s: dct.code(s, 1)),
+        ("MPEG-4 DCT 16-frame segments, Q=4", "DCT Q=4", lambda n, s: dct.code(s, 4)),
+        ("PCA intraframe, k=10, 8 bits", "PCA k=10×8b", pca_coder(10, 8)),
+        ("PCA intraframe, k=6, 8 bits", "PCA k=6×8b", pca_coder(6, 8)),
+        ("PCA intraframe, k=3, 6 bits", "PCA k=3×6b", pca_coder(3, 6)),
     ]
 
 
@@ -353,14 +359,14 @@ def bitrate_section(ctx: Context) -> Section:
     model = ctx.model()
     seqs = {name: faps_from_measures(c.measures) for name, c in clips.items()}
     table, points = [], []
-    for label, coder in _baseline_coders(seqs):
+    for label, short, coder in _baseline_coders(seqs):
         t0 = time.perf_counter()
         results, fids, errs = {}, {}, []
         try:
             for name in clips:
                 results[name] = coder(name, seqs[name])
         except Unavailable as exc:
-            table.append([label, *(["n/a"] * 7)])
+            table.append([label, *(["n/a"] * 8)])
             s.text(f"{label}: not available: {exc}.")
             continue
         for name, clip in clips.items():
@@ -375,9 +381,13 @@ def bitrate_section(ctx: Context) -> Section:
         delay = next(iter(results.values())).delay_frames
         corr = float(np.nanmean([c for c, _ in fids.values()]))
         mad = float(np.nanmean([m for _, m in fids.values()]))
-        table.append([label, bpf, bpf * 8, bpf * 8 * FPS_FOR_RATES / 1000, delay, float(np.nanmean(errs)), corr, mad])
-        points.append((label.replace("MPEG-4 ", "").replace(" + arithmetic", ""), bpf * 8 * FPS_FOR_RATES / 1000,
-                       mad, delay))
+        largest = max(max(r.packet_bytes) for r in results.values())
+        packets = "per frame" if all(len(r.packet_bytes) == r.n_frames for r in results.values()) else (
+            "per segment" if delay else "per clip")
+        table.append([label, bpf, bpf * 8, bpf * 8 * FPS_FOR_RATES / 1000, f"{largest} ({packets})", delay,
+                      float(np.nanmean(errs)), corr, mad])
+        if short:
+            points.append((short, bpf * 8 * FPS_FOR_RATES / 1000, mad, delay))
         log.info("%s: %.1f B/frame (%.1f s)", label, bpf, time.perf_counter() - t0)
     fids9, total, frames = [], 0, 0
     for name, clip in clips.items():
@@ -389,7 +399,7 @@ def bitrate_section(ctx: Context) -> Section:
         frames += clip.n_frames
     bpf9 = total / frames
     table.append(["this system: 9-byte frame (6 probabilities + pose)", bpf9, bpf9 * 8,
-                  bpf9 * 8 * FPS_FOR_RATES / 1000, 0, "not comparable (FAPs re-synthesised)",
+                  bpf9 * 8 * FPS_FOR_RATES / 1000, "9 (per frame)", 0, "not comparable (FAPs re-synthesised)",
                   float(np.nanmean([c for c, _ in fids9])), float(np.nanmean([m for _, m in fids9]))])
     points.append(("this system (9 B)", bpf9 * 8 * FPS_FOR_RATES / 1000, float(np.nanmean([m for _, m in fids9])), 0))
     s.text(f"All {len(clips)} analysed clips ({frames} frames), the {len(CODED_FAPS)} FAPs the analyzer measures "
@@ -401,7 +411,8 @@ def bitrate_section(ctx: Context) -> Section:
            "(for this system: on the FAPs the synthesis end reconstructs from the 9 bytes), mean over clips.  "
            "PCA bases are learned leave-one-clip-out.  Q multiplies each FAP's MPEG-4 quantisation step "
            "(like fap_quant, 1..31).")
-    s.table(["coder", "bytes/frame", "bits/frame", "kbit/s @30 fps", "delay (frames)", "FAP RMS error (FAPU)",
+    s.table(["coder", "bytes/frame", "bits/frame", "kbit/s @30 fps", "largest packet (bytes)", "delay (frames)",
+             "FAP RMS error (FAPU)",
              "fidelity corr", "fidelity MAD"], table)
     s.text("Published anchors: MPEG-4 predictive + arithmetic coding ≈ 2 kbit/s for a face (all FAPs); "
            "DCT mode delay ≥ 16 frames; Lavagetto & Pockaj (2001) ≈ 70 bits/frame.  This system: 72 bits/frame "
@@ -409,8 +420,8 @@ def bitrate_section(ctx: Context) -> Section:
            "coder on the 22 measured FAPs, but in being fixed-size, delay-free and robust (Sections 2 and 4), and "
            "in carrying expression rather than FAP values (the FAPs, including the unmeasured cheeks 41/42, are "
            "re-synthesised).")
-    s.figure("Bit rate (log) against fidelity loss; blue = zero delay, orange = DCT (15 frames), red star = "
-             "this system.",
+    s.figure("Bit rate (log) against fidelity loss (PC = MPEG-4 predictive + arithmetic, per-frame packets); "
+             "blue = zero delay, orange = DCT (15 frames), red star = this system.",
              plots.rate_vs_fidelity(ctx.figures / "rate_vs_fidelity.png", points,
                                     "Bit rate vs expression fidelity (all clips)"))
     return s

@@ -151,19 +151,30 @@ def confusion(path: Path, matrix: np.ndarray, labels: Sequence[str], title: str)
 
 
 def rate_vs_fidelity(path: Path, points: Sequence[tuple[str, float, float, int]], title: str) -> Path:
-    """(label, kbit/s, MAD, delay) per coder: a scatter, delay written next to each point."""
-    fig, ax = plt.subplots(figsize=(8, 4.8))
-    for label, kbps, mad, delay in points:
+    """(short label, kbit/s, MAD, delay) per coder: a scatter; colour says the delay."""
+    from matplotlib.ticker import FixedLocator, NullFormatter, ScalarFormatter
+
+    fig, ax = plt.subplots(figsize=(8.5, 5))
+    for i, (label, kbps, mad, delay) in enumerate(points):
         ours = label.startswith("this system")
-        ax.scatter([kbps], [mad], s=80 if ours else 40, marker="*" if ours else "o",
-                   color="#d62728" if ours else ("#1f77b4" if delay == 0 else "#ff7f0e"), zorder=3)
-        ax.annotate(f"{label}\n(delay {delay} fr)", (kbps, mad), fontsize=6.5, xytext=(4, 3),
-                    textcoords="offset points")
+        color = "#d62728" if ours else ("#1f77b4" if delay == 0 else "#ff7f0e")
+        ax.scatter([kbps], [mad], s=140 if ours else 45, marker="*" if ours else "o", color=color, zorder=3)
+        # alternate the label side so neighbours do not overprint each other
+        dy = 8 if i % 2 == 0 else -12
+        ax.annotate(label, (kbps, mad), fontsize=7.5, xytext=(5, dy), textcoords="offset points", color=color)
+    for delay, color in ((0, "#1f77b4"), (15, "#ff7f0e")):
+        ax.scatter([], [], color=color, label=f"delay {delay} frames")
+    ax.scatter([], [], color="#d62728", marker="*", s=140, label="this system (delay 0)")
     ax.set_xscale("log")
+    ticks = [0.5, 1, 2, 3, 5, 8]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_xlabel("bit rate at 30 fps (kbit/s, log scale)")
     ax.set_ylabel("MAD of P(expression) vs analysis end")
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=8, loc="upper right")
     return _save(fig, path)
 
 
@@ -172,8 +183,12 @@ def jump_traces(path: Path, traces: Mapping[str, np.ndarray], corrupted: Sequenc
     fig, ax = plt.subplots(figsize=(9, 3.8))
     for f in corrupted:
         ax.axvline(f, color="0.6", ls=":", lw=1)
-    for name, y in traces.items():
-        ax.plot(np.arange(1, len(y) + 1), y, lw=1.6, label=name)
+    colors = plt.get_cmap("tab10")
+    for i, (name, y) in enumerate(traces.items()):
+        clean = "clean" in name
+        # clean runs dashed and on top, so a corrupted run identical to its clean one still shows
+        ax.plot(np.arange(1, len(y) + 1), y, ls="--" if clean else "-", lw=1.2 if clean else 2.2,
+                color=colors(i // 2), alpha=0.9, label=name, zorder=3 if clean else 2)
     ax.set_xlabel("frame (dotted: corrupted frames)")
     ax.set_ylabel("mouth-corner move since previous frame (cm)")
     ax.set_title(title)

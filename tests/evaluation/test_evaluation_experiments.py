@@ -106,7 +106,7 @@ def test_end_to_end_on_the_demo_clip(tmp_path):
     report = (out / "report.md").read_text()
     # one clip only: PCA has nothing to learn from leave-one-clip-out, and says so; all else ran
     assert all("PCA" in line for line in report.splitlines() if "not available" in line), report
-    assert "this system: 9-byte frame" in report and "| 9.000 | 72.000 | 2.160 | 0 |" in report
+    assert "this system: 9-byte frame" in report and "| 9.000 | 72.000 | 2.160 | 9 (per frame) | 0 |" in report
     for line in report.splitlines():
         if line.startswith("!["):
             assert (out / line.split("](")[1].rstrip(")")).is_file()
