@@ -96,11 +96,13 @@ const float REDUCE_MUL = 1.0 / 8.0;
 const float SPAN_MAX = 8.0;
 float luma(vec3 c) { return dot(c, vec3(0.299, 0.587, 0.114)); }
 void main() {
-    vec3 m = texture(scene, uv).rgb;
-    float lnw = luma(texture(scene, uv + vec2(-1.0, -1.0) * texel).rgb);
-    float lne = luma(texture(scene, uv + vec2(1.0, -1.0) * texel).rgb);
-    float lsw = luma(texture(scene, uv + vec2(-1.0, 1.0) * texel).rgb);
-    float lse = luma(texture(scene, uv + vec2(1.0, 1.0) * texel).rgb);
+    ivec2 px = ivec2(gl_FragCoord.xy);
+    ivec2 last = textureSize(scene, 0) - 1;
+    vec3 m = texelFetch(scene, px, 0).rgb;  // unfiltered fetches for the edge test: cheap on llvmpipe
+    float lnw = luma(texelFetch(scene, clamp(px + ivec2(-1, -1), ivec2(0), last), 0).rgb);
+    float lne = luma(texelFetch(scene, clamp(px + ivec2(1, -1), ivec2(0), last), 0).rgb);
+    float lsw = luma(texelFetch(scene, clamp(px + ivec2(-1, 1), ivec2(0), last), 0).rgb);
+    float lse = luma(texelFetch(scene, clamp(px + ivec2(1, 1), ivec2(0), last), 0).rgb);
     float lm = luma(m);
     float lmin = min(lm, min(min(lnw, lne), min(lsw, lse)));
     float lmax = max(lm, max(max(lnw, lne), max(lsw, lse)));
@@ -237,6 +239,10 @@ class Renderer:
 
     def render(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Draw with these (n, 3) positions and normals; return a new (h, w, 3) uint8 image, top row first."""
+        with self.ctx:  # make this context current: a thread may own several renderers
+            return self._draw(vertices, normals)
+
+    def _draw(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
         self._interleaved[:, :3] = vertices
         self._interleaved[:, 3:] = normals
         self.dynamic.write(self._interleaved)
@@ -256,6 +262,7 @@ class Renderer:
 
     def release(self) -> None:
         """Free the GL objects (call from the owning thread)."""
+        self.ctx.__enter__()
         for obj in (self.vao, self.fxaa_vao, self.dynamic, self.static, self.index, self.program, self.fxaa,
                     self.target, self.draw_fbo, self.scene):
             if obj is not None:

@@ -94,8 +94,7 @@ class FapCsvSink:
                *(f"{amps.get(k, 0.0):.3f}" for k in MEASURES)]
         self._csv.writerow(row)
         self.rows += 1
-        if self.rows % 30 == 0:
-            self._file.flush()  # a crash loses at most a second of rows
+        self._file.flush()  # to the OS per row: a crash of this process loses no row
 
     def close(self) -> None:
         if not self._file.closed:

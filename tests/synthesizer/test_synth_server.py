@@ -1,0 +1,135 @@
+"""Sessions over real sockets (127.0.0.1, port 0): playable MP4s with one frame per received
+frame, FAP CSVs, rejections with reasons, malformed and vanished peers, concurrency."""
+
+from __future__ import annotations
+
+import csv
+import socket
+import struct
+
+import pytest
+
+from protocol.frame import FRAME_SIZE
+from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from synthesizer.sinks import FAP_COLUMNS
+
+from conftest import frames, open_session, read_reply, video_frame_count, wait_for
+
+
+def _rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _finished(stop, n):
+    return wait_for(lambda: len(stop.server.results) >= n)
+
+
+def test_a_session_renders_one_video_frame_per_received_frame(server, fingerprint):
+    port, stop, out = server
+    sock, reply = open_session(port, fingerprint, name="alice/../x")
+    assert reply == Accept()
+    sent = frames(12)
+    sock.sendall(b"".join(sent))
+    sock.close()
+    assert _finished(stop, 1)
+    result = stop.server.results[0]
+    assert result.ok and result.frames == 12, result.reason
+    assert "/" not in result.session_id and result.session_id.endswith("alice_.._x")
+    assert result.mp4.parent == out and result.mp4.name == f"{result.session_id}.mp4"
+    assert video_frame_count(result.mp4) == 12
+    rows = _rows(result.csv)
+    assert len(rows) == 12
+    assert [int(r["frame"]) for r in rows] == list(range(12))
+    assert set(FAP_COLUMNS) <= set(rows[0]) and {"fap_41", "fap_42", "amp_5_", "p_happiness", "yaw"} <= set(rows[0])
+    # neutral first, happiness apex last: the smile FAPs (incl. the inferred cheeks) grow
+    assert float(rows[-1]["fap_59"]) > float(rows[0]["fap_59"]) + 100
+    assert float(rows[-1]["fap_41"]) > float(rows[0]["fap_41"]) + 50
+    assert float(rows[-1]["p_happiness"]) == pytest.approx(1.0, abs=0.01)
+    stats = stop()
+    assert stats["frames"] == 12 and stats["fps"] > 0
+    assert set(stats["stage_ms"]) == {"decode", "bn", "deform", "render", "write"}
+    assert all(v > 0 for v in stats["stage_ms"].values())
+
+
+def test_a_model_mismatch_is_rejected_with_the_reason(server, fingerprint):
+    port, stop, out = server
+    other = bytes(b ^ 0xFF for b in fingerprint)
+    sock, reply = open_session(port, other)
+    assert isinstance(reply, Reject) and reply.code == RejectCode.MODEL_MISMATCH
+    assert "fingerprint" in reply.reason
+    sock.settimeout(5)
+    assert sock.recv(10) == b""  # and the server hangs up
+    sock.close()
+    assert not list(out.glob("*.mp4"))
+
+
+def test_garbage_instead_of_a_header_is_rejected(server):
+    port, stop, out = server
+    sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+    sock.sendall(b"GET / HTTP/1.1\r\n\r\n")
+    reply = read_reply(sock)
+    assert isinstance(reply, Reject) and reply.code == RejectCode.BAD_MAGIC
+    sock.close()
+
+
+def test_a_malformed_frame_ends_that_session_only_and_leaves_a_playable_video(server, fingerprint):
+    port, stop, out = server
+    bad, reply_bad = open_session(port, fingerprint, name="bad")
+    good, reply_good = open_session(port, fingerprint, name="good")
+    assert reply_bad == reply_good == Accept()
+    bad.sendall(b"".join(frames(5)))
+    broken = bytes([100, 100, 100, 0, 0, 0]) + struct.pack("<3b", 0, 0, 0)  # sums to 300, not 255
+    assert len(broken) == FRAME_SIZE
+    bad.sendall(broken + b"".join(frames(3)))
+    assert wait_for(lambda: any(r.session_id.endswith("bad") for r in stop.server.results))
+    # the other session carries on meanwhile
+    good.sendall(b"".join(frames(7)))
+    good.close()
+    assert _finished(stop, 2)
+    by_name = {r.session_id.rsplit("-", 1)[-1]: r for r in stop.server.results}
+    b, g = by_name["bad"], by_name["good"]
+    assert not b.ok and "malformed" in b.reason and "255" in b.reason
+    assert b.frames == 5 and video_frame_count(b.mp4) == 5 and len(_rows(b.csv)) == 5
+    assert g.ok and g.frames == 7 and video_frame_count(g.mp4) == 7
+    bad.close()
+
+
+def test_a_vanished_peer_leaves_playable_outputs(server, fingerprint):
+    port, stop, out = server
+    sock, reply = open_session(port, fingerprint, name="gone")
+    assert reply == Accept()
+    sock.sendall(b"".join(frames(6)) + frames(1)[0][:4])  # then half a frame, then a reset
+    # (a reset discards what the server has not read yet, so let it take the 6 frames first)
+    assert wait_for(lambda: [sum(1 for _ in open(p)) for p in out.glob("*.faps.csv")] == [7])
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+    sock.close()  # RST: the peer is gone without a goodbye
+    assert _finished(stop, 1)
+    r = stop.server.results[0]
+    assert r.frames == 6 and video_frame_count(r.mp4) == 6
+    assert not r.ok and "vanished" in r.reason
+
+
+def test_a_stalled_peer_times_out(server, fingerprint):
+    port, stop, out = server
+    sock, reply = open_session(port, fingerprint, name="stall")
+    sock.sendall(b"".join(frames(3)))
+    assert _finished(stop, 1)  # idle timeout is 1.5 s in the fixture
+    r = stop.server.results[0]
+    assert not r.ok and "idle" in r.reason and r.frames == 3 and video_frame_count(r.mp4) == 3
+    sock.close()
+
+
+def test_shutdown_closes_live_sessions_with_playable_outputs(server, fingerprint):
+    port, stop, out = server
+    sock, reply = open_session(port, fingerprint, name="live")
+    sock.sendall(b"".join(frames(4)))
+    assert wait_for(lambda: len(list(out.glob("*.faps.csv"))) == 1)
+    csv_path = next(out.glob("*.faps.csv"))
+    assert wait_for(lambda: sum(1 for _ in open(csv_path)) == 5)  # header + the 4 frames rendered
+    stop()  # the session is still open: the server ends it
+    r = stop.server.results[0]
+    assert "shut down" in r.reason
+    assert video_frame_count(r.mp4) == r.frames == len(_rows(r.csv))
+    assert r.frames == 4
+    sock.close()
