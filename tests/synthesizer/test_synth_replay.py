@@ -1,0 +1,108 @@
+"""Replaying recordings (library and CLI): frame for frame like a live session, cut tails reported."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from protocol.header import SessionHeader
+from protocol.recording import RecordingWriter
+from synthesizer.pipeline import FrameRenderer
+from synthesizer.replay import ReplayError, render_recording
+
+from conftest import frames, video_frame_count
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture
+def recording(tmp_path, fingerprint):
+    path = tmp_path / "take.nb"
+    with RecordingWriter(path, SessionHeader(25.0, fingerprint, session_name="take")) as w:
+        for f in frames(8):
+            w.write_frame(f)
+    return path
+
+
+def test_replay_renders_every_frame_and_matches_the_live_path(recording, tmp_path):
+    out = tmp_path / "take.mp4"
+    pngs = tmp_path / "pngs"
+    stats = render_recording(recording, out, width=160, height=120, frames_dir=pngs, csv_path=tmp_path / "f.csv")
+    assert stats["frames"] == 8 and stats["truncated_bytes"] == 0 and stats["error"] is None
+    assert stats["header_fps"] == 25.0 and stats["fps"] > 0
+    assert video_frame_count(out) == 8
+    cap = cv2.VideoCapture(str(out))
+    assert cap.get(cv2.CAP_PROP_FPS) == pytest.approx(25.0)
+    cap.release()
+    assert len(list(pngs.glob("frame_*.png"))) == 8
+    with open(tmp_path / "f.csv", newline="") as f:
+        assert len(list(csv.DictReader(f))) == 8
+    # The PNG of frame 7 is exactly what the renderer draws for that frame.
+    from protocol.recording import read_recording
+    frame = read_recording(recording).frames[7]
+    r = FrameRenderer(160, 120, channel_order="bgr")
+    try:
+        expected = r.render(frame.probabilities, frame.yaw, frame.pitch, frame.roll)
+    finally:
+        r.close()
+    assert np.array_equal(cv2.imread(str(pngs / "frame_000007.png")), expected)
+
+
+def test_a_cut_recording_renders_its_whole_frames_and_reports_the_tail(recording, tmp_path):
+    data = recording.read_bytes()
+    recording.write_bytes(data[:-4])  # the last frame is cut in half
+    stats = render_recording(recording, tmp_path / "cut.mp4", width=160, height=120)
+    assert stats["frames"] == 7 and stats["truncated_bytes"] == 5
+    assert video_frame_count(tmp_path / "cut.mp4") == 7
+
+
+def test_bad_bytes_mid_file_stop_the_replay_with_a_playable_video(recording, tmp_path):
+    data = bytearray(recording.read_bytes())
+    header_size = len(data) - 8 * 9
+    data[header_size + 3 * 9] = 200  # frame 3's probabilities no longer sum to 255
+    recording.write_bytes(bytes(data))
+    stats = render_recording(recording, tmp_path / "bad.mp4", width=160, height=120)
+    assert stats["frames"] == 3 and "255" in stats["error"]
+    assert video_frame_count(tmp_path / "bad.mp4") == 3
+
+
+def test_not_a_recording_is_a_clear_error(tmp_path):
+    junk = tmp_path / "junk.nb"
+    junk.write_bytes(b"this is not a recording")
+    with pytest.raises(ReplayError, match="not a ninebyte recording"):
+        render_recording(junk, tmp_path / "x.mp4")
+    with pytest.raises(ReplayError, match="no such recording"):
+        render_recording(tmp_path / "missing.nb", tmp_path / "x.mp4")
+
+
+def _cli(*args, cwd=PROJECT_ROOT):
+    return subprocess.run([sys.executable, "-m", "synthesizer", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_replay_prints_a_summary_and_writes_stats(recording, tmp_path):
+    stats_path = tmp_path / "stats.json"
+    done = _cli("replay", str(recording), "--out", str(tmp_path / "cli.mp4"), "--size", "160x120",
+                "--stats-json", str(stats_path))
+    assert done.returncode == 0, done.stderr
+    assert "8 frames" in done.stdout
+    stats = json.loads(stats_path.read_text())
+    assert stats["frames"] == 8 and stats["fps"] > 0
+    assert set(stats["stage_ms"]) == {"decode", "bn", "deform", "render", "write"}
+    assert video_frame_count(tmp_path / "cli.mp4") == 8
+
+
+def test_cli_bad_input_is_one_line_without_a_traceback(tmp_path):
+    done = _cli("replay", str(tmp_path / "missing.nb"), "--out", str(tmp_path / "x.mp4"))
+    assert done.returncode == 1
+    assert "Traceback" not in done.stderr
+    assert "replay failed" in done.stderr and "no such recording" in done.stderr
+    done = _cli("replay", "x.nb", "--out", "y.mp4", "--size", "big")
+    assert done.returncode == 2 and "640x480" in done.stderr and "Traceback" not in done.stderr
