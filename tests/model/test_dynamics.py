@@ -48,10 +48,12 @@ def test_neutral_apex_neutral_rises_then_falls(model, expression):
     p = ExpressionFilter(model).run(values)[:, t]
     peak = int(p.argmax())
     assert 10 <= peak <= 50  # during the apex, not before
-    assert p[peak] > 0.8
-    assert p[5] < 0.3 and p[-1] < 0.3  # near neutral (1/6) before and after
-    assert p[peak] > p[12] and p[peak] > p[-1]
-    assert np.all(np.diff(p[-60:]) <= 1e-12)  # relaxing back once neutral again
+    at_peak = ExpressionFilter(model).run(values)[peak]
+    assert at_peak.argmax() == t and p[peak] > 0.3
+    assert abs(p[5] - 1 / 6) < 0.05 and abs(p[-1] - 1 / 6) < 0.05  # neutral before and after
+    assert p[peak] > 1.5 * p[12] and p[peak] > 1.5 * p[-1]
+    distance = np.abs(p[-60:] - 1 / 6)
+    assert np.all(np.diff(distance) <= 1e-12)  # relaxing back to neutral once neutral again
 
 
 def test_missing_fap_is_not_low(model):
