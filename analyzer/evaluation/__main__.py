@@ -12,6 +12,17 @@ from analyzer.evaluation.experiments import Context, data_note, run_all
 from analyzer.evaluation.report import write_report
 
 
+def _git_head() -> str:
+    import subprocess
+
+    try:
+        out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
+                             cwd=Path(__file__).resolve().parents[2])
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m analyzer.evaluation", description=__doc__)
     ap.add_argument("--out", type=Path, default=Path("out/experiments"), help="report folder")
@@ -35,6 +46,8 @@ def main(argv: list[str] | None = None) -> int:
         f"- {data_note()}",
         f"- clips: {', '.join(ctx._clips) if ctx._clips else 'none analysed'}",
         *[f"- note: {n}" for n in ctx.clip_notes],
+        f"- analysis code version (hash of analyzer/ and protocol/ sources, keys the cache): {ctx.version}",
+        f"- git commit: {_git_head()}",
         f"- run time: {time.perf_counter() - t0:.0f} s",
     ]
     path = write_report(args.out / "report.md", "ninebyte — experiments", preamble, sections)

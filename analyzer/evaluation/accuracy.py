@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from analyzer.evaluation import plots
-from analyzer.evaluation.clips import PROJECT_ROOT, _file_hash, code_version, data_root
+from analyzer.evaluation.clips import PROJECT_ROOT, _file_hash, data_root
 from analyzer.evaluation.experiments import Context, Unavailable
 from analyzer.evaluation.report import Section
 from protocol.vocabulary import EXPRESSIONS
@@ -31,7 +31,7 @@ TIMEOUT_S = 900
 
 def _analyse_photos(ctx: Context, folder: Path, labels: Path) -> Path:
     ctx.cache.mkdir(parents=True, exist_ok=True)
-    cached = ctx.cache / f"tcce-{_file_hash(labels)}-{code_version()}.csv"
+    cached = ctx.cache / f"tcce-{_file_hash(labels)}-{ctx.version}.csv"
     if cached.is_file():
         return cached
     tmp = cached.with_suffix(".partial.csv")
@@ -47,6 +47,9 @@ def _analyse_photos(ctx: Context, folder: Path, labels: Path) -> Path:
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         raise Unavailable(f"`python -m analyzer ... --stills` failed (exit {proc.returncode}): {last}")
     tmp.replace(cached)
+    for stale in ctx.cache.glob("tcce-*.csv"):  # older code versions
+        if stale != cached:
+            stale.unlink(missing_ok=True)
     return cached
 
 

@@ -153,12 +153,15 @@ def _fps(path: Path) -> float:
     return float(fps) if fps and math.isfinite(fps) and fps > 0 else 30.0
 
 
-def analyse(path: Path, cache_dir: Path, max_frames: int | None = None) -> AnalysedClip:
-    """The analyzer's output for `path`, from the cache when the clip and the code are unchanged."""
+def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version: str | None = None) -> AnalysedClip:
+    """The analyzer's output for `path`, from the cache when the clip and the code are unchanged.
+
+    `version`: the code hash to key on (computed once per run by the caller, so one report
+    never mixes analyses keyed by different versions while the code is being edited)."""
     cache_dir.mkdir(parents=True, exist_ok=True)
     name = clip_name(path)
     cap = f"-n{max_frames}" if max_frames else ""
-    cached = cache_dir / f"{name}-{_file_hash(path)}-{code_version()}{cap}.csv"
+    cached = cache_dir / f"{name}-{_file_hash(path)}-{version or code_version()}{cap}.csv"
     if not cached.is_file():
         tmp = cached.with_suffix(".partial.csv")
         cmd = [sys.executable, "-m", "analyzer", str(path), "--csv", str(tmp), "--quiet"]

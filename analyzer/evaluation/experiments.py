@@ -16,7 +16,15 @@ from pathlib import Path
 import numpy as np
 
 from analyzer.evaluation import dct, pca, plots, predictive
-from analyzer.evaluation.clips import AnalysedClip, ClipUnavailable, analyse, clip_name, data_root, real_clips
+from analyzer.evaluation.clips import (
+    AnalysedClip,
+    ClipUnavailable,
+    analyse,
+    clip_name,
+    code_version,
+    data_root,
+    real_clips,
+)
 from analyzer.evaluation.coding import CodingResult, rms_error
 from analyzer.evaluation.fap_sequence import CODED_FAPS, faps_from_measures, measures_from_faps
 from analyzer.evaluation.report import Section
@@ -64,6 +72,12 @@ class Context:
         except ModelUnavailable as exc:
             raise Unavailable(str(exc)) from None
 
+    @property
+    def version(self) -> str:
+        if "version" not in self._memo:
+            self._memo["version"] = code_version()
+        return self._memo["version"]
+
     def clips(self) -> dict[str, AnalysedClip]:
         if self._clips is None:
             self._clips = {}
@@ -72,7 +86,7 @@ class Context:
                 if self.clips_filter and name not in self.clips_filter:
                     continue
                 try:
-                    clip = analyse(path, self.cache, self.max_frames)
+                    clip = analyse(path, self.cache, self.max_frames, self.version)
                 except ClipUnavailable as exc:
                     self.clip_notes.append(str(exc))
                     log.warning("%s", exc)
@@ -402,6 +416,14 @@ def bitrate_section(ctx: Context) -> Section:
                   bpf9 * 8 * FPS_FOR_RATES / 1000, "9 (per frame)", 0, "not comparable (FAPs re-synthesised)",
                   float(np.nanmean([c for c, _ in fids9])), float(np.nanmean([m for _, m in fids9]))])
     points.append(("this system (9 B)", bpf9 * 8 * FPS_FOR_RATES / 1000, float(np.nanmean([m for _, m in fids9])), 0))
+    mad9 = float(np.nanmean([m for _, m in fids9]))
+    zero_delay = [(r[1], r[0], r[8]) for r in table[:-1] if r[5] == 0 and isinstance(r[8], float) and r[8] <= mad9]
+    if zero_delay:
+        b, label, m = min(zero_delay)
+        verdict = (f"The cheapest zero-delay baseline at least as faithful as this system (MAD ≤ {mad9:.3f}) is "
+                   f"'{label}' at {b:.1f} bytes/frame (MAD {m:.3f}) against this system's {bpf9:.0f}.")
+    else:
+        verdict = f"No zero-delay baseline here reaches this system's fidelity (MAD {mad9:.3f})."
     s.text(f"All {len(clips)} analysed clips ({frames} frames), the {len(CODED_FAPS)} FAPs the analyzer measures "
            f"({', '.join(map(str, CODED_FAPS))}).  Bytes are real: the arithmetic codewords the coders produced "
            "(per-frame presence flags included; no start codes or transport headers — the 9-byte frame has none "
@@ -414,6 +436,7 @@ def bitrate_section(ctx: Context) -> Section:
     s.table(["coder", "bytes/frame", "bits/frame", "kbit/s @30 fps", "largest packet (bytes)", "delay (frames)",
              "FAP RMS error (FAPU)",
              "fidelity corr", "fidelity MAD"], table)
+    s.text(verdict, "")
     s.text("Published anchors: MPEG-4 predictive + arithmetic coding ≈ 2 kbit/s for a face (all FAPs); "
            "DCT mode delay ≥ 16 frames; Lavagetto & Pockaj (2001) ≈ 70 bits/frame.  This system: 72 bits/frame "
            "= 2.16 kbit/s at 30 fps, fixed, with zero delay — its saving is not in bits against a good predictive "

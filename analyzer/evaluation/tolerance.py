@@ -150,6 +150,12 @@ def tolerance(ctx: Context) -> Section:
            f"model's centimetres (its mouth width 8.3–8.4 is {mw:.2f} cm).  'jump' = largest frame-to-frame move "
            "of the vertex over the clip; 'deviation' = largest distance from the same approach driven by the "
            "clean FAPs (what the corruption did).")
+    d_dev, o_dev = rows[0][3], rows[1][3]
+    s.text(f"The corruptions moved the directly driven mouth corners by up to {d_dev:.2f} cm "
+           f"({rows[0][4]:.0f}% of the mouth width); through this system by up to {o_dev:.2f} cm "
+           f"({rows[1][4]:.1f}%).  Note the other side too: this system's own corner motion on clean FAPs "
+           f"(largest jump {rows[1][1]:.2f} cm vs {rows[0][1]:.2f} cm direct) is as fast as the DBN's probability "
+           "changes, which can be abrupt where it saturates.")
     s.table(["approach", "corner jump, clean FAPs (cm)", "corner jump, corrupted (cm)",
              "corner deviation (cm)", "corner deviation (% mouth width)", "8.1 jump, corrupted (cm)",
              "8.1 deviation (cm)"], rows)
