@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from analyzer.canonical_face import load_canonical_face
-from analyzer.pose import calibrate_shape, face_frame_points, to_up_frame
+from analyzer.pose import CONTROL_LANDMARKS, calibrate_shape, face_frame_points, to_up_frame
 from analyzer.tracker import Detection
 from analyzer.errors import NeutralError
 from protocol.feature_points import landmark
@@ -72,19 +72,22 @@ def generic_neutral() -> NeutralFace:
     return NeutralFace(np.array(canon), points, fapus_from_points(points), "generic (canonical face)")
 
 
-def neutral_from_detections(detections: Sequence[Detection], description: str = "") -> NeutralFace:
+def neutral_from_detections(detections: Sequence[Detection], description: str = "",
+                            control: np.ndarray = CONTROL_LANDMARKS, weights: np.ndarray | None = None) -> NeutralFace:
     """A neutral face from one or more detections of the same (neutral, near-frontal) face.
 
     Each detection calibrates the generic model (x, y from the image, depth kept), and the
     median over detections is the shape model; the neutral points are then the median of
     each detection's pose-free points against that model.  The median resists a blink or
-    a tracking glitch in one of the frames.
+    a tracking glitch in one of the frames.  ``control``/``weights`` must be the set later
+    frames are fitted with: the calibrated model inherits the pose the calibration saw.
     """
     if not detections:
         raise NeutralError(f"no face found in the neutral {description or 'frames'}")
     generic = load_canonical_face().vertices
-    shapes = np.stack([calibrate_shape(to_up_frame(d.pixels), generic) for d in detections])
-    shape_model = np.median(shapes, axis=0)
-    points = np.median(np.stack([face_frame_points(d.pixels, shape_model)[1] for d in detections]), axis=0)
+    shapes = [calibrate_shape(to_up_frame(d.pixels), generic, control, weights) for d in detections]
+    shape_model = np.median(np.stack(shapes), axis=0)
+    points = np.median(np.stack([face_frame_points(d.pixels, shape_model, control, weights)[1]
+                                 for d in detections]), axis=0)
     return NeutralFace(shape_model, points, fapus_from_points(points),
                        description or f"median of {len(detections)} frames")

@@ -47,13 +47,15 @@ class NeutralCollector:
             self.waited += 1
         return len(self.detections) >= self.count or (self.detections and self.waited >= self.max_wait)
 
-    def neutral(self) -> NeutralFace | None:
+    def neutral(self, **pose_points) -> NeutralFace | None:
+        """The neutral face; ``pose_points``: control/weights of `neutral_from_detections`."""
         if not self.detections:
             return None
-        return neutral_from_detections(self.detections, f"median of the first {len(self.detections)} face frames")
+        return neutral_from_detections(self.detections, f"median of the first {len(self.detections)} face frames",
+                                       **pose_points)
 
 
-def neutral_from_file(path: str | Path, frames: int = 5) -> NeutralFace:
+def neutral_from_file(path: str | Path, frames: int = 5, **pose_points) -> NeutralFace:
     """The neutral face of an image, or of the first ``frames`` faces of a video."""
     path = Path(path)
     if not path.exists():
@@ -80,16 +82,16 @@ def neutral_from_file(path: str | Path, frames: int = 5) -> NeutralFace:
                     break
     if not detections:
         raise NeutralError(f"{path}: no face found in the neutral {'image' if path.suffix.lower() in IMAGE_EXTENSIONS else 'video'}")
-    return neutral_from_detections(detections, f"{path.name} ({len(detections)} face(s))")
+    return neutral_from_detections(detections, f"{path.name} ({len(detections)} face(s))", **pose_points)
 
 
-def resolve_neutral(spec: str | None, frames: int = 5) -> NeutralFace | None:
+def resolve_neutral(spec: str | None, frames: int = 5, **pose_points) -> NeutralFace | None:
     """``--neutral`` value -> a fixed neutral face, or None for "the first frames of the source"."""
     if spec is None or spec == "":
         return None
     if spec == GENERIC:
         return generic_neutral()
-    return neutral_from_file(spec, frames)
+    return neutral_from_file(spec, frames, **pose_points)
 
 
 def _read_tsv(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
@@ -106,8 +108,9 @@ def _read_tsv(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:
 class _PerImageNeutrals:
     """Caches one neutral face per group of neutral photos, tracked in IMAGE mode."""
 
-    def __init__(self, tracker: FaceTracker | None = None):
+    def __init__(self, tracker: FaceTracker | None = None, **pose_points):
         self._tracker = tracker
+        self._pose_points = pose_points
         self._cache: dict[tuple[str, ...], NeutralFace | None] = {}
         self._fallback: NeutralFace | None = None
 
@@ -128,7 +131,8 @@ class _PerImageNeutrals:
             finally:
                 if own:
                     tracker.close()
-            self._cache[paths] = (neutral_from_detections(dets, "; ".join(Path(p).name for p in paths))
+            self._cache[paths] = (neutral_from_detections(dets, "; ".join(Path(p).name for p in paths),
+                                                          **self._pose_points)
                                   if dets else None)
             if not dets:
                 log.warning("no face in the neutral photo(s) %s", ", ".join(paths))
@@ -143,8 +147,9 @@ class _PerImageNeutrals:
 class LabelledNeutrals(_PerImageNeutrals):
     """Per-performer neutral faces from a labels TSV (path, performer, posed_label)."""
 
-    def __init__(self, tsv: str | Path, tracker: FaceTracker | None = None, neutral_label: str = "neutral"):
-        super().__init__(tracker)
+    def __init__(self, tsv: str | Path, tracker: FaceTracker | None = None, neutral_label: str = "neutral",
+                 **pose_points):
+        super().__init__(tracker, **pose_points)
         tsv = Path(tsv)
         rows = _read_tsv(tsv, ("path", "performer", "posed_label"))
         self._performer: dict[str, str] = {}
@@ -178,8 +183,8 @@ class LabelledNeutrals(_PerImageNeutrals):
 class NeutralMap(_PerImageNeutrals):
     """Explicit (source, neutral) pairs from a TSV; several neutrals per source separated by ';'."""
 
-    def __init__(self, tsv: str | Path, tracker: FaceTracker | None = None):
-        super().__init__(tracker)
+    def __init__(self, tsv: str | Path, tracker: FaceTracker | None = None, **pose_points):
+        super().__init__(tracker, **pose_points)
         tsv = Path(tsv)
         self._map: dict[str, tuple[str, ...]] = {}
         for row in _read_tsv(tsv, ("source", "neutral")):

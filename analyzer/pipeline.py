@@ -89,6 +89,8 @@ class FrameMeasurer:
         self.control = control
         self.weights = weights
         self._extractors: dict[int, FapExtractor] = {}
+        # The neutral face must be calibrated with the same control points as the frames.
+        self.pose_points = {"control": control, "weights": weights}
         self._last_angles = (0.0, 0.0, 0.0)
 
     def extractor(self, neutral: NeutralFace) -> FapExtractor:
@@ -156,8 +158,8 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
     """
     own = isinstance(source, str)
     src = open_source(source) if own else source
-    fixed = neutral if isinstance(neutral, NeutralFace) else resolve_neutral(neutral, neutral_frames)
     m = measurer or FrameMeasurer(expression_filter)
+    fixed = neutral if isinstance(neutral, NeutralFace) else resolve_neutral(neutral, neutral_frames, **m.pose_points)
     # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
     tracker = FaceTracker(video=True, blendshapes=blendshapes)
     frames = threaded_frames(src)
@@ -173,7 +175,7 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
                         held.append((frame, det, track_ms))
                         if not ready:
                             continue
-                        current = collector.neutral()
+                        current = collector.neutral(**m.pose_points)
                         log.info("neutral face: %s", current.description)
                         for item in held:
                             yield m.measure(*item[:2], current, item[2])
@@ -181,7 +183,7 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
                         continue
                 yield m.measure(frame, det, current, track_ms)
             if held:  # the source ended before enough neutral frames
-                current = collector.neutral()
+                current = collector.neutral(**m.pose_points)
                 for item in held:
                     yield m.measure(*item[:2], current, item[2])
     finally:
@@ -209,11 +211,12 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
     try:
         with tracker:
             if neutral_from_labels:
-                provider = LabelledNeutrals(neutral_from_labels, tracker).for_image
+                provider = LabelledNeutrals(neutral_from_labels, tracker, **m.pose_points).for_image
             elif neutral_map:
-                provider = NeutralMap(neutral_map, tracker).for_image
+                provider = NeutralMap(neutral_map, tracker, **m.pose_points).for_image
             else:
-                fixed = neutral if isinstance(neutral, NeutralFace) else resolve_neutral(neutral or GENERIC)
+                fixed = (neutral if isinstance(neutral, NeutralFace)
+                         else resolve_neutral(neutral or GENERIC, **m.pose_points))
                 provider = lambda _path: fixed  # noqa: E731
             for frame, det, track_ms in _tracked(frames, tracker, stop, max_frames):
                 m.reset()

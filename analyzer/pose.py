@@ -136,14 +136,14 @@ def remove_pose(image_pts: np.ndarray, shape_model: np.ndarray, pose: Pose,
 
 
 def calibrate_shape(neutral_up_pts: np.ndarray, generic_shape: np.ndarray,
-                    control: np.ndarray = CONTROL_LANDMARKS) -> np.ndarray:
+                    control: np.ndarray = CONTROL_LANDMARKS, weights: np.ndarray | None = None) -> np.ndarray:
     """The 3D-FSM calibrated on a neutral face (Sec. IV-C).
 
     x, y of every point from the detected neutral face (its pose removed with the generic
     model, Eq. 4, so a slightly turned neutral face still calibrates), depth preserved
     from the generic model.  The result is in the generic model's units (cm).
     """
-    pose = estimate_pose(neutral_up_pts, generic_shape, control)
+    pose = estimate_pose(neutral_up_pts, generic_shape, control, weights)
     return remove_pose(neutral_up_pts, generic_shape, pose)
 
 
@@ -192,16 +192,16 @@ def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
     """(landmark indices, weights or None) of a named control-point set.
 
     "paper": the seven rigid points of Sec. IV-C (`POSE_CONTROL_POINTS`), equal weights.
-    "procrustes": the landmarker's own rigid set (33 landmarks of the canonical mesh with
-    its procrustes weights).  It agrees better with the landmarker's own head transform
-    (see `analyzer.evaluate_pose`); the paper's set is the default.
+    "procrustes": the landmarker's own rigid set (the 33 landmarks its geometry pipeline
+    fits, `CanonicalFace.procrustes_weights` > 0), equal weights: with the bundle's
+    weights the pitch came out 5-6 degrees further from the landmarker's matrix on
+    video_dev and the AFLW sample.  It agrees better with the landmarker's own head
+    transform (see `analyzer.evaluate_pose`); the paper's set is the default.
     """
     if name == "paper":
         return CONTROL_LANDMARKS, None
     if name == "procrustes":
         from analyzer.canonical_face import load_canonical_face
 
-        w = load_canonical_face().procrustes_weights
-        idx = np.nonzero(w)[0]
-        return idx, w[idx]
+        return np.nonzero(load_canonical_face().procrustes_weights)[0], None
     raise ValueError(f"unknown pose point set {name!r}; choose from {', '.join(POSE_POINT_SETS)}")

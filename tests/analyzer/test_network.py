@@ -115,3 +115,27 @@ def test_slow_network_drops_oldest_frames_not_the_capture_loop(model_and_fingerp
         client.submit(bytes([i]) * 9)
     assert client.stats.dropped == 6
     assert [f[0] for f, _ in client._queue] == [6, 7, 8, 9]  # the newest survive
+
+
+def test_analyzer_resumes_with_a_fresh_header_after_the_synthesizer_restarts(frame_server):
+    first = frame_server(close_after=5)
+    port = first.port
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{port}", realtime=True,
+                         quiet=True, session_name="resume", wait_connect_s=10, backoff_max_s=0.2)
+    analyzer = Analyzer(cfg)
+    result = {}
+    worker = threading.Thread(target=lambda: result.update(analyzer.run()), daemon=True)
+    worker.start()
+    try:
+        assert wait_for(lambda: first.closed_listening.is_set(), 30)
+        second = frame_server(port=port)
+        assert wait_for(lambda: any(len(s.frames) > 0 for s in second.sessions), 30)
+    finally:
+        worker.join(timeout=60)
+    assert not worker.is_alive()
+    assert len(first.sessions[0].frames) == 5
+    resumed = [s for s in second.sessions if s.frames]
+    assert resumed[0].header.session_name == "resume"  # the new session opened with a header
+    assert result["network"]["connections"] >= 2
+    # The analysis never stopped: every frame of the clip went through the pipeline.
+    assert result["frames"] + result["dropped_capture"] == 72
