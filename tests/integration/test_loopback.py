@@ -79,8 +79,8 @@ def test_one_session_end_to_end(tmp_path, synthesizer_factory, sample_clip):
     for row, p in zip(fap_rows, received):
         expected = synth_bn.fap_values(p)
         for fap, value in expected.items():
-            assert float(row[f"fap_{fap}"]) == pytest.approx(value, abs=1e-4)
-        assert expected[41] == pytest.approx(float(row["fap_41"]), abs=1e-4)  # the never-measured cheeks too
+            assert float(row[f"fap_{fap}"]) == pytest.approx(value, abs=6e-4)  # CSV keeps 3 decimals
+        assert expected[41] == pytest.approx(float(row["fap_41"]), abs=6e-4)  # the never-measured cheeks too
 
     # The analyzer's own CSV agrees with what was sent, within the codec's bound.
     rows = _rows(tmp_path / "a.csv")
