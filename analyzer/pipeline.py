@@ -296,6 +296,16 @@ class Analyzer:
             header = SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
                                    session_name=cfg.session_name or Path(str(source.name)).stem,
                                    source=str(source.name)[:200], frame_size=tuple(source.size))
+        control, weights = control_set(cfg.pose_points)
+        # A fixed neutral face is resolved before any output file is opened: a bad
+        # --neutral fails with nothing half-written.
+        neutral = cfg.neutral or (GENERIC if cfg.stills else None)
+        if neutral is not None and not (cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
+            try:
+                neutral = resolve_neutral(neutral, cfg.neutral_frames, control=control, weights=weights)
+            except AnalyzerError:
+                source.close()
+                raise
         stats = StageStats()
         csv_sink = recorder = None
         previous = {}
@@ -320,14 +330,13 @@ class Analyzer:
                 if cfg.max_frames is not None and total is not None:
                     total = min(total, cfg.max_frames)
                 bar = tqdm(total=total, unit="frame", desc=Path(str(source.name)).name, leave=False)
-            control, weights = control_set(cfg.pose_points)
             measurer = FrameMeasurer(filt, control=control, weights=weights)
             if cfg.stills:
-                results = analyze_stills(source, neutral=cfg.neutral or GENERIC,
+                results = analyze_stills(source, neutral=neutral,
                                          neutral_from_labels=cfg.neutral_from_labels, neutral_map=cfg.neutral_map,
                                          max_frames=cfg.max_frames, stop=self.stop_event, measurer=measurer)
             else:
-                results = analyze_frames(source, neutral=cfg.neutral, neutral_frames=cfg.neutral_frames,
+                results = analyze_frames(source, neutral=neutral, neutral_frames=cfg.neutral_frames,
                                          max_frames=cfg.max_frames, stop=self.stop_event, measurer=measurer)
             t_start = time.perf_counter()
             for r in results:

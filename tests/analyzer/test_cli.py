@@ -135,3 +135,10 @@ def test_sigterm_closes_the_recording_and_prints_the_summary(tmp_path):
     assert "frames=" in out and "interrupted=True" in out
     recording = read_recording(rec)
     assert recording.truncated_bytes == 0 and 0 < len(recording.frames) < 72
+
+
+def test_bad_neutral_fails_before_any_output_is_written(tmp_path):
+    rec = tmp_path / "never.nb"
+    proc = run_cli(str(asset("single_face.mp4")), "--neutral", str(asset("no_face.mp4")), "--record", str(rec))
+    assert_one_line_error(proc, "no face found in the neutral")
+    assert not rec.exists()
