@@ -55,7 +55,7 @@ bench: setup
 	$(PY) -m synthesizer.bench
 
 experiments: setup
-	$(PY) -m analyzer.experiments --out out/experiments
+	$(PY) -m analyzer.evaluation --out out/experiments
 
 clean:
 	rm -rf out .pytest_cache

@@ -126,13 +126,13 @@ def plot_probabilities(probabilities: np.ndarray, fps: float, out_path: Path, ti
     import matplotlib.pyplot as plt
 
     t = np.arange(len(probabilities)) / fps
-    fig, ax = plt.subplots(figsize=(8, 3.6), dpi=110)
+    fig, ax = plt.subplots(figsize=(9, 3.6), dpi=110)
     for j, name in enumerate(EXPRESSIONS):
         b, g, r = COLOURS_BGR[name]
         ax.plot(t, probabilities[:, j], label=name, color=(r / 255, g / 255, b / 255), lw=1.8)
     ax.axhline(1 / 6, color="0.6", ls=":", lw=1, label="neutral (1/6)")
-    ax.set(xlabel="time (s)", ylabel="P(expression | FAPs so far)", ylim=(0, 1), title=title)
-    ax.legend(loc="upper left", fontsize=8, ncol=2)
+    ax.set(xlabel="time (s)", ylabel="P(expression | FAPs so far)", ylim=(0, 1.02), title=title)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out_path)
@@ -153,12 +153,12 @@ def plot_faps(fap_csv: Path, fps: float, out_path: Path, title: str) -> None:
     t = np.arange(len(rows)) / fps
     # Only the FAPs that move: the plot is for reading, like the paper's Figs. 17/22.
     active = [j for j in range(len(cols)) if np.abs(values[:, j]).max() > 1e-6]
-    fig, ax = plt.subplots(figsize=(8, 4), dpi=110)
+    fig, ax = plt.subplots(figsize=(10, 4), dpi=110)
     cmap = plt.get_cmap("tab20")
     for k, j in enumerate(active):
         ax.plot(t, values[:, j], label=cols[j].replace("fap_", "FAP "), color=cmap(k % 20), lw=1.4)
     ax.set(xlabel="time (s)", ylabel="reconstructed FAP value (FAPU)", title=title)
-    ax.legend(loc="upper left", fontsize=7, ncol=4)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7, ncol=2)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(out_path)
