@@ -62,7 +62,7 @@ class StageStats:
         self.ms: dict[str, list[float]] = {s: [] for s in STAGES}
         self.frames = 0
         self.frames_with_face = 0
-        self.first_done: float | None = None
+        self.first_captured: float | None = None
         self.last_done: float | None = None
         self.latencies_ms: list[float] = []  # capture -> frame bytes ready (encoded)
 
@@ -71,18 +71,18 @@ class StageStats:
         self.frames_with_face += int(r.success)
         for stage, value in r.timings.items():
             self.ms[stage].append(value)
-        if self.first_done is None:
-            self.first_done = done
+        if self.first_captured is None or r.captured < self.first_captured:
+            self.first_captured = r.captured
         self.last_done = done
         self.latencies_ms.append((done - r.captured) * 1000.0)
 
     @property
     def fps(self) -> float:
-        # From the first result to the last: model loading, tracker start-up and the
-        # neutral-frame warm-up happen before the first result and are not counted.
-        if self.frames < 2 or self.last_done == self.first_done:
+        # From the first frame leaving the decoder to the last result: loading the model
+        # and starting the landmarker happen before capture starts and are not counted.
+        if not self.frames or self.last_done is None or self.last_done <= self.first_captured:
             return 0.0
-        return (self.frames - 1) / (self.last_done - self.first_done)
+        return self.frames / (self.last_done - self.first_captured)
 
     def medians(self) -> dict[str, float | None]:
         return {s: (round(statistics.median(v), 3) if v else None) for s, v in self.ms.items()}

@@ -10,8 +10,10 @@ matrix is only a reference to evaluate our own pose (`analyzer.evaluate_pose`).
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +46,34 @@ class Detection:
         return np.all((xy >= -margin) & (xy <= 1.0 + margin), axis=1)
 
 
+@contextlib.contextmanager
+def _native_stderr_silenced(enabled: bool):
+    """Send the C++ side's start-up chatter (absl/TFLite lines on fd 2) to /dev/null.
+
+    MediaPipe's native code logs before Python can configure it (GLOG_minloglevel is not
+    honoured by this build), so the only way to keep the CLI's stderr to our own one-line
+    messages is to point fd 2 elsewhere while the landmarker starts.  Python exceptions
+    are unaffected (they are raised after fd 2 is restored).
+    """
+    if not enabled:
+        yield
+        return
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 class FaceTracker:
     """A FaceLandmarker owned for a session; close it explicitly (or use `with`)."""
 
@@ -72,20 +102,27 @@ class FaceTracker:
             output_facial_transformation_matrixes=transform,
         )
         self.video = video
-        self._landmarker = vision.FaceLandmarker.create_from_options(options)
+        # Quiet unless the analyzer logs at DEBUG: the native lines say nothing a user acts on.
+        self._silence = not logging.getLogger("analyzer").isEnabledFor(logging.DEBUG)
+        with _native_stderr_silenced(self._silence):
+            self._landmarker = vision.FaceLandmarker.create_from_options(options)
         self._last_ms = -1
+        self._first = True
         self._closed = False
 
     def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
         """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
         image = self._mp_image(image_format=self._srgb, data=rgb)
-        if self.video:
-            ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
-            self._last_ms = ms
-            result = self._landmarker.detect_for_video(image, ms)
-        else:
-            result = self._landmarker.detect(image)
+        # The first inference prints one more native line; silence that one too.
+        with _native_stderr_silenced(self._first and self._silence):
+            if self.video:
+                ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
+                self._last_ms = ms
+                result = self._landmarker.detect_for_video(image, ms)
+            else:
+                result = self._landmarker.detect(image)
+        self._first = False
         if not result.face_landmarks:
             return None
         h, w = bgr.shape[:2]
