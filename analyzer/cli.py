@@ -64,7 +64,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
     neu = p.add_argument_group("neutral face (FAPUs and FAP zero points)")
     neu.add_argument("--neutral", metavar="IMAGE_OR_VIDEO|generic", default=_env("NINEBYTE_NEUTRAL"),
-                     help="default: the first --neutral-frames faces of the source (stills: generic)")
+                     help="default: the first --neutral-frames faces of the source (stills and a lone image: generic)")
     neu.add_argument("--neutral-frames", type=int, default=5, metavar="N", help="neutral = median of N faces (default 5)")
     neu.add_argument("--neutral-from-labels", metavar="TSV",
                      help="stills: pair each photo with its performer's neutral photos (columns path, performer, posed_label)")

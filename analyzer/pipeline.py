@@ -299,7 +299,9 @@ class Analyzer:
         control, weights = control_set(cfg.pose_points)
         # A fixed neutral face is resolved before any output file is opened: a bad
         # --neutral fails with nothing half-written.
-        neutral = cfg.neutral or (GENERIC if cfg.stills else None)
+        # A lone image has no "first frames" to be neutral: it gets the generic face.
+        lone_still = source.still and source.frame_count == 1
+        neutral = cfg.neutral or (GENERIC if cfg.stills or lone_still else None)
         if neutral is not None and not (cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
             try:
                 neutral = resolve_neutral(neutral, cfg.neutral_frames, control=control, weights=weights)
