@@ -41,6 +41,7 @@ USED_FAPS: tuple[int, ...] = tuple(sorted({m.fap for m in MEASURES.values()}))
 
 _AXIS = {"x": 0, "y": 1, "z": 2}
 SQUEEZE_KNEES = (80.0, 160.0)  # ES: where the brow-squeeze table bends (see `FaceRig.trajectory`)
+CORNER_KNEE = 400.0  # MNS: where the mouth-corner-raise table bends
 
 
 def fap_direction(fap: int) -> np.ndarray:
@@ -122,14 +123,17 @@ class FaceRig:
         fp = self.model.feature_vertices[FAPS[fap].feature_point]  # type: ignore[index]
         column = opening / max(opening[fp], 1e-9)
         height = max(opening[fp], 1e-3)
+        # Where between the margins a vertex sits (0 on the lower, 1 on the upper one); below the
+        # lower margin it is < 0, above the upper > 1, whatever the local opening.
+        t = (self._y - yl) / np.maximum(yu - yl, 1e-6)
         if upper_lid:
             d = self._y - yu  # above the upper margin
             reach = 1.6 * height + 0.35
-            between = smoothstep(yl + 0.2 * height, yu - 0.1 * height, self._y)
+            between = smoothstep(0.2, 0.9, t)
         else:
             d = yl - self._y  # below the lower margin
             reach = 1.2 * height + 0.25
-            between = smoothstep(yu - 0.2 * height, yl + 0.1 * height, self._y)
+            between = smoothstep(0.8, 0.1, t)
         fade = np.where(d <= 0, 1.0, 0.5 * (1 + np.cos(np.pi * np.clip(d / reach, 0, 1))))
         near = raised_cosine(v, eye.centre + [0, 0, eye.radius], [eye.radius * 1.6, eye.radius * 1.8, eye.radius * 1.5])
         w = np.clip(column, 0, 1.2) * fade * np.maximum(between, (d > 0)) * (near > 0) * self._skin
@@ -153,7 +157,7 @@ class FaceRig:
         elif fap == 18:  # chin boss
             w = raised_cosine(v, c, [2.6, 1.8, 2.5]) * self.lower_lip
         elif fap in (53, 54, 59, 60):  # outer lip corners: both lips and the cheek beside them
-            w = raised_cosine(v, c, [2.5, 2.2, 2.2]) * side * self._skin
+            w = raised_cosine(v, c, [3.0, 3.0, 2.6]) * side * self._skin
         elif fap in (31, 32, 35, 36, 37, 38):  # brows: not the lids below them
             up_c, _, _ = self._eye_contours(fap)
             lid_top = contour_y(v, up_c, self._x)
@@ -199,6 +203,10 @@ class FaceRig:
         elif fap in (53, 54):
             out[:, 2] = -0.35 * np.abs(out[:, 0])  # a stretched corner wraps back around the face
         elif fap in (59, 60):
+            # A mouth corner rises freely at first, then against the cheek: the table's slope
+            # halves beyond CORNER_KNEE MNS (a large learned f_max would otherwise fold the skin).
+            sat = np.where(np.abs(a) <= CORNER_KNEE, a, np.sign(a) * (CORNER_KNEE + 0.5 * (np.abs(a) - CORNER_KNEE)))
+            out = sat[:, None] * unit * d[None]
             out[:, 2] = -0.15 * np.abs(out[:, 1])
         elif fap in (41, 42):
             out[:, 2] = 0.25 * out[:, 1]  # a lifted cheek bulges forward
@@ -235,6 +243,8 @@ class FaceRig:
             amps = np.array([-512.0, -256, 0, 256, 512, 768, 1024, 1280])
         elif fap in (37, 38):
             amps = np.array([-1024.0, 0.0, *SQUEEZE_KNEES, 1024.0])
+        elif fap in (59, 60):
+            amps = np.array([-1024.0, -CORNER_KNEE, 0.0, CORNER_KNEE, 1024.0])
         elif FAPS[fap].bidirectional:
             amps = np.array([-1024.0, 0.0, 1024.0])
         else:

@@ -60,6 +60,7 @@ SCLERA = (0.93, 0.92, 0.89)
 IRIS = (0.40, 0.28, 0.16)
 PUPIL = (0.03, 0.03, 0.03)
 CAVITY = (0.22, 0.06, 0.07)
+SOCKET = (0.42, 0.24, 0.22)
 TEETH = (0.90, 0.88, 0.82)
 
 EYEBALL_SUBDIVISIONS = 3  # 642 vertices a ball: a round iris edge
@@ -233,6 +234,11 @@ def build_face_model(canonical: CanonicalMesh | None = None, open_eyes: bool = T
         v, f, c, front = _eyeball(centre, radius)
         s = add(v, f, c)
         eyes.append(Eye(side, centre, radius, s.start + front, s))
+        # A dark socket behind the ball: where the lids open wider than the ball is round (the
+        # corners), the opening shows flesh in shadow instead of the empty back of the mask.
+        socket = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
+        sv = centre + [0.0, 0.0, -0.35 * radius] + 1.25 * radius * np.asarray(socket.vertices) * [1.0, 1.0, 0.8]
+        add(sv, np.asarray(socket.faces, np.int64), np.tile(np.array([*SOCKET, 0.0], np.float32), (len(sv), 1)))
 
     # Mouth cavity, following the face inside: a static back (upper teeth along the lip line)
     # and in front of it the jaw plate with the lower teeth, which the jaw FAP rotates down.

@@ -47,27 +47,25 @@ in vec3 v_normal;
 in vec4 v_color;
 out vec4 f_color;
 
-vec3 light(vec3 n, vec3 v, vec3 dir, vec3 colour, float spec) {
-    vec3 l = normalize(dir);
-    float wrap = 0.25;
-    float diffuse = max((dot(n, l) + wrap) / (1.0 + wrap), 0.0);
-    vec3 h = normalize(l + v);
-    float s = pow(max(dot(n, h), 0.0), 40.0) * spec * step(0.0, dot(n, l));
-    return colour * (diffuse * v_color.rgb + s * vec3(1.0));
-}
+const vec3 KEY = vec3(-0.4319, 0.5279, 0.7198);   // normalize(-0.45, 0.55, 0.75): warm key, upper left
+const vec3 FILL = vec3(0.7328, 0.0564, 0.6765);  // normalize(0.65, 0.05, 0.60): cool fill, right
+const float WRAP = 0.25;  // "wrapped" diffuse: light bleeding past the terminator, as skin does
 
 void main() {
     vec3 n = normalize(v_normal);
     vec3 base = v_color.rgb;
-    float inside = 0.0;
-    if (!gl_FrontFacing) { n = -n; inside = 1.0; }  // the face is a mask: its back side shows when turned
+    bool inside = !gl_FrontFacing;  // the face is a mask: its back side shows when turned
+    if (inside) n = -n;
     vec3 v = normalize(eye_pos - v_pos);
-    vec3 c = 0.16 * base;  // ambient
-    c += light(n, v, vec3(-0.45, 0.55, 0.75), vec3(1.00, 0.95, 0.88), v_color.a);
-    c += light(n, v, vec3(0.65, 0.05, 0.60), vec3(0.30, 0.33, 0.40), 0.3 * v_color.a);
-    c += light(n, v, vec3(0.0, 0.3, -1.0), vec3(0.20, 0.20, 0.22), 0.0);
-    c = mix(c, 0.35 * base, inside);
-    c = pow(clamp(c, 0.0, 1.0), vec3(1.0 / 1.15));
+    float key = max((dot(n, KEY) + WRAP) / (1.0 + WRAP), 0.0);
+    float fill = max((dot(n, FILL) + WRAP) / (1.0 + WRAP), 0.0);
+    float rim = pow(1.0 - max(dot(n, v), 0.0), 3.0);  // a soft edge light instead of a third lamp
+    vec3 h = normalize(KEY + v);
+    float spec = pow(max(dot(n, h), 0.0), 40.0) * v_color.a * step(0.0, dot(n, KEY));
+    vec3 c = base * (0.20 + key * vec3(1.08, 1.03, 0.95) + fill * vec3(0.34, 0.37, 0.45) + 0.25 * rim)
+             + spec * vec3(1.0, 0.97, 0.92);
+    if (inside) c = 0.35 * base;
+    c = clamp(c, 0.0, 1.0);
     f_color = vec4(bgr == 1 ? c.bgr : c, 1.0);
 }
 """
@@ -203,8 +201,8 @@ class Renderer:
         self.samples = int(min(samples, max_samples)) if antialias == "msaa" and samples > 1 else 0
         self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         eye_v = np.asarray(eye, float)
-        self.program["mvp"].write(look_at_perspective(eye_v, np.asarray(target, float), fov_y_deg,
-                                                      width / height).T.tobytes())  # GL wants column-major
+        self._mvp = look_at_perspective(eye_v, np.asarray(target, float), fov_y_deg, width / height)
+        self.program["mvp"].write(self._mvp.T.tobytes())  # GL wants column-major
         self.program["eye_pos"].value = tuple(eye_v)
         bgr = 1 if channel_order == "bgr" else 0
         self.program["bgr"].value = 0 if antialias == "fxaa" else bgr  # FXAA swaps channels itself
@@ -236,6 +234,7 @@ class Renderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
         self._interleaved = np.empty((n_vertices, 6), np.float32)
+        self._background = BACKGROUND[::-1] if bgr else BACKGROUND  # cleared outside the FXAA box
 
     def render(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Draw with these (n, 3) positions and normals; return a new (h, w, 3) uint8 image, top row first."""
@@ -253,12 +252,33 @@ class Renderer:
         if self.msaa:
             self.ctx.copy_framebuffer(self.target, self.msaa)
         elif self.fxaa_vao:
+            # A full-screen pass is most of FXAA's cost on llvmpipe: run it only over the face's
+            # screen box; the rest of the frame is plain background.
             self.target.use()
+            self.target.scissor = None
+            self.target.clear(*self._background, 1.0)
+            self.target.scissor = self.screen_box(vertices)
             self.ctx.disable(moderngl.DEPTH_TEST)
             self.scene.use(0)
             self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
+            self.target.scissor = None
         data = self.target.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)
+
+    def screen_box(self, vertices: np.ndarray, margin: int = 3) -> tuple[int, int, int, int]:
+        """(x, y, w, h) window-space box around the projected vertices (GL rows, as the scissor wants)."""
+        m = self._mvp
+        clip_xy = vertices @ m[:2, :3].T + m[:2, 3]
+        w = vertices @ m[3, :3] + m[3, 3]
+        ahead = w > 1e-6
+        if not ahead.any():
+            return (0, 0, 0, 0)
+        ndc = clip_xy[ahead] / w[ahead, None]
+        lo = np.floor((ndc.min(axis=0) + 1) * 0.5 * (self.width, self.height)).astype(int) - margin
+        hi = np.ceil((ndc.max(axis=0) + 1) * 0.5 * (self.width, self.height)).astype(int) + margin
+        lo = np.clip(lo, 0, (self.width, self.height))
+        hi = np.clip(hi, 0, (self.width, self.height))
+        return (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1]))
 
     def release(self) -> None:
         """Free the GL objects (call from the owning thread)."""
