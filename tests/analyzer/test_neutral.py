@@ -1,0 +1,60 @@
+"""Neutral pairing for photo collections: labels TSV (per performer) and explicit map TSV."""
+
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+from analyzer.errors import NeutralError
+from analyzer.neutral import LabelledNeutrals, NeutralMap
+from analyzer.pipeline import analyze_stills
+from tests.analyzer.conftest import asset
+
+
+@pytest.fixture
+def collection(tmp_path):
+    """Performer 01: a neutral photo and an identical copy; performer 02: a mirrored face, no neutral."""
+    photos = tmp_path / "images"
+    photos.mkdir()
+    face = cv2.imread(str(asset("single_face.jpg")))
+    shutil.copy(asset("single_face.jpg"), photos / "01_neutral.jpg")
+    shutil.copy(asset("single_face.jpg"), photos / "01_other.jpg")  # same bytes (re-encoding moves landmarks)
+    cv2.imwrite(str(photos / "02_posed.jpg"), cv2.flip(face, 1))
+    (tmp_path / "labels.tsv").write_text(
+        "path\tperformer\tposed_label\n"
+        "images/01_neutral.jpg\t01\tneutral\n"
+        "images/01_other.jpg\t01\thappiness\n"
+        "images/02_posed.jpg\t02\tsadness\n")
+    (tmp_path / "map.tsv").write_text("source\tneutral\nimages/02_posed.jpg\timages/02_posed.jpg\n")
+    return tmp_path
+
+
+def _spread(result):
+    return max(abs(v) for v in result.faps.values() if v is not None)
+
+
+def test_labels_pair_each_photo_with_its_performers_neutral(collection):
+    results = {r.name: r for r in analyze_stills(str(collection / "images"),
+                                                  neutral_from_labels=collection / "labels.tsv")}
+    assert set(results) == {"01_neutral.jpg", "01_other.jpg", "02_posed.jpg"}
+    # Same picture as the performer's neutral: every measure is (close to) zero.
+    assert _spread(results["01_neutral.jpg"]) < 1e-6
+    assert _spread(results["01_other.jpg"]) < 1e-6
+    # No neutral for performer 02: the generic face is used, so measures are not zero.
+    assert _spread(results["02_posed.jpg"]) > 1.0
+
+
+def test_map_pairs_explicitly(collection):
+    results = {r.name: r for r in analyze_stills(str(collection / "images"), neutral_map=collection / "map.tsv")}
+    assert _spread(results["02_posed.jpg"]) < 1e-6
+    assert _spread(results["01_other.jpg"]) > 1.0  # not in the map: generic
+
+
+def test_labels_without_neutral_rows_is_a_clear_error(tmp_path):
+    (tmp_path / "l.tsv").write_text("path\tperformer\tposed_label\na.jpg\t1\thappiness\n")
+    with pytest.raises(NeutralError, match="no row has posed_label"):
+        LabelledNeutrals(tmp_path / "l.tsv")
+    (tmp_path / "m.tsv").write_text("image\tneutral\n")
+    with pytest.raises(NeutralError, match="missing column"):
+        NeutralMap(tmp_path / "m.tsv")
