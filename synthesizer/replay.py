@@ -28,6 +28,19 @@ class ReplayError(RuntimeError):
     """The recording could not be replayed at all (no header, unreadable)."""
 
 
+def _timed(events, result: SessionResult):
+    """Pass the events through, timing the decoding of each frame (the "decode" stage)."""
+    while True:
+        t0 = time.perf_counter()
+        try:
+            event = next(events)
+        except StopIteration:
+            return
+        if isinstance(event, FrameReceived):
+            result.timer.add("decode", time.perf_counter() - t0)
+        yield event
+
+
 def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640, height: int = 480,
                      realtime: bool = False, frames_dir: Path | str | None = None, csv_path: Path | str | None = None,
                      antialias: str = "fxaa", animator: FaceAnimator | None = None) -> dict:
@@ -40,7 +53,7 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640,
     truncated, error, header_fps = 0, None, None
     started = None
     try:
-        events = iter_recording(path)
+        events = _timed(iter_recording(path), result)
         try:
             for event in events:
                 if isinstance(event, HeaderReceived):

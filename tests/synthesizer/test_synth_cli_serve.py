@@ -1,0 +1,64 @@
+"""``python -m synthesizer serve`` as a process: bind, sessions, SIGTERM, summary, stats JSON."""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+from conftest import frames, open_session, video_frame_count
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_serve_renders_a_session_and_shuts_down_cleanly_on_sigterm(tmp_path, fingerprint):
+    stats_path = tmp_path / "stats.json"
+    proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
+                             "--out", str(tmp_path / "out"), "--size", "160x120", "--stats-json", str(stats_path)],
+                            cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stdout.readline()
+        match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+        assert match, line
+        sock, reply = open_session(int(match.group(1)), fingerprint, name="cli")
+        sock.sendall(b"".join(frames(5)))
+        sock.close()
+        # wait for the session's end in the log, then ask the server to stop
+        errors: list[str] = []
+        ended = threading.Event()
+
+        def watch():
+            for err_line in proc.stderr:
+                errors.append(err_line)
+                if "ended after" in err_line:
+                    ended.set()
+
+        threading.Thread(target=watch, daemon=True).start()
+        assert ended.wait(60), "".join(errors)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0
+    assert "5 frames" in out and "fps rendering" in out
+    stats = json.loads(stats_path.read_text())
+    assert stats["frames"] == 5 and stats["fps"] > 0 and set(stats["stage_ms"]) >= {"decode", "bn", "render"}
+    mp4 = next((tmp_path / "out").glob("*-cli.mp4"))
+    assert video_frame_count(mp4) == 5
+
+
+def test_serve_reports_a_taken_port_in_one_line(tmp_path):
+    import socket
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        done = subprocess.run([sys.executable, "-m", "synthesizer", "serve", "--listen", f"127.0.0.1:{port}",
+                               "--out", str(tmp_path)], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert "cannot listen" in done.stderr and "Traceback" not in done.stderr
