@@ -66,7 +66,12 @@ def fapus_from_points(points: np.ndarray) -> dict[str, float]:
 
 
 def generic_neutral() -> NeutralFace:
-    """The population-average neutral face: MediaPipe's canonical mesh, uncalibrated."""
+    """The population-average neutral face: MediaPipe's canonical mesh, uncalibrated.
+
+    Its depths are the mesh's, while a frame's z comes from the landmarker (scaled like x);
+    the two agree only roughly, so the z-axis measures (16, 17) carry an offset against
+    the generic neutral that a neutral photo of the same person does not have.
+    """
     canon = load_canonical_face().vertices
     points = np.array(canon)
     return NeutralFace(np.array(canon), points, fapus_from_points(points), "generic (canonical face)")

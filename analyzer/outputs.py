@@ -2,6 +2,14 @@
 
 All of these are thin: they take a `FrameResult` and write it.  The network client is in
 `analyzer.client`.
+
+CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``frame``
+(index in the source; a live source's drops leave gaps), ``timestamp_s`` (media time),
+``success`` (1: a face), ``confidence`` (pose-fit quality in (0, 1]: 0.5 ** (RMS control
+point misfit / 0.25 cm); 0 without a face), ``yaw_deg, pitch_deg, roll_deg``
+(`protocol.pose_convention`), one ``fap_<key>`` per measured key of `protocol.facs.MEASURES`
+in FAPU (empty: missing), then ``p_<expression>`` in wire order (empty under --no-model).
+Empty cells, never zeros, for what was not measured.
 """
 
 from __future__ import annotations
