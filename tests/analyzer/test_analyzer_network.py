@@ -8,7 +8,7 @@ from analyzer.client import StreamClient, parse_endpoint
 from analyzer.pipeline import Analyzer, AnalyzerConfig
 from protocol.frame import FRAME_SIZE, encode_frame
 from protocol.header import Accept, RejectCode, SessionHeader
-from tests.analyzer.conftest import asset, wait_for
+from analyzer_helpers import asset, wait_for
 
 
 def test_parse_endpoint():

@@ -10,7 +10,7 @@ from analyzer.outputs import FAP_COLUMNS, PROBABILITY_COLUMNS, csv_columns
 from analyzer.pipeline import Analyzer, AnalyzerConfig, analyze_frames, load_expression_filter
 from protocol.frame import ANGLE_STEP_DEG
 from protocol.recording import read_recording
-from tests.analyzer.conftest import asset
+from analyzer_helpers import asset
 
 
 def test_csv_and_recording_agree(tmp_path, model_and_fingerprint):

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from tests.analyzer.conftest import PROJECT_ROOT, SHARED_DATA, asset
+from analyzer_helpers import PROJECT_ROOT, SHARED_DATA, asset
 
 
 def run_cli(*args, env=None, timeout=120):
@@ -115,7 +115,7 @@ def test_sigterm_closes_the_recording_and_prints_the_summary(tmp_path):
     import signal
 
     from protocol.recording import read_recording
-    from tests.analyzer.conftest import wait_for
+    from analyzer_helpers import wait_for
 
     rec = tmp_path / "r.nb"
     full_env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))

@@ -9,7 +9,7 @@ import pytest
 
 from analyzer.errors import SourceError
 from analyzer.sources import Frame, ImageSource, LatestFrameGrabber, Prefetcher, VideoFileSource, open_source
-from tests.analyzer.conftest import asset, wait_for
+from analyzer_helpers import asset, wait_for
 
 
 def test_folder_in_natural_name_order(tmp_path):

@@ -9,7 +9,7 @@ import pytest
 from analyzer.errors import NeutralError
 from analyzer.neutral import LabelledNeutrals, NeutralMap
 from analyzer.pipeline import analyze_stills
-from tests.analyzer.conftest import asset
+from analyzer_helpers import asset
 
 
 @pytest.fixture

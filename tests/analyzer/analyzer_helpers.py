@@ -1,0 +1,139 @@
+"""Helpers for the analyzer tests: asset paths, shared data, polling, a real TCP synthesizer stand-in.
+
+A plain module (not conftest) so test files can import it by name under pytest's default
+import mode, which puts this folder on sys.path.
+"""
+
+from __future__ import annotations
+
+import socket
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pytest
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
+
+
+def asset(name: str) -> Path:
+    from protocol.assets import AssetError, asset_path
+
+    try:
+        return asset_path(name)
+    except AssetError as exc:
+        pytest.skip(str(exc))
+
+
+def wait_for(predicate, timeout: float = 10.0, interval: float = 0.01) -> bool:
+    """Poll until predicate() is true or the deadline passes (no fixed sleeps)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(interval)
+    return predicate()
+
+
+@dataclass
+class Session:
+    header: object = None
+    reply: object = None
+    frames: list = field(default_factory=list)
+    ended: bool = False
+
+
+class FrameServer:
+    """A tiny synthesizer: checks the header with protocol.header.check_header, replies, counts frames.
+
+    ``close_after`` closes a session (and stops listening) once it has that many frames,
+    to exercise the analyzer's reconnect.
+    """
+
+    def __init__(self, fingerprint: bytes, port: int = 0, close_after: int | None = None):
+        self.fingerprint = fingerprint
+        self.close_after = close_after
+        self.sessions: list[Session] = []
+        self._conns: list[socket.socket] = []
+        self._stop = threading.Event()
+        self._stop_listening = threading.Event()
+        self.listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.listener.bind(("127.0.0.1", port))
+        self.listener.listen(4)
+        self.listener.settimeout(0.1)
+        self.port = self.listener.getsockname()[1]
+        self.closed_listening = threading.Event()
+        self._thread = threading.Thread(target=self._accept_loop, daemon=True)
+        self._thread.start()
+
+    def _accept_loop(self) -> None:
+        # Only this thread touches the listener, so it is really closed (port free) when
+        # closed_listening is set.
+        try:
+            while not self._stop.is_set() and not self._stop_listening.is_set():
+                try:
+                    conn, _ = self.listener.accept()
+                except socket.timeout:
+                    continue
+                except OSError:
+                    return
+                self._conns.append(conn)
+                threading.Thread(target=self._serve, args=(conn,), daemon=True).start()
+        finally:
+            self.listener.close()
+            self.closed_listening.set()
+
+    def _serve(self, conn: socket.socket) -> None:
+        from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, StreamDecoder, StreamEnded
+        from protocol.header import Accept, check_header
+
+        session = Session()
+        self.sessions.append(session)
+        decoder = StreamDecoder()
+        conn.settimeout(0.2)
+        try:
+            while not self._stop.is_set():
+                try:
+                    data = conn.recv(65536)
+                except socket.timeout:
+                    continue
+                decoder.receive_data(data)
+                while (event := decoder.next_event()) is not NEED_DATA:
+                    if isinstance(event, HeaderReceived):
+                        session.header = event.header
+                        session.reply = check_header(event.raw, self.fingerprint)
+                        conn.sendall(session.reply.encode())
+                        if not isinstance(session.reply, Accept):
+                            return
+                    elif isinstance(event, FrameReceived):
+                        session.frames.append(event.raw)
+                        if self.close_after is not None and len(session.frames) >= self.close_after:
+                            conn.close()
+                            self.stop_listening()
+                            return
+                    elif isinstance(event, StreamEnded):
+                        return
+                if not data:
+                    return
+        except OSError:
+            pass
+        finally:
+            session.ended = True
+            conn.close()
+
+    def stop_listening(self) -> None:
+        self._stop_listening.set()
+
+    def close(self) -> None:
+        self._stop.set()
+        self.stop_listening()
+        self.closed_listening.wait(2)
+        for c in self._conns:
+            try:
+                c.close()
+            except OSError:
+                pass
+        self._thread.join(timeout=2)
