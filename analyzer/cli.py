@@ -47,8 +47,9 @@ def build_parser() -> argparse.ArgumentParser:
     out = p.add_argument_group("outputs")
     out.add_argument("--connect", metavar="HOST:PORT", default=_env("NINEBYTE_CONNECT"),
                      help="stream the session to a synthesizer (reconnects with backoff)")
-    out.add_argument("--wait-connect", type=float, default=0.0, metavar="SECONDS",
-                     help="with --connect: wait up to SECONDS for the synthesizer before the first frame")
+    out.add_argument("--wait-connect", type=float, default=None, metavar="SECONDS",
+                     help="with --connect: wait up to SECONDS for the synthesizer before the first frame "
+                          "(default: 5 for files and stills, 0 for live sources)")
     out.add_argument("--record", metavar="FILE", default=_env("NINEBYTE_RECORD"),
                      help="write the same bytes to a recording (.nb), flushed per frame")
     out.add_argument("--csv", metavar="FILE", default=_env("NINEBYTE_CSV"), help="one row per frame")

@@ -254,7 +254,9 @@ class AnalyzerConfig:
     overwrite: bool = True
     queue_size: int = 64
     backoff_max_s: float = 5.0
-    wait_connect_s: float = 0.0  # wait this long for the synthesizer before the first frame
+    # Wait this long for the synthesizer before the first frame. None: 5 s for files and
+    # stills (so a session holds every frame), 0 for live sources (never hold a camera back).
+    wait_connect_s: float | None = None
     progress: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -323,8 +325,9 @@ class Analyzer:
             if endpoint:
                 self.client = StreamClient(*endpoint, header.encode(), queue_size=cfg.queue_size,
                                            backoff_max_s=cfg.backoff_max_s).start()
-                if cfg.wait_connect_s > 0 and not self.client.streaming.wait(cfg.wait_connect_s):
-                    log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect, cfg.wait_connect_s)
+                wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
+                if wait > 0 and not self.client.streaming.wait(wait):
+                    log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect, wait)
             if cfg.progress and not cfg.quiet and not source.live:
                 from tqdm import tqdm
 
