@@ -46,19 +46,26 @@ def bench_cpu(animator: FaceAnimator, n: int = 2000) -> dict:
     return {k: 1000 * statistics.median(v) for k, v in t.items()}
 
 
-def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str, seconds: float) -> float:
+def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str,
+                 seconds: float) -> tuple[float, float]:
+    """(frames per second, process CPU ms per frame) for one renderer flat out.
+
+    CPU time per frame (all threads, llvmpipe's included) is the figure that other load on the
+    machine disturbs least: with 2 idle cores a frame can take about half of it in wall time.
+    """
     r = FrameRenderer(width, height, antialias=antialias, animator=animator)
     try:
         p, pose = _inputs(64)
         r.render(p[0], *pose[0])  # warm-up: shader compile, first allocation
-        rates = []
+        rates, cpu = [], []
         for _ in range(3):
-            n, t0 = 0, time.perf_counter()
+            n, t0, c0 = 0, time.perf_counter(), time.process_time()
             while time.perf_counter() - t0 < seconds / 3:
                 r.render(p[n % 64], *pose[n % 64])
                 n += 1
             rates.append(n / (time.perf_counter() - t0))
-        return statistics.median(rates)
+            cpu.append(1000 * (time.process_time() - c0) / n)
+        return statistics.median(rates), statistics.median(cpu)
     finally:
         r.close()
 
@@ -107,12 +114,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"BN (Eqs. 10-11): {cpu['bn']:.3f} ms/frame; deformation (B @ f): {cpu['deform']:.3f} ms; "
           f"BN + deformation: {cpu['bn'] + cpu['deform']:.3f} ms (target <= 1); "
           f"head rotation + normals: {cpu['rotate+normals']:.3f} ms")
-    out["single_640x480_fps"] = {}
-    for aa in ("fxaa", "none", "msaa"):
-        fps = bench_single(animator, 640, 480, aa, args.seconds)
-        out["single_640x480_fps"][aa] = fps
-        print(f"one session 640x480, antialias={aa}: {fps:.1f} fps rendered and read back"
-              + ("  (default; target >= 100)" if aa == "fxaa" else ""))
+    try:
+        load = open("/proc/loadavg").read().split()[0]
+    except OSError:
+        load = "?"
+    out["load_average_1min"] = load
+    print(f"(machine load average {load} on {__import__('os').cpu_count()} cores)")
+    out["single_640x480_fps"], out["single_640x480_cpu_ms"] = {}, {}
+    for w, h in ((640, 480), (320, 240)):
+        for aa in ("fxaa", "none", "msaa") if w == 640 else ("fxaa",):
+            fps, cpu_ms = bench_single(animator, w, h, aa, args.seconds)
+            out.setdefault(f"single_{w}x{h}_fps", {})[aa] = fps
+            out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
+            print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
+                  f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
     flat = bench_sessions(animator, args.sessions, 320, 240, args.seconds, None)
     paced = bench_sessions(animator, args.sessions, 320, 240, args.seconds, 30.0)
     out[f"{args.sessions}_sessions_320x240"] = {"flat_out_total_fps": sum(flat), "flat_out_each": flat,

@@ -11,9 +11,14 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
    vertex i;
 3. colour regions (lips, brows) are painted from the landmark contours;
 4. two eyeballs (icospheres with an iris and a pupil) sit behind the eye openings,
-   their fronts are feature points 3.5/3.6 (MediaPipe's iris centres 473/468);
+   their fronts are feature points 3.5/3.6 (MediaPipe's iris centres 473/468), each
+   with a dark socket behind it for the corners the ball does not fill;
 5. a mouth cavity behind the lips: a static dark back with the upper teeth, and a
-   jaw plate with the lower teeth that the jaw FAP rotates.
+   jaw plate with the lower teeth that the jaw FAP rotates;
+6. the eyes are opened a little (the canonical mean face is half-lidded) with the
+   model's own eyelid tables, and the FAPUs (Table II) are measured on the result.
+
+The head pose pivots about `FaceModel.head_centre`; everything (eyes, cavity) turns with it.
 
 Axes are the face frame of `protocol.vocabulary` (x the face's left, y up, z forward);
 the canonical mesh already uses them (checked: landmark 263, the face's left outer eye
@@ -282,8 +287,9 @@ def build_face_model(canonical: CanonicalMesh | None = None, open_eyes: bool = T
             raise ValueError(f"feature point {name}: landmark {fp.landmark} is neither a mesh vertex nor a pupil")
 
     fapu = measure_fapus(vertices, feature_vertices)
-    # Pivot of the head pose: about the middle of the head, behind the face (the face is a mask).
-    head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min() - 3.0])
+    # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
+    # the face mask, so a nod or a turn keeps the face in the picture.
+    head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
     model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
                       feature_vertices, fapu, head_centre)
     if open_eyes:
