@@ -73,7 +73,7 @@ def build_parser() -> argparse.ArgumentParser:
     misc = p.add_argument_group("misc")
     misc.add_argument("--session-name", default=_env("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
     misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="paper",
-                      help="pose control points: the paper's 7 rigid points (default) or the landmarker's 33 weighted ones")
+                      help="pose control points: the paper's 7 rigid points (default) or the landmarker's 33 rigid landmarks")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")
@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if args.log_level.upper() not in ("DEBUG", "INFO", "WARNING", "ERROR"):  # a bad NINEBYTE_LOG_LEVEL
+        parser.error(f"log level must be DEBUG, INFO, WARNING or ERROR, got {args.log_level!r}")
+    args.log_level = args.log_level.upper()
     logging.basicConfig(level="WARNING" if args.quiet else args.log_level,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.source:
