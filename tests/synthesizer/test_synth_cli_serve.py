@@ -10,7 +10,7 @@ import sys
 import threading
 from pathlib import Path
 
-from conftest import frames, open_session, video_frame_count
+from synth_helpers import frames, open_session, video_frame_count
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 

@@ -10,7 +10,7 @@ import urllib.request
 
 import pytest
 
-from conftest import frames, open_session, wait_for
+from synth_helpers import frames, open_session, wait_for
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 

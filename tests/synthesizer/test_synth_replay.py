@@ -17,7 +17,7 @@ from protocol.recording import RecordingWriter
 from synthesizer.pipeline import FrameRenderer
 from synthesizer.replay import ReplayError, render_recording
 
-from conftest import frames, video_frame_count
+from synth_helpers import frames, video_frame_count
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 

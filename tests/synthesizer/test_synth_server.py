@@ -13,7 +13,7 @@ from protocol.frame import FRAME_SIZE
 from protocol.header import Accept, Reject, RejectCode, SessionHeader
 from synthesizer.sinks import FAP_COLUMNS
 
-from conftest import frames, open_session, read_reply, video_frame_count, wait_for
+from synth_helpers import frames, open_session, read_reply, video_frame_count, wait_for
 
 
 def _rows(path):
