@@ -68,9 +68,13 @@ CAVITY = (0.22, 0.06, 0.07)
 SOCKET = (0.42, 0.24, 0.22)
 TEETH = (0.90, 0.88, 0.82)
 
-EYEBALL_SUBDIVISIONS = 3  # 642 vertices a ball: a round iris edge
 IRIS_ANGLE = np.radians(34.0)  # iris radius as seen from the eyeball centre
 PUPIL_ANGLE = np.radians(14.0)
+# Rings of the eyeball cap, degrees from the gaze axis: on the pupil (14) and iris (34) edges,
+# a pair either side of each edge to keep the colour step sharp, sparse past the iris.
+EYE_RINGS_DEG = (5.0, 10.0, 13.0, 14.0, 15.5, 21.0, 27.0, 32.0, 34.0, 36.0, 42.0, 55.0, 72.0, 90.0, 112.0,
+                 137.0, 162.0)
+EYE_SEGMENTS = 28
 OPEN_UPPER_LIDS = 380.0  # IRISD of the canonical face: how much wider the generic face's eyes are
 OPEN_LOWER_LIDS = 120.0
 
@@ -153,25 +157,41 @@ def _smooth_field(values: np.ndarray, faces: np.ndarray, n: int, rounds: int) ->
 
 
 def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """An icosphere turned so one vertex looks straight forward (+z): that vertex is the pupil centre."""
-    ball = trimesh.creation.icosphere(subdivisions=EYEBALL_SUBDIVISIONS, radius=1.0)
-    v = np.asarray(ball.vertices, dtype=np.float64)
-    top = int(np.argmax(v[:, 2]))
-    rot = trimesh.geometry.align_vectors(v[top], [0.0, 0.0, 1.0])[:3, :3]
-    v = v @ rot.T
-    angle = np.arccos(np.clip(v[:, 2], -1, 1))  # from the gaze axis
+    """An eyeball of rings about the gaze axis (+z); vertex 0 is the pupil centre.
+
+    Rings sit exactly on the pupil and iris edges (round, crisp borders from vertex colours)
+    and are dense only where the iris is, sparse toward the back (seen only through the lid
+    corners of a turned head; a small hole at the back pole is never seen).  About 900
+    triangles a ball instead of a comparable icosphere's 1280.
+    """
+    angles = np.radians(EYE_RINGS_DEG)
+    around = np.linspace(0, 2 * np.pi, EYE_SEGMENTS, endpoint=False)
+    ring_v = np.stack([np.sin(angles)[:, None] * np.cos(around)[None], np.sin(angles)[:, None] * np.sin(around)[None],
+                       np.repeat(np.cos(angles)[:, None], EYE_SEGMENTS, axis=1)], axis=-1).reshape(-1, 3)
+    v = np.vstack([[0.0, 0.0, 1.0], ring_v])
+    angle = np.r_[0.0, np.repeat(angles, EYE_SEGMENTS)]
+    seg = np.arange(EYE_SEGMENTS)
+    nxt = (seg + 1) % EYE_SEGMENTS
+    faces = [np.c_[np.zeros(EYE_SEGMENTS, np.int64), 1 + seg, 1 + nxt]]  # the fan around the pupil centre
+    for r in range(len(angles) - 1):
+        a, b = 1 + r * EYE_SEGMENTS, 1 + (r + 1) * EYE_SEGMENTS
+        faces.append(np.c_[a + seg, b + seg, b + nxt])
+        faces.append(np.c_[a + seg, b + nxt, a + nxt])
+    faces = np.concatenate(faces)
     colors = np.empty((len(v), 4), np.float32)
-    colors[:, :3] = SCLERA
     colors[:, 3] = 0.9
-    iris = smoothstep(IRIS_ANGLE + 0.04, IRIS_ANGLE - 0.04, angle)[:, None]
-    pupil = smoothstep(PUPIL_ANGLE + 0.03, PUPIL_ANGLE - 0.03, angle)[:, None]
+    iris = (angle <= IRIS_ANGLE + 1e-9)[:, None].astype(float)
+    pupil = (angle <= PUPIL_ANGLE + 1e-9)[:, None].astype(float)
     rgb = (1 - iris) * np.asarray(SCLERA) + iris * np.asarray(IRIS)
     rgb = (1 - pupil) * rgb + pupil * np.asarray(PUPIL)
     # a limbal ring: the iris darkens toward its edge, which makes the eye read as an eye
     ring = np.exp(-((angle - IRIS_ANGLE + 0.03) / 0.05) ** 2)[:, None]
-    rgb = rgb * (1 - 0.5 * ring)
-    colors[:, :3] = rgb
-    return centre + radius * v, np.asarray(ball.faces, dtype=np.int64), colors, top
+    colors[:, :3] = rgb * (1 - 0.5 * ring)
+    # Outward winding (counter-clockwise seen from outside), like the skin.
+    tri = v[faces]
+    outward = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri.mean(axis=1)) > 0
+    faces[~outward] = faces[~outward][:, ::-1]
+    return centre + radius * v, faces, colors, 0
 
 
 def _grid(x0: float, x1: float, y0: float, y1: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
