@@ -1,0 +1,17 @@
+"""ninebyte synthesizer: 9-byte frames in, a rendered 3D face out (the paper's Section VI).
+
+Layers, each testable alone:
+
+* `canonical_mesh` - the tracker's canonical face mesh, read from ``face_landmarker.task``;
+* `face_model` - the generic face built from it (skin, lips, brows, eyes, mouth cavity, FAPUs);
+* `deformation` - the FAP animation tables as one sparse matrix (vertices = neutral + B @ f);
+* `renderer` - moderngl over EGL, one context per thread, FXAA;
+* `pipeline` - P(Theta) + pose -> FAPs (`protocol.model`) -> mesh -> image (`FrameRenderer`);
+* `sinks` - MP4, PNG, FAP CSV, live preview;
+* `session` / `server` / `preview` - the asyncio TCP server, a render thread per session;
+* `replay`, `pictures`, `bench`, ``__main__`` - ``python -m synthesizer serve|replay|inspect``.
+
+Library entry points: ``synthesizer.pipeline.FrameRenderer(width, height).render(p, yaw, pitch,
+roll)`` -> (h, w, 3) uint8 RGB; ``synthesizer.server.SynthesizerServer`` / ``run_in_thread``;
+``synthesizer.replay.render_recording``.
+"""
