@@ -72,8 +72,8 @@ def build_parser() -> argparse.ArgumentParser:
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
     misc = p.add_argument_group("misc")
     misc.add_argument("--session-name", default=_env("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
-    misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="paper",
-                      help="pose control points: the paper's 7 rigid points (default) or the landmarker's 33 rigid landmarks")
+    misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="procrustes",
+                      help="pose control points: the landmarker's 33 most rigid landmarks, weighted (default; 1.9 deg pitch error on video_dev vs 5.0) or the paper's 7 (eye corners, nose)")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")

@@ -249,7 +249,7 @@ class AnalyzerConfig:
     height: int | None = None
     session_name: str | None = None
     use_model: bool = True
-    pose_points: str = "paper"  # "paper" (Sec. IV-C's 7 points) or "procrustes" (see analyzer.pose.control_set)
+    pose_points: str = "procrustes"  # the 33 most rigid landmarks (default: less pitch bias) or "paper" (Sec. IV-C's 7 points)
     quiet: bool = False
     overwrite: bool = True
     queue_size: int = 64

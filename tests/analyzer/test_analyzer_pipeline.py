@@ -37,7 +37,8 @@ def test_csv_and_recording_agree(tmp_path, model_and_fingerprint):
         assert np.abs(q - p).max() <= 1 / 306 + 1e-9  # the codec's proven bound
         if row["success"] == "1":
             for axis, value in zip(("yaw_deg", "pitch_deg", "roll_deg"), (frame.yaw, frame.pitch, frame.roll)):
-                assert value == pytest.approx(float(row[axis]), abs=ANGLE_STEP_DEG / 2 + 1e-9)
+                # the CSV keeps 3 decimals: half a step plus half of its last digit
+                assert value == pytest.approx(float(row[axis]), abs=ANGLE_STEP_DEG / 2 + 5e-4 + 1e-9)
             assert all(row[c] != "" for c in FAP_COLUMNS)  # a frontal webcam face: everything measured
     # The clip goes from neutral to a smile: the open-jaw/lip-corner measures grow.
     first = np.mean([float(r["fap_53"]) + float(r["fap_54"]) for r in rows[:5]])
