@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analyzer.canonical_face import load_canonical_face
+from protocol.canonical_face import load_canonical_face
 from analyzer.pipeline import FrameMeasurer, analyze_frames
 from analyzer.pose import POSE_POINT_SETS, control_set, estimate_pose, to_up_frame
 from analyzer.sources import read_image

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analyzer.canonical_face import load_canonical_face
+from protocol.canonical_face import load_canonical_face
 from analyzer.fapu import NeutralFace
 from analyzer.pose import Pose
 from protocol.facs import MEASURED_KEYS, MEASURES

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from analyzer.canonical_face import load_canonical_face
+from protocol.canonical_face import load_canonical_face
 from analyzer.pose import CONTROL_LANDMARKS, calibrate_shape, face_frame_points, to_up_frame
 from analyzer.tracker import Detection
 from analyzer.errors import NeutralError

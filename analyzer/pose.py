@@ -201,7 +201,7 @@ def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
     if name == "paper":
         return CONTROL_LANDMARKS, None
     if name == "procrustes":
-        from analyzer.canonical_face import load_canonical_face
+        from protocol.canonical_face import load_canonical_face
 
         return np.nonzero(load_canonical_face().procrustes_weights)[0], None
     raise ValueError(f"unknown pose point set {name!r}; choose from {', '.join(POSE_POINT_SETS)}")

@@ -1,4 +1,4 @@
-"""The tracker's canonical 3D face: MediaPipe's generic neutral mesh, read from the .task bundle.
+"""The tracker's canonical 3D face: MediaPipe's generic neutral mesh, read from the .task bundle (both ends use it).
 
 `face_landmarker.task` is a zip; its ``geometry_pipeline_metadata_landmarks.binarypb`` is a
 ``GeometryPipelineMetadata`` protobuf (mediapipe/modules/face_geometry/protos):

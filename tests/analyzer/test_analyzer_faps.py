@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analyzer.canonical_face import load_canonical_face
+from protocol.canonical_face import load_canonical_face
 from analyzer.fapu import fapus_from_points, generic_neutral
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.pose import estimate_pose, to_up_frame

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from analyzer.canonical_face import N_LANDMARKS, load_canonical_face
+from protocol.canonical_face import N_LANDMARKS, load_canonical_face
 from analyzer.pose import (calibrate_shape, estimate_pose, face_frame_points, pose_from_projection,
                            remove_pose, rotation_angle_deg, to_up_frame)
 from protocol.pose_convention import rotation_matrix
