@@ -55,6 +55,11 @@ async def _serve(args) -> int:
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
                                preview_port=args.preview, max_sessions=args.max_sessions)
     try:
+        args.out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        print(f"cannot create the output folder {args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    try:
         await server.start()
     except OSError as exc:
         print(f"cannot listen on {host}:{port}: {exc.strerror or exc}", file=sys.stderr)
@@ -109,6 +114,23 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    from protocol.assets import AssetError
+    from protocol.model import ModelError
+
+    from .canonical_mesh import MeshFormatError
+    from .sinks import SinkError
+    try:
+        return _run(args)
+    except (AssetError, ModelError, MeshFormatError, SinkError, OSError) as exc:
+        # one line for what the user can fix (missing assets, unwritable folders, ...)
+        detail = f"{exc.strerror}: {exc.filename}" if isinstance(exc, OSError) and exc.strerror else str(exc)
+        print(f"synthesizer {args.command}: {detail}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        return 130
+
+
+def _run(args) -> int:
     if args.command == "serve":
         return asyncio.run(_serve(args))
     if args.command == "replay":

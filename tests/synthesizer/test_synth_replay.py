@@ -106,3 +106,25 @@ def test_cli_bad_input_is_one_line_without_a_traceback(tmp_path):
     assert "replay failed" in done.stderr and "no such recording" in done.stderr
     done = _cli("replay", "x.nb", "--out", "y.mp4", "--size", "big")
     assert done.returncode == 2 and "640x480" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_inspect_writes_the_pictures(tmp_path):
+    done = _cli("inspect", "--out", str(tmp_path / "pics"))
+    assert done.returncode == 0, done.stderr
+    strip = cv2.imread(str(tmp_path / "pics" / "expressions_apex.png"))
+    assert strip.shape == (240, 7 * 320, 3)
+    tiles = [strip[:, i * 320:(i + 1) * 320].astype(int) for i in range(7)]
+    # each expression's apex differs from neutral
+    assert all(np.abs(t - tiles[0]).mean() > 1.0 for t in tiles[1:])
+    mesh = cv2.imread(str(tmp_path / "pics" / "mesh_feature_points.png"))
+    assert mesh is not None and mesh.shape[0] > 500
+    assert ((mesh[..., 2] > 200) & (mesh[..., 1] < 60)).sum() > 50  # red feature-point marks
+    assert cv2.imread(str(tmp_path / "pics" / "pose.png")) is not None
+
+
+def test_cli_unwritable_output_is_one_line(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    done = _cli("inspect", "--out", str(blocker / "sub"))
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
