@@ -6,9 +6,10 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
 
 1. the triangles that fill the lip opening and the two eye openings are removed, so
    the jaw can open the mouth and the lids can close;
-2. two rounds of Loop subdivision (trimesh) refine it to 7257 vertices / ~14k
-   triangles; Loop keeps the original vertices first, so landmark i < 468 is still
-   vertex i;
+2. a round of Loop subdivision (trimesh), then a second round only around the
+   feature points (`refine_faces`, crack-free) refine it to about 4000 vertices and 7500
+   triangles (the paper's model: 3000 vertices); both keep the original vertices first,
+   so landmark i < 468 is still vertex i;
 3. colour regions (lips, brows) are painted from the landmark contours;
 4. two eyeballs (icospheres with an iris and a pupil) sit behind the eye openings,
    their fronts are feature points 3.5/3.6 (MediaPipe's iris centres 473/468), each
@@ -75,6 +76,7 @@ PUPIL_ANGLE = np.radians(14.0)
 EYE_RINGS_DEG = (5.0, 10.0, 13.0, 14.0, 15.5, 21.0, 27.0, 32.0, 34.0, 36.0, 42.0, 55.0, 72.0, 90.0, 112.0,
                  137.0, 162.0)
 EYE_SEGMENTS = 28
+REFINE_RADIUS = 0.9  # cm around the lip, eye and brow contours where the mesh gets a second Loop round
 OPEN_UPPER_LIDS = 380.0  # IRISD of the canonical face: how much wider the generic face's eyes are
 OPEN_LOWER_LIDS = 120.0
 
@@ -156,6 +158,50 @@ def _smooth_field(values: np.ndarray, faces: np.ndarray, n: int, rounds: int) ->
     return values
 
 
+def refine_faces(vertices: np.ndarray, faces: np.ndarray, selected: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split the selected triangles 1:4 with Loop's edge rule, crack-free (red-green refinement).
+
+    A face with two or three split edges is split 1:4 too (repeated until stable); a face with
+    one split edge is halved toward it, so no T-junction is left.  New edge points follow Loop
+    (3/8 of the edge's ends + 1/8 of the opposite corners; midpoints on the border); the old
+    vertices keep their place and their index.  Returns (vertices, faces).
+    """
+    mesh = trimesh.Trimesh(vertices, faces, process=False)
+    edges = mesh.edges_unique
+    face_edges = mesh.faces_unique_edges  # (m, 3): edges (0,1), (1,2), (2,0) of each face
+    red = np.asarray(selected, bool).copy()
+    while True:
+        split = np.zeros(len(edges), bool)
+        split[face_edges[red].ravel()] = True
+        count = split[face_edges].sum(axis=1)
+        grown = red | (count >= 2)
+        if np.array_equal(grown, red):
+            break
+        red = grown
+    # Loop's odd rule needs the corners opposite each edge (one on the border, two inside).
+    opposite = faces[:, [2, 0, 1]]
+    opp_sum = np.zeros((len(edges), 3))
+    opp_n = np.zeros(len(edges))
+    np.add.at(opp_sum, face_edges.ravel(), vertices[opposite.ravel()])
+    np.add.at(opp_n, face_edges.ravel(), 1)
+    ends = vertices[edges[split]].sum(axis=1)
+    inner = opp_n[split] == 2
+    new = np.where(inner[:, None], 0.375 * ends + 0.125 * opp_sum[split], 0.5 * ends)
+    mid = np.full(len(edges), -1)
+    mid[split] = len(vertices) + np.arange(split.sum())
+    m = mid[face_edges]  # (m, 3): midpoint of edge (0,1), (1,2), (2,0) or -1
+    a, b, c = faces.T
+    out = [faces[~red & (count == 0)]]
+    r = red
+    out += [np.c_[a[r], m[r, 0], m[r, 2]], np.c_[m[r, 0], b[r], m[r, 1]], np.c_[m[r, 2], m[r, 1], c[r]],
+            np.c_[m[r, 0], m[r, 1], m[r, 2]]]
+    green = ~red & (count == 1)
+    for k, (p, q, o) in enumerate(((a, b, c), (b, c, a), (c, a, b))):  # the split edge is (p, q)
+        g = green & (m[:, k] >= 0)
+        out += [np.c_[p[g], m[g, k], o[g]], np.c_[m[g, k], q[g], o[g]]]
+    return np.vstack([vertices, new]), np.concatenate(out)
+
+
 def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
     """An eyeball of rings about the gaze axis (+z); vertex 0 is the pupil centre.
 
@@ -220,9 +266,16 @@ def build_face_model(canonical: CanonicalMesh | None = None, open_eyes: bool = T
     base = canonical.vertices
     tri = _remove_filling(canonical.triangles, [
         INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
-    skin_v, skin_f = trimesh.remesh.subdivide_loop(base, tri, iterations=2)
+    skin_v, skin_f = trimesh.remesh.subdivide_loop(base, tri, iterations=1)
     skin_v = np.asarray(skin_v, np.float64)
     skin_f = np.asarray(skin_f, np.int64)
+    # A second round only where the face folds most and colours meet (lips, lids, brows): detail for the deformation
+    # where it matters, half the triangles of a uniform round (triangles are llvmpipe's cost).
+    points = skin_v[list(set(INNER_LIP_UPPER + INNER_LIP_LOWER + OUTER_LIP_UPPER + OUTER_LIP_LOWER
+                             + RIGHT_EYE_UPPER + RIGHT_EYE_LOWER + LEFT_EYE_UPPER + LEFT_EYE_LOWER
+                             + RIGHT_BROW + LEFT_BROW))]
+    near = cKDTree(points).query(skin_v[skin_f].mean(axis=1))[0] < REFINE_RADIUS
+    skin_v, skin_f = refine_faces(skin_v, skin_f, near)
     n_skin = len(skin_v)
 
     # Colours: skin, lips (inside the outer lip contour), brows; borders softened on the mesh.

@@ -71,3 +71,34 @@ def test_eyeballs_sit_behind_the_eye_openings_and_lips_are_coloured():
         assert face.colors[eye.vertices, :3].max() > 0.85
     lip, cheek = face.colors[14, :3], face.colors[205, :3]
     assert lip[0] - lip[1] > cheek[0] - cheek[1]  # lips are redder than skin
+
+
+def test_skin_is_one_crack_free_surface_with_four_openings():
+    import trimesh
+
+    face = default_face_model()
+    n = face.face_vertices.stop
+    skin = face.faces[(face.faces < n).all(axis=1)]
+    mesh = trimesh.Trimesh(face.vertices[:n], skin, process=False)
+    counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)[1]
+    assert counts.max() == 2  # manifold: no edge in three triangles
+    # Border edges form closed loops: the outline, the mouth and the two eyes, and nothing else
+    # (a T-junction left by the partial refinement would show up as an extra border).
+    border = mesh.edges_sorted[trimesh.grouping.group_rows(mesh.edges_sorted, require_count=1)]
+    graph = trimesh.graph.nx.Graph()
+    graph.add_edges_from(map(tuple, border))
+    assert trimesh.graph.nx.number_connected_components(graph) == 4
+    assert all(d == 2 for _, d in graph.degree())
+    assert len(trimesh.graph.connected_components(mesh.face_adjacency)) == 1
+
+
+def test_partial_refinement_splits_only_what_it_must():
+    from synthesizer.face_model import refine_faces
+
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
+    f = np.array([[0, 1, 2], [1, 3, 2]])
+    v2, f2 = refine_faces(v, f, np.array([True, False]))
+    assert len(f2) == 4 + 2  # the selected face in four, its neighbour halved toward the shared edge
+    assert np.allclose(v2[:4], v)  # old vertices keep place and index
+    area = lambda vv, ff: 0.5 * np.abs(np.cross(vv[ff[:, 1]] - vv[ff[:, 0]], vv[ff[:, 2]] - vv[ff[:, 0]])[:, 2]).sum()
+    assert area(v2, f2) == pytest.approx(area(v, f))  # flat: the new points stay in the plane
