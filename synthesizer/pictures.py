@@ -38,8 +38,8 @@ def expression_strip(renderer: FrameRenderer) -> np.ndarray:
 
 def pose_strip(renderer: FrameRenderer) -> np.ndarray:
     poses = [(0, 0, 0), (30, 0, 0), (-30, 0, 0), (0, 20, 0), (0, -20, 0), (0, 0, 20)]
-    happy = np.array([1.0, 0, 0, 0, 0, 0])
-    return np.hstack([_label(renderer.render(happy, *p), f"yaw {p[0]} pitch {p[1]} roll {p[2]}") for p in poses])
+    smile = np.array([0.5, 0.1, 0.1, 0.1, 0.1, 0.1])  # a mild smile: the eyes stay open
+    return np.hstack([_label(renderer.render(smile, *p), f"yaw {p[0]} pitch {p[1]} roll {p[2]}") for p in poses])
 
 
 def feature_point_picture(animator: FaceAnimator, path: Path, size: tuple[int, int] = (1000, 1100)) -> None:
