@@ -23,7 +23,8 @@ from analyzer.evaluation import plots
 from analyzer.evaluation.experiments import Context, Unavailable
 from analyzer.evaluation.fap_sequence import CODED_FAPS, faps_from_measures, measures_from_faps
 from analyzer.evaluation.report import Section
-from analyzer.evaluation.system import filter_probabilities, nine_byte_round_trip, load_model
+from analyzer.evaluation.system import filter_probabilities, nine_byte_round_trip
+from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger(__name__)
 
@@ -38,12 +39,14 @@ CORRUPTIONS: tuple[tuple[int, int, str, float], ...] = (
 WATCHED_POINTS = ("8.3", "8.4", "8.1")
 
 
-def corrupt(sequence: np.ndarray, corruptions=CORRUPTIONS) -> tuple[np.ndarray, list[int]]:
-    """A copy of a (frames, len(CODED_FAPS)) sequence with the corruptions applied (frames past
-    the end are skipped); returns it and the frames actually touched."""
+def corrupt(sequence: np.ndarray, corruptions=CORRUPTIONS, start: int = 0) -> tuple[np.ndarray, list[int]]:
+    """A copy of a (frames, len(CODED_FAPS)) sequence with the corruptions applied, their frame
+    numbers counted from `start` (frames past the end are skipped); returns it and the clip
+    frames actually touched."""
     out = sequence.copy()
     touched = []
     for frame, fap, action, factor in corruptions:
+        frame += start
         if frame >= len(out) or fap not in CODED_FAPS:
             continue
         j = CODED_FAPS.index(fap)
@@ -121,7 +124,13 @@ def tolerance(ctx: Context) -> Section:
     model = ctx.model()
     face, rig = _rig()
     clean = faps_from_measures(clip.measures)
-    bad, touched = corrupt(clean)
+    # The paper's sequence (23 frames) runs neutral -> apex, its frames 13 and 15 on the way up.
+    # Our clips start neutral for a variable time, so its frame 0 is put 10 frames before the
+    # smile is half-way (on the clean run), which puts its frames 13/15 on the rise here too.
+    p_clean = ctx.analysis_probabilities(clip)[:, EXPRESSIONS.index("happiness")]
+    half = int(np.argmax(p_clean >= p_clean.min() + 0.5 * (p_clean.max() - p_clean.min())))
+    start = max(0, half - 10)
+    bad, touched = corrupt(clean, start=start)
     if not touched:
         raise Unavailable(f"clip {clip.name} has no measured values at the frames to corrupt")
     runs = {
@@ -146,7 +155,9 @@ def tolerance(ctx: Context) -> Section:
     desc = "; ".join(f"frame {f}: FAP {n} " + ("set to 0" if a == "set" and k == 0 else
                                               (f"× {k:g}" if a == "set" else f"+ {k:g} × its value"))
                      for f, n, a, k in CORRUPTIONS)
-    s.text(f"Clip {clip.name} (smile), frames counted from 0.  Corruptions: {desc}.  Distances in the face "
+    s.text(f"Clip {clip.name} (smile).  Sequence frame 0 = clip frame {start} (10 frames before P(happiness) is "
+           f"half-way, at clip frame {half}), so the paper's frames 13 and 15 fall on the rising smile; "
+           f"corrupted clip frames {touched}.  Corruptions (sequence frames): {desc}.  Distances in the face "
            f"model's centimetres (its mouth width 8.3–8.4 is {mw:.2f} cm).  'jump' = largest frame-to-frame move "
            "of the vertex over the clip; 'deviation' = largest distance from the same approach driven by the "
            "clean FAPs (what the corruption did).")
@@ -162,7 +173,7 @@ def tolerance(ctx: Context) -> Section:
     s.figure("Largest frame-to-frame move of the mouth corners (8.3/8.4) per frame; dotted lines = corrupted frames.",
              plots.jump_traces(ctx.figures / "fig24_corner_jumps.png", traces, touched,
                                f"Fig. 24: mouth-corner motion under FAP errors, clip {clip.name}"))
-    frames = [f for f in (12, 13, 14, 15, 16, 18, 21, 24) if f < clip.n_frames] or list(range(min(6, clip.n_frames)))
+    frames = [start + f for f in (12, 13, 14, 15, 16, 18, 21, 24) if start + f < clip.n_frames] or list(range(min(6, clip.n_frames)))
     pics = _render_rows(face, {"this system": vertices["this system"], "direct FAPs": vertices["direct FAPs"]},
                         frames)
     if pics is None:

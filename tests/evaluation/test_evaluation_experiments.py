@@ -40,6 +40,8 @@ def test_corruption_is_the_papers_on_fap_4():
     assert np.array_equal(bad[untouched], seq[untouched])
     short, touched_short = corrupt(seq[:14])
     assert touched_short == [13]
+    shifted, touched_shifted = corrupt(seq, start=5)
+    assert shifted[18, j] == 0 and touched_shifted[:2] == [18, 20]
 
 
 def test_fidelity_numbers():
