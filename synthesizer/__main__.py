@@ -53,7 +53,7 @@ async def _serve(args) -> int:
     server = SynthesizerServer(args.out, host, port, width=args.size[0], height=args.size[1],
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
-                               preview_port=args.preview, max_sessions=args.max_sessions)
+                               preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -99,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     s.add_argument("--handshake-timeout", type=float, default=5.0, help="seconds to send the session header")
     s.add_argument("--max-sessions", type=int, default=16)
     s.add_argument("--preview", type=int, default=None, metavar="PORT", help="serve a live preview page on PORT")
+    s.add_argument("--workers", choices=("process", "thread"), default="process",
+                   help="render each session in its own process (default; sessions run in parallel) or thread")
     common(s)
 
     r = sub.add_parser("replay", help="render a recording to an MP4")

@@ -2,8 +2,9 @@
 
 * one session at 640x480: rendered-and-read-back frames per second (target >= 100), per
   anti-aliasing mode;
-* 8 simultaneous sessions at 320x240, a render thread (and GL context) each: their total
-  rate flat out (target >= 240 = 8 x 30 fps) and, paced at 30 fps each, the rate each keeps;
+* 8 simultaneous sessions at 320x240, a render process (and GL context) each, as the server
+  runs them: their total rate flat out (target >= 240 = 8 x 30 fps) and, paced at 30 fps
+  each, the rate each keeps;
 * BN + deformation per frame (target <= 1 ms), with the head rotation and normals apart.
 
 Timings are wall-clock medians of a few repeats; other work on the machine shows up in them.
@@ -14,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
-import threading
 import time
 
 import numpy as np
@@ -70,35 +70,38 @@ def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str
         r.close()
 
 
-def bench_sessions(animator: FaceAnimator, sessions: int, width: int, height: int, seconds: float,
-                   pace_fps: float | None) -> list[float]:
-    """Per-session achieved fps with ``sessions`` render threads at once (flat out or paced)."""
-    barrier = threading.Barrier(sessions + 1)
-    rates = [0.0] * sessions
-
-    def run(k: int) -> None:
-        r = FrameRenderer(width, height, animator=animator)
-        p, pose = _inputs(64, seed=k)
-        r.render(p[0], *pose[0])
-        barrier.wait()
-        n, t0 = 0, time.perf_counter()
-        while (now := time.perf_counter()) - t0 < seconds:
-            if pace_fps:
-                due = t0 + n / pace_fps
-                if due > now:
-                    time.sleep(due - now)
-            r.render(p[n % 64], *pose[n % 64])
-            n += 1
-        rates[k] = n / (time.perf_counter() - t0)
-        r.close()
-
-    threads = [threading.Thread(target=run, args=(k,)) for k in range(sessions)]
-    for t in threads:
-        t.start()
+def _session_process(k: int, width: int, height: int, seconds: float, pace_fps: float | None, barrier, rates) -> None:
+    r = FrameRenderer(width, height)
+    p, pose = _inputs(64, seed=k)
+    r.render(p[0], *pose[0])  # start-up (model, GL context, shaders) before the clock starts
     barrier.wait()
-    for t in threads:
-        t.join()
-    return rates
+    n, t0 = 0, time.perf_counter()
+    while (now := time.perf_counter()) - t0 < seconds:
+        if pace_fps:
+            due = t0 + n / pace_fps
+            if due > now:
+                time.sleep(due - now)
+        r.render(p[n % 64], *pose[n % 64])
+        n += 1
+    rates[k] = n / (time.perf_counter() - t0)
+    r.close()
+
+
+def bench_sessions(sessions: int, width: int, height: int, seconds: float, pace_fps: float | None) -> list[float]:
+    """Per-session achieved fps with ``sessions`` renderers at once, each in its own process as
+    the server runs them (flat out, or paced at ``pace_fps``)."""
+    from .session import process_context
+
+    ctx = process_context()
+    barrier = ctx.Barrier(sessions)
+    rates = ctx.Array("d", sessions)
+    procs = [ctx.Process(target=_session_process, args=(k, width, height, seconds, pace_fps, barrier, rates))
+             for k in range(sessions)]
+    for proc in procs:
+        proc.start()
+    for proc in procs:
+        proc.join()
+    return list(rates)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -128,8 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
             print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
                   f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
-    flat = bench_sessions(animator, args.sessions, 320, 240, args.seconds, None)
-    paced = bench_sessions(animator, args.sessions, 320, 240, args.seconds, 30.0)
+    flat = bench_sessions(args.sessions, 320, 240, args.seconds, None)
+    paced = bench_sessions(args.sessions, 320, 240, args.seconds, 30.0)
     out[f"{args.sessions}_sessions_320x240"] = {"flat_out_total_fps": sum(flat), "flat_out_each": flat,
                                                "paced_30fps_each": paced}
     print(f"{args.sessions} sessions 320x240 flat out: {sum(flat):.1f} fps total "

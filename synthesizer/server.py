@@ -37,9 +37,10 @@ class SynthesizerServer:
                  width: int = 640, height: int = 480, antialias: str = "fxaa", idle_timeout: float = 10.0,
                  handshake_timeout: float = 5.0, frames_dir: Path | str | None = None, max_sessions: int = 16,
                  preview_port: int | None = None, preview_host: str | None = None,
-                 fingerprint: bytes | None = None, animator: FaceAnimator | None = None):
+                 fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
+                 workers: str = "process"):
         self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
-                                    Path(frames_dir) if frames_dir is not None else None)
+                                    Path(frames_dir) if frames_dir is not None else None, workers=workers)
         self.host, self.port = host, port
         self.max_sessions = max_sessions
         self.fingerprint = fingerprint if fingerprint is not None else default_fingerprint()

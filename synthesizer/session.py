@@ -1,9 +1,9 @@
-"""One live session: a connection's bytes -> decoder events -> a render thread -> sinks.
+"""One live session: a connection's bytes -> decoder events -> a render worker -> sinks.
 
 The asyncio side only reads the socket, feeds `protocol.decoder.StreamDecoder`, answers
 the header and hands frames to the session's `RenderWorker`; it never renders.  The
-worker is one thread that owns the session's GL context (`FrameRenderer`) and its sinks,
-so frames are drawn and written in order.  At most ``window`` frames are in flight:
+worker is one process (or one thread) that owns the session's GL context
+(`FrameRenderer`) and its file sinks, so frames are drawn and written in order.  At most ``window`` frames are in flight:
 when the worker falls behind the session stops reading the socket (TCP backpressure
 slows the sender) — the video keeps every frame, none is dropped.
 
@@ -16,19 +16,22 @@ from __future__ import annotations
 
 import asyncio
 import logging
+import multiprocessing
 import re
 import time
 from collections import deque
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
 from protocol.header import Reject, RejectCode, check_header, reject_for
 
 from .pipeline import FaceAnimator, FrameRenderer, StageTimer
-from .sinks import FapCsvSink, Mp4Sink, PngSink, PreviewHub, PreviewSink
+from .sinks import FapCsvSink, Mp4Sink, PngSink, PreviewHub
 
 log = logging.getLogger(__name__)
 
@@ -42,8 +45,9 @@ class SessionConfig:
     idle_timeout: float = 10.0
     handshake_timeout: float = 5.0
     frames_dir: Path | None = None  # PNGs under frames_dir/<session-id>/
-    window: int = 8  # frames in flight between the socket and the render thread
+    window: int = 8  # frames in flight between the socket and the renderer
     read_size: int = 1 << 16
+    workers: str = "process"  # "process": a render process per session; "thread": a thread
 
 
 @dataclass
@@ -73,8 +77,9 @@ class SessionResult:
                 "stage_ms": {k: round(v, 4) for k, v in self.timer.mean_ms().items()}}
 
 
-def draw_frame(renderer: FrameRenderer, sinks: list, index: int, frame, result: SessionResult) -> None:
-    """The per-frame path every output shares (live sessions and replay): render, then every sink."""
+def draw_frame(renderer: FrameRenderer, sinks: list, index: int, frame, result: SessionResult) -> np.ndarray:
+    """The per-frame path every output shares (live sessions and replay): render, then every sink.
+    Returns the (BGR) image."""
     t0 = time.perf_counter()
     if result.first_frame_at is None:
         result.first_frame_at = t0
@@ -86,62 +91,155 @@ def draw_frame(renderer: FrameRenderer, sinks: list, index: int, frame, result: 
     result.timer.add("write", t2 - t1)
     result.frames += 1
     result.last_frame_at = t2
+    return image
 
 
-class RenderWorker:
-    """A session's render thread: its GL context, pipeline and sinks live and die in it."""
+class SessionRenderer:
+    """One session's GL context, pipeline and file sinks, inside its worker (a thread or a process)."""
 
-    def __init__(self, result: SessionResult, config: SessionConfig, fps: float, animator: FaceAnimator,
-                 preview: PreviewHub | None = None):
-        self.result, self.config, self.fps, self.animator, self.preview = result, config, fps, animator, preview
-        self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"render-{result.session_id}")
-        self._renderer: FrameRenderer | None = None
-        self._sinks: list = []
-
-    # -- run in the worker thread ---------------------------------------------------------
-    def _open(self) -> None:
-        cfg, sid = self.config, self.result.session_id
-        self._renderer = FrameRenderer(cfg.width, cfg.height, channel_order="bgr", antialias=cfg.antialias,
-                                       animator=self.animator, timer=self.result.timer)
+    def __init__(self, session_id: str, config: SessionConfig, fps: float, keep_images: bool,
+                 animator: FaceAnimator | None = None):
+        cfg = config
+        self.result = SessionResult(session_id, "")
+        self.keep_images = keep_images
+        self.sinks: list = []
+        self.renderer = FrameRenderer(cfg.width, cfg.height, channel_order="bgr", antialias=cfg.antialias,
+                                      animator=animator, timer=self.result.timer)
         try:
-            self.result.mp4 = cfg.out_dir / f"{sid}.mp4"
-            self.result.csv = cfg.out_dir / f"{sid}.faps.csv"
-            self._sinks.append(Mp4Sink(self.result.mp4, self.fps, (cfg.width, cfg.height)))
-            self._sinks.append(FapCsvSink(self.result.csv, self.animator.synthesizer.amplitudes))
+            self.sinks.append(Mp4Sink(cfg.out_dir / f"{session_id}.mp4", fps, (cfg.width, cfg.height)))
+            self.sinks.append(FapCsvSink(cfg.out_dir / f"{session_id}.faps.csv",
+                                         self.renderer.animator.synthesizer.amplitudes))
             if cfg.frames_dir is not None:
-                self._sinks.append(PngSink(cfg.frames_dir / sid))
-            if self.preview is not None:
-                self._sinks.append(PreviewSink(self.preview, sid))
+                self.sinks.append(PngSink(cfg.frames_dir / session_id))
         except Exception:
-            self._close()
+            self.close()
             raise
 
-    def _render(self, index: int, frame) -> None:
-        draw_frame(self._renderer, self._sinks, index, frame, self.result)  # type: ignore[arg-type]
+    def render(self, index: int, frame) -> np.ndarray | None:
+        image = draw_frame(self.renderer, self.sinks, index, frame, self.result)
+        return image if self.keep_images else None  # images cross a process boundary only for the preview
 
-    def _close(self) -> None:
-        for sink in self._sinks:
+    def close(self) -> dict:
+        for sink in self.sinks:
             try:
                 sink.close()
             except Exception:
                 log.exception("%s: closing %s failed", self.result.session_id, type(sink).__name__)
-        self._sinks = []
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        self.sinks = []
+        if self.renderer is not None:
+            self.renderer.close()
+            self.renderer = None  # type: ignore[assignment]
+        r = self.result
+        return {"frames": r.frames, "first": r.first_frame_at, "last": r.last_frame_at,
+                "total": dict(r.timer.total), "count": dict(r.timer.count)}
 
-    # -- called from the event loop ---------------------------------------------------------
+
+# A render process holds one session: these run in it (module level, so they pickle by name).
+_PROCESS_SESSION: SessionRenderer | None = None
+
+
+def _process_open(session_id: str, config: SessionConfig, fps: float, keep_images: bool) -> None:
+    global _PROCESS_SESSION
+    _PROCESS_SESSION = SessionRenderer(session_id, config, fps, keep_images)
+
+
+def _process_render(index: int, frame) -> np.ndarray | None:
+    return _PROCESS_SESSION.render(index, frame)  # type: ignore[union-attr]
+
+
+def _process_close() -> dict:
+    global _PROCESS_SESSION
+    session, _PROCESS_SESSION = _PROCESS_SESSION, None
+    return session.close() if session is not None else {}
+
+
+def process_context():
+    """Render processes start from a fork server that has imported the pipeline once (fast
+    starts; never a fork of a process holding GL contexts or threads)."""
+    methods = multiprocessing.get_all_start_methods()
+    if "forkserver" in methods:
+        ctx = multiprocessing.get_context("forkserver")
+        ctx.set_forkserver_preload(["synthesizer.session"])
+        return ctx
+    return multiprocessing.get_context("spawn")
+
+
+WORKER_KINDS = ("process", "thread")
+
+
+class RenderWorker:
+    """A session's renderer, off the event loop: in a process of its own (the default: moderngl
+    holds the GIL while GL works, so render threads of one process do not run in parallel) or in
+    a thread (cheaper to start, for tests and single sessions).  Frames run in order."""
+
+    def __init__(self, result: SessionResult, config: SessionConfig, fps: float, animator: FaceAnimator,
+                 preview: PreviewHub | None = None):
+        self.result, self.config, self.fps, self.animator, self.preview = result, config, fps, animator, preview
+        sid = result.session_id
+        self.kind = config.workers
+        if self.kind not in WORKER_KINDS:
+            raise ValueError(f"workers must be one of {WORKER_KINDS}, not {self.kind!r}")
+        if self.kind == "process":
+            self._executor = ProcessPoolExecutor(max_workers=1, mp_context=process_context())
+        else:
+            self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"render-{sid}")
+        self._session: SessionRenderer | None = None  # thread kind only
+        result.mp4 = config.out_dir / f"{sid}.mp4"
+        result.csv = config.out_dir / f"{sid}.faps.csv"
+        self._opened = False
+
+    def _thread_open(self) -> None:
+        self._session = SessionRenderer(self.result.session_id, self.config, self.fps, self.preview is not None,
+                                        self.animator)
+
+    def _thread_render(self, index: int, frame):
+        return self._session.render(index, frame)  # type: ignore[union-attr]
+
+    def _thread_close(self) -> dict:
+        session, self._session = self._session, None
+        return session.close() if session is not None else {}
+
     async def open(self) -> None:
-        await asyncio.wrap_future(self._executor.submit(self._open))
+        if self.kind == "process":
+            fut = self._executor.submit(_process_open, self.result.session_id, self.config, self.fps,
+                                        self.preview is not None)
+        else:
+            fut = self._executor.submit(self._thread_open)
+        await asyncio.wrap_future(fut)
+        self._opened = True
+        if self.preview is not None:
+            self.preview.open(self.result.session_id)
 
     def submit(self, index: int, frame) -> Future:
-        return self._executor.submit(self._render, index, frame)
+        fn = _process_render if self.kind == "process" else self._thread_render
+        fut = self._executor.submit(fn, index, frame)
+        if self.preview is not None:
+            hub, sid = self.preview, self.result.session_id
+
+            def publish(done: Future) -> None:
+                if not done.cancelled() and done.exception() is None and done.result() is not None:
+                    hub.publish(sid, index, done.result())
+
+            fut.add_done_callback(publish)
+        return fut
 
     async def close(self) -> None:
+        loop = asyncio.get_running_loop()
         try:
-            await asyncio.wrap_future(self._executor.submit(self._close))
+            if self._opened:
+                fn = _process_close if self.kind == "process" else self._thread_close
+                stats = await asyncio.wrap_future(self._executor.submit(fn))
+                r = self.result
+                r.frames = stats.get("frames", r.frames)
+                r.first_frame_at, r.last_frame_at = stats.get("first"), stats.get("last")
+                timer = StageTimer()
+                timer.total.update(stats.get("total", {}))
+                timer.count.update(stats.get("count", {}))
+                r.timer.merge(timer)
         finally:
-            self._executor.shutdown(wait=False)
+            if self.preview is not None:
+                self.preview.close(self.result.session_id)
+            await loop.run_in_executor(None, self._executor.shutdown)  # reap the process
 
 
 _NAME = re.compile(r"[^A-Za-z0-9_.-]+")

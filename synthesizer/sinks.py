@@ -3,8 +3,9 @@
 Every sink has ``write(index, image, frame, fap_values)`` and ``close()`` (idempotent;
 closing is what makes an MP4 playable, so sessions close in ``finally``).  Images are
 BGR (OpenCV's order; the session renders in that order directly).  Sinks run in the
-session's render thread, except `PreviewSink`, which only hands the newest image to the
-preview page (it never queues: a slow viewer skips frames, the video never does).
+session's render worker.  The preview is different: `PreviewHub` keeps only the newest
+image of each live session for the preview page (it never queues: a slow viewer skips
+frames, the video never does).
 """
 
 from __future__ import annotations
@@ -99,20 +100,6 @@ class FapCsvSink:
     def close(self) -> None:
         if not self._file.closed:
             self._file.close()
-
-
-class PreviewSink:
-    """Hands the newest image of one session to a `PreviewHub` (no queue, no copy)."""
-
-    def __init__(self, hub: "PreviewHub", session_id: str):
-        self.hub, self.session_id = hub, session_id
-        hub.open(session_id)
-
-    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
-        self.hub.publish(self.session_id, index, image)
-
-    def close(self) -> None:
-        self.hub.close(self.session_id)
 
 
 class PreviewHub:

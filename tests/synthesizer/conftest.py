@@ -12,11 +12,12 @@ def fingerprint() -> bytes:
 
 
 @pytest.fixture
-def server(tmp_path):
+def server(tmp_path, request):
     """A running synthesizer (160x120, short timeouts) on its own loop thread; yields (port, stop, out_dir)."""
     from synthesizer.server import run_in_thread
     out = tmp_path / "out"
-    port, stop = run_in_thread(out, port=0, width=160, height=120, idle_timeout=1.5, handshake_timeout=1.5)
+    port, stop = run_in_thread(out, port=0, width=160, height=120, idle_timeout=1.5, handshake_timeout=1.5,
+                               workers=request.param if hasattr(request, "param") else "thread")
     stopped = {}
 
     def stop_once():

@@ -25,6 +25,7 @@ def _finished(stop, n):
     return wait_for(lambda: len(stop.server.results) >= n)
 
 
+@pytest.mark.parametrize("server", ["thread", "process"], indirect=True)
 def test_a_session_renders_one_video_frame_per_received_frame(server, fingerprint):
     port, stop, out = server
     sock, reply = open_session(port, fingerprint, name="alice/../x")
@@ -73,6 +74,7 @@ def test_garbage_instead_of_a_header_is_rejected(server):
     sock.close()
 
 
+@pytest.mark.parametrize("server", ["thread", "process"], indirect=True)
 def test_a_malformed_frame_ends_that_session_only_and_leaves_a_playable_video(server, fingerprint):
     port, stop, out = server
     bad, reply_bad = open_session(port, fingerprint, name="bad")
@@ -95,6 +97,7 @@ def test_a_malformed_frame_ends_that_session_only_and_leaves_a_playable_video(se
     bad.close()
 
 
+@pytest.mark.parametrize("server", ["thread", "process"], indirect=True)
 def test_a_vanished_peer_leaves_playable_outputs(server, fingerprint):
     port, stop, out = server
     sock, reply = open_session(port, fingerprint, name="gone")
