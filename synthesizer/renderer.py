@@ -59,9 +59,17 @@ void main() {
     vec3 v = normalize(eye_pos - v_pos);
     float key = max((dot(n, KEY) + WRAP) / (1.0 + WRAP), 0.0);
     float fill = max((dot(n, FILL) + WRAP) / (1.0 + WRAP), 0.0);
-    float rim = pow(1.0 - max(dot(n, v), 0.0), 3.0);  // a soft edge light instead of a third lamp
+    float rim = 1.0 - max(dot(n, v), 0.0);  // a soft edge light instead of a third lamp
+    rim = rim * rim * rim;
     vec3 h = normalize(KEY + v);
-    float spec = pow(max(dot(n, h), 0.0), 40.0) * v_color.a * step(0.0, dot(n, KEY));
+    // Blinn-Phong exponent 40 by squaring (x^32 * x^8): pow() costs llvmpipe ~10% of the frame
+    float s1 = max(dot(n, h), 0.0);
+    float s8 = s1 * s1;
+    s8 *= s8;
+    s8 *= s8;
+    float s32 = s8 * s8;
+    s32 *= s32;
+    float spec = s32 * s8 * v_color.a * step(0.0, dot(n, KEY));
     vec3 c = base * (0.20 + key * vec3(1.08, 1.03, 0.95) + fill * vec3(0.34, 0.37, 0.45) + 0.25 * rim)
              + spec * vec3(1.0, 0.97, 0.92);
     if (inside) c = 0.35 * base;
