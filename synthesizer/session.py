@@ -18,6 +18,7 @@ import asyncio
 import logging
 import multiprocessing
 import re
+import signal
 import time
 from collections import deque
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
@@ -140,6 +141,9 @@ _PROCESS_SESSION: SessionRenderer | None = None
 
 def _process_open(session_id: str, config: SessionConfig, fps: float, keep_images: bool) -> None:
     global _PROCESS_SESSION
+    # Ctrl-C reaches the whole process group; the server decides when a session ends and
+    # asks this process to close its video properly, so the render process ignores it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _PROCESS_SESSION = SessionRenderer(session_id, config, fps, keep_images)
 
 

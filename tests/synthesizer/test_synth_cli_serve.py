@@ -10,7 +10,7 @@ import sys
 import threading
 from pathlib import Path
 
-from synth_helpers import frames, open_session, video_frame_count
+from synth_helpers import frames, open_session, video_frame_count, wait_for
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
@@ -62,3 +62,29 @@ def test_serve_reports_a_taken_port_in_one_line(tmp_path):
                                "--out", str(tmp_path)], cwd=PROJECT_ROOT, capture_output=True, text=True, timeout=60)
     assert done.returncode == 2
     assert "cannot listen" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_ctrl_c_closes_a_live_session_with_a_playable_video(tmp_path, fingerprint):
+    import os
+    proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
+                             "--out", str(tmp_path / "out"), "--size", "160x120"],
+                            cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+                            start_new_session=True)  # its own process group, as a terminal's job
+    sock = None
+    try:
+        match = re.search(r"listening on 127\.0\.0\.1:(\d+)", proc.stdout.readline())
+        assert match
+        sock, reply = open_session(int(match.group(1)), fingerprint, name="live")
+        sock.sendall(b"".join(frames(6)))
+        out_dir = tmp_path / "out"
+        assert wait_for(lambda: [sum(1 for _ in open(p)) for p in out_dir.glob("*.faps.csv")] == [7], 60)
+        os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C: the server and its render processes all get it
+        out, _ = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        if sock is not None:
+            sock.close()
+    assert proc.returncode == 0
+    assert "server shut down" in out
+    assert video_frame_count(next((tmp_path / "out").glob("*-live.mp4"))) == 6
