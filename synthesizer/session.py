@@ -379,6 +379,10 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
             await asyncio.shield(worker.close())
         except asyncio.CancelledError:
             cancelled = True
+        except Exception as exc:  # e.g. the render process died: report it, keep the server
+            result.ok = False
+            result.reason = result.reason or f"closing the outputs failed: {exc!r}"
+            slog.error("%s: closing the outputs failed: %r", sid, exc)
         result.timer.merge(decode_timer)
         if on_result is not None:
             on_result(result)

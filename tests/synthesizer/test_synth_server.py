@@ -136,3 +136,32 @@ def test_shutdown_closes_live_sessions_with_playable_outputs(server, fingerprint
     assert video_frame_count(r.mp4) == r.frames == len(_rows(r.csv))
     assert r.frames == 4
     sock.close()
+
+
+@pytest.mark.parametrize("server", ["process"], indirect=True)
+def test_a_dead_render_process_ends_its_session_and_the_server_serves_on(server, fingerprint):
+    import os
+    import signal
+    port, stop, out = server
+    sock, _ = open_session(port, fingerprint, name="doomed")
+    sock.sendall(b"".join(frames(3)))
+    assert wait_for(lambda: [sum(1 for _ in open(p)) for p in out.glob("*.faps.csv")] == [4])
+    # the session's render process: the one worker of its RenderWorker's process pool
+    import gc
+    workers = [o for o in gc.get_objects() if type(o).__name__ == "RenderWorker"
+               and o.result.session_id.endswith("doomed")]
+    pids = list(workers[0]._executor._processes)
+    assert len(pids) == 1
+    os.kill(pids[0], signal.SIGKILL)
+    sock.sendall(b"".join(frames(3)))
+    assert _finished(stop, 1)
+    r = stop.server.results[0]
+    assert not r.ok and r.reason
+    sock.close()
+    # and the next session is served as usual
+    again, reply = open_session(port, fingerprint, name="after")
+    assert reply == Accept()
+    again.sendall(b"".join(frames(2)))
+    again.close()
+    assert _finished(stop, 2)
+    assert stop.server.results[1].ok and video_frame_count(stop.server.results[1].mp4) == 2
