@@ -54,12 +54,14 @@ class SynthesizerServer:
         self._counter = 0
         self._closed = False
         self._live = 0
+        self._stopping: asyncio.Event | None = None
 
     @property
     def preview_port(self) -> int | None:
         return self.preview.port if self.preview else None
 
     async def start(self) -> None:
+        self._stopping = asyncio.Event()
         self.config.out_dir.mkdir(parents=True, exist_ok=True)
         self._server = await asyncio.start_server(self._handle, self.host, self.port)
         self.port = self._server.sockets[0].getsockname()[1]
@@ -75,7 +77,8 @@ class SynthesizerServer:
         self._live += 1
         try:
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.animator,
-                              self.preview_hub, busy=busy, on_result=self.results.append)
+                              self.preview_hub, busy=busy, on_result=self.results.append,
+                              stopping=self._stopping)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not
@@ -85,16 +88,22 @@ class SynthesizerServer:
             self._tasks.discard(task)  # type: ignore[arg-type]
             writer.close()
 
-    async def close(self) -> None:
-        """Stop accepting, end every session (outputs closed and playable), wait for them."""
+    async def close(self, grace: float = 30.0) -> None:
+        """Stop accepting; let every session render what has already arrived and close its outputs
+        (playable); after ``grace`` seconds cancel what is left (outputs still closed)."""
         if self._closed:
             return
         self._closed = True
         if self._server is not None:
             self._server.close()
-        for task in list(self._tasks):
-            task.cancel()
-        await asyncio.gather(*self._tasks, return_exceptions=True)
+        if self._stopping is not None:
+            self._stopping.set()
+        tasks = list(self._tasks)
+        if tasks:
+            _, late = await asyncio.wait(tasks, timeout=grace)
+            for task in late:
+                task.cancel()
+            await asyncio.gather(*late, return_exceptions=True)
         if self._server is not None:
             await self._server.wait_closed()
         if self.preview is not None:

@@ -271,11 +271,54 @@ async def _read_header(reader: asyncio.StreamReader, decoder: StreamDecoder, rea
         decoder.receive_data(chunk)
 
 
+DRAIN_WAIT = 0.1  # s: at shutdown, a peer that sends nothing for this long is done
+DRAIN_LIMIT = 1.0  # s: and a peer that keeps sending gets this long after the stop, no more
+
+
+async def _read_or_stop(reader: asyncio.StreamReader, config: SessionConfig, stopping: asyncio.Event,
+                        drain: list) -> bytes | None:
+    """The next chunk (b"" at end of stream), or None on idle timeout or, once the server is
+    stopping, when the bytes already on their way are in (see DRAIN_WAIT / DRAIN_LIMIT).
+    ``drain`` holds the drain deadline once the stop has been seen."""
+    loop = asyncio.get_running_loop()
+    if not stopping.is_set():
+        read = asyncio.ensure_future(reader.read(config.read_size))
+        stop = asyncio.ensure_future(stopping.wait())
+        try:
+            done, _ = await asyncio.wait({read, stop}, timeout=config.idle_timeout,
+                                         return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stop.cancel()
+        if read in done:
+            return read.result()
+        if stop not in done:
+            read.cancel()
+            return None
+    else:
+        read = asyncio.ensure_future(reader.read(config.read_size))
+    if not drain:
+        drain.append(loop.time() + DRAIN_LIMIT)
+    wait = min(DRAIN_WAIT, drain[0] - loop.time())
+    try:
+        if wait <= 0:
+            raise asyncio.TimeoutError
+        return await asyncio.wait_for(read, wait)
+    except (TimeoutError, asyncio.TimeoutError):
+        read.cancel()
+        return None
+
+
 async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                       fingerprint: bytes, counter: int, animator: FaceAnimator,
                       preview: PreviewHub | None = None, busy: bool = False,
-                      on_result=None) -> SessionResult | None:
-    """Serve one connection to its end; returns what happened (None if it never got past the header)."""
+                      on_result=None, stopping: asyncio.Event | None = None) -> SessionResult | None:
+    """Serve one connection to its end; returns what happened (None if it never got past the header).
+
+    When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
+    renders what has already arrived (a pause of ``DRAIN_WAIT``, or ``DRAIN_LIMIT`` after the
+    stop, ends it), then closes its outputs.
+    """
+    stopping = stopping or asyncio.Event()
     peer = "%s:%s" % (writer.get_extra_info("peername") or ("?", "?"))[:2]
     decoder = StreamDecoder()
     decode_timer = StageTimer()
@@ -327,6 +370,7 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
             on_result(result)
         return result
     cancelled = False
+    drain: list = []  # the drain deadline, once the server is stopping
     try:
         while True:
             ended = False
@@ -348,10 +392,12 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
                     break
             if ended:
                 break
-            try:
-                chunk = await asyncio.wait_for(reader.read(config.read_size), config.idle_timeout)
-            except (TimeoutError, asyncio.TimeoutError):
-                result.ok, result.reason = False, f"idle for {config.idle_timeout:g} s: timed out"
+            chunk = await _read_or_stop(reader, config, stopping, drain)
+            if chunk is None:
+                if stopping.is_set():
+                    result.ok, result.reason = False, "server shut down"
+                else:
+                    result.ok, result.reason = False, f"idle for {config.idle_timeout:g} s: timed out"
                 break
             decoder.receive_data(chunk)
     except RemoteProtocolError as exc:

@@ -165,3 +165,15 @@ def test_a_dead_render_process_ends_its_session_and_the_server_serves_on(server,
     again.close()
     assert _finished(stop, 2)
     assert stop.server.results[1].ok and video_frame_count(stop.server.results[1].mp4) == 2
+
+
+@pytest.mark.parametrize("server", ["process"], indirect=True)
+def test_shutdown_renders_what_has_already_arrived(server, fingerprint):
+    port, stop, out = server
+    sock, _ = open_session(port, fingerprint, name="drain")
+    sock.sendall(b"".join(frames(20)))
+    sock.close()
+    stats = stop()  # at once: the render process has barely started
+    r = stop.server.results[0]
+    assert r.frames == 20 and stats["frames"] == 20, r.reason
+    assert video_frame_count(r.mp4) == 20
