@@ -365,7 +365,10 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
         result.ok, result.reason = False, f"could not open outputs: {exc}"
         slog.error("%s: %s", sid, result.reason)
         writer.close()
-        await worker.close()
+        try:
+            await worker.close()
+        except Exception:
+            slog.exception("%s: cleaning up after the failed open", sid)
         if on_result is not None:
             on_result(result)
         return result
@@ -417,7 +420,11 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
                 await asyncio.shield(asyncio.wrap_future(fut))
             except asyncio.CancelledError:
                 cancelled = True
-                fut.result()  # finish the frame already handed over, so the video stays whole
+                try:
+                    fut.result()  # finish the frame already handed over, so the video stays whole
+                except Exception as exc:
+                    result.ok = False
+                    result.reason = result.reason or f"render failed: {exc!r}"
             except Exception as exc:
                 result.ok = False
                 result.reason = result.reason or f"render failed: {exc!r}"

@@ -177,3 +177,26 @@ def test_shutdown_renders_what_has_already_arrived(server, fingerprint):
     r = stop.server.results[0]
     assert r.frames == 20 and stats["frames"] == 20, r.reason
     assert video_frame_count(r.mp4) == 20
+
+
+def test_unwritable_output_folder_ends_the_session_with_a_reason(tmp_path, fingerprint):
+    from synthesizer.server import run_in_thread
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    port, stop = run_in_thread(tmp_path / "out", port=0, width=160, height=120, workers="thread",
+                               frames_dir=blocker / "pngs")  # PNGs cannot go under a file
+    try:
+        sock, reply = open_session(port, fingerprint, name="nowhere")
+        assert reply == Accept()
+        sock.settimeout(10)
+        assert sock.recv(10) == b""  # the server hangs up
+        sock.close()
+        assert wait_for(lambda: stop.server.results)
+        r = stop.server.results[0]
+        assert not r.ok and "could not open outputs" in r.reason
+        # and it still serves
+        sock2, reply2 = open_session(port, fingerprint)
+        assert reply2 == Accept()
+        sock2.close()
+    finally:
+        stop()
