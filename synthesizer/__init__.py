@@ -2,13 +2,12 @@
 
 Layers, each testable alone:
 
-* `canonical_mesh` - the tracker's canonical face mesh, read from ``face_landmarker.task``;
-* `face_model` - the generic face built from it (skin, lips, brows, eyes, mouth cavity, FAPUs);
+* `face_model` - the generic face built from the tracker's canonical mesh (`protocol.canonical_face`) (skin, lips, brows, eyes, mouth cavity, FAPUs);
 * `deformation` - the FAP animation tables as one sparse matrix (vertices = neutral + B @ f);
 * `renderer` - moderngl over EGL, one context per thread, FXAA;
 * `pipeline` - P(Theta) + pose -> FAPs (`protocol.model`) -> mesh -> image (`FrameRenderer`);
 * `sinks` - MP4, PNG, FAP CSV, live preview;
-* `session` / `server` / `preview` - the asyncio TCP server, a render thread per session;
+* `session` / `server` / `preview` - the asyncio TCP server, a render process per session;
 * `replay`, `pictures`, `bench`, ``__main__`` - ``python -m synthesizer serve|replay|inspect``.
 
 Library entry points: ``synthesizer.pipeline.FrameRenderer(width, height).render(p, yaw, pitch,

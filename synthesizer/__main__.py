@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None) -> int:
     from protocol.assets import AssetError
     from protocol.model import ModelError
 
-    from .canonical_mesh import MeshFormatError
+    from protocol.canonical_face import MeshFormatError
     from .sinks import SinkError
     try:
         return _run(args)

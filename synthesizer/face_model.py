@@ -1,6 +1,6 @@
 """The generic 3D face the synthesizer animates: mesh, colours, eyes, mouth cavity, FAPUs.
 
-Built once from the tracker's 468-vertex canonical face mesh (`canonical_mesh`), so the
+Built once from the tracker's 468-vertex canonical face mesh (`protocol.canonical_face`, the same one the analyzer's pose uses), so the
 MPEG-4 feature points sit on the same landmark indices the analyzer reads
 (`protocol.feature_points`):
 
@@ -43,7 +43,7 @@ from scipy.spatial import cKDTree
 from protocol.feature_points import FEATURE_POINTS
 from protocol.vocabulary import FAPU_DIVISOR
 
-from .canonical_mesh import CanonicalMesh, load_canonical_mesh
+from protocol.canonical_face import N_MESH, CanonicalFace, load_canonical_face
 
 # Landmark contours of the canonical mesh (MediaPipe's FACEMESH_* connection sets), ordered
 # from the face's right to its left.  Inner lips: upper and lower share the two corners.
@@ -261,9 +261,9 @@ def _behind_surface(plate: np.ndarray, skin: np.ndarray, depth: float) -> np.nda
 
 # --- building ----------------------------------------------------------------------------
 
-def build_face_model(canonical: CanonicalMesh | None = None, open_eyes: bool = True) -> FaceModel:
-    canonical = canonical or load_canonical_mesh()
-    base = canonical.vertices
+def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
+    canonical = canonical or load_canonical_face()
+    base = np.array(canonical.vertices[:N_MESH])  # the mesh proper; the iris points are the analyzer's
     tri = _remove_filling(canonical.triangles, [
         INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
     skin_v, skin_f = trimesh.remesh.subdivide_loop(base, tri, iterations=1)

@@ -6,16 +6,16 @@ import numpy as np
 import pytest
 
 from protocol.feature_points import FEATURE_POINTS
-from synthesizer.canonical_mesh import MeshFormatError, load_canonical_mesh, parse_metadata
+from protocol.canonical_face import MeshFormatError, load_canonical_face, parse_geometry_metadata
 from synthesizer.face_model import (INNER_LIP_LOWER, INNER_LIP_UPPER, LEFT_EYE_LOWER, LEFT_EYE_UPPER,
                                     default_face_model)
 
 
 def test_canonical_mesh_has_the_trackers_468_vertices_and_face_frame_axes():
-    mesh = load_canonical_mesh()
-    assert mesh.vertices.shape == (468, 3) and mesh.uv.shape == (468, 2)
+    mesh = load_canonical_face()
+    assert mesh.vertices.shape == (478, 3) and mesh.uvs.shape == (468, 2)  # 468 mesh vertices + 10 iris points
     assert mesh.triangles.shape[1] == 3 and mesh.triangles.max() < 468
-    assert len(mesh.procrustes) > 10
+    assert np.count_nonzero(mesh.procrustes_weights) > 10
     v = mesh.vertices
     assert v[263, 0] > v[33, 0]  # the face's left outer eye corner is on +x
     assert v[10, 1] > v[152, 1]  # forehead above chin: y up
@@ -25,7 +25,7 @@ def test_canonical_mesh_has_the_trackers_468_vertices_and_face_frame_axes():
 @pytest.mark.parametrize("data", [b"\x0a\xff\xff\xff\x0f", b"\x0a\x05abc", b"\x0f", b""])
 def test_malformed_metadata_is_a_clear_error(data):
     with pytest.raises(MeshFormatError):
-        parse_metadata(data)
+        parse_geometry_metadata(data)
 
 
 def test_face_model_size_and_feature_points():
@@ -35,7 +35,7 @@ def test_face_model_size_and_feature_points():
     assert face.n_vertices == len(face.colors) and face.faces.max() < face.n_vertices
     assert set(face.feature_vertices) == set(FEATURE_POINTS)
     # Landmarks below 468 keep their index; the pupils are the eyeballs' front vertices.
-    canonical = load_canonical_mesh().vertices
+    canonical = load_canonical_face().vertices
     for name, fp in FEATURE_POINTS.items():
         if fp.landmark < 468:
             assert face.feature_vertices[name] == fp.landmark
