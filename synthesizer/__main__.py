@@ -6,11 +6,22 @@ import argparse
 import asyncio
 import json
 import logging
+import os
 import signal
 import sys
 from pathlib import Path
 
 log = logging.getLogger("synthesizer")
+
+# Environment defaults for `serve` (a flag always wins): how docker-compose.yml configures it.
+ENVIRONMENT = {
+    "NINEBYTE_LISTEN": "--listen", "NINEBYTE_OUT": "--out", "NINEBYTE_PREVIEW": "--preview",
+    "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout",
+}
+
+
+def _env(name: str, default=None):
+    return os.environ.get(name) or default
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -81,24 +92,31 @@ async def _serve(args) -> int:
     return 0
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m synthesizer", description="ninebyte synthesizer")
     parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("--size", type=_size, default=(640, 480), help="output WxH (default 640x480)")
+        p.add_argument("--size", type=_size, default=_env("NINEBYTE_SIZE", "640x480"), help="output WxH (default 640x480)")
         p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default="fxaa")
         p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
         p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
 
-    s = sub.add_parser("serve", help="accept sessions over TCP, render each to DIR/<session>.mp4 + .faps.csv")
-    s.add_argument("--listen", type=_listen, default=("127.0.0.1", 9999), help="HOST:PORT (default 127.0.0.1:9999)")
-    s.add_argument("--out", type=Path, required=True, help="output folder")
-    s.add_argument("--idle-timeout", type=float, default=10.0, help="seconds without bytes before a session ends")
+    s = sub.add_parser("serve", help="accept sessions over TCP, render each to DIR/<session>.mp4 + .faps.csv",
+                       epilog="environment variables (defaults for the flags): "
+                              + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
+    # argparse passes string defaults through `type`, so the environment's text is checked like a flag's.
+    s.add_argument("--listen", type=_listen, default=_env("NINEBYTE_LISTEN", "127.0.0.1:9999"),
+                   help="HOST:PORT (default 127.0.0.1:9999)")
+    s.add_argument("--out", type=Path, required=_env("NINEBYTE_OUT") is None, default=_env("NINEBYTE_OUT"),
+                   help="output folder")
+    s.add_argument("--idle-timeout", type=float, default=_env("NINEBYTE_IDLE_TIMEOUT", 10.0),
+                   help="seconds without bytes before a session ends")
     s.add_argument("--handshake-timeout", type=float, default=5.0, help="seconds to send the session header")
     s.add_argument("--max-sessions", type=int, default=16)
-    s.add_argument("--preview", type=int, default=None, metavar="PORT", help="serve a live preview page on PORT")
+    s.add_argument("--preview", type=int, default=_env("NINEBYTE_PREVIEW"), metavar="PORT",
+                   help="serve a live preview page on PORT")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")
     common(s)
@@ -113,7 +131,11 @@ def main(argv: list[str] | None = None) -> int:
     i = sub.add_parser("inspect", help="pictures of the face model for people to look at")
     i.add_argument("--out", type=Path, required=True, help="output folder")
 
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     from protocol.assets import AssetError

@@ -64,3 +64,27 @@ def test_services_are_wired_as_documented(compose):
     out = synthesizer["environment"]["NINEBYTE_OUT"]
     assert any(v.split(":")[1] == out for v in synthesizer["volumes"])
     assert "synthesizer" in analyzer["depends_on"]
+
+
+def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeypatch):
+    """Each NINEBYTE_* variable docker-compose.yml sets changes the parsed configuration."""
+    from analyzer.cli import build_parser as analyzer_parser
+    from synthesizer.__main__ import build_parser as synthesizer_parser
+
+    synth_env = compose["services"]["synthesizer"]["environment"]
+    for k, v in synth_env.items():
+        monkeypatch.setenv(k, str(v))
+    args = synthesizer_parser().parse_args(["serve"])
+    assert args.listen == ("0.0.0.0", int(synth_env["NINEBYTE_LISTEN"].rsplit(":", 1)[1]))
+    assert str(args.out) == synth_env["NINEBYTE_OUT"]
+    assert args.preview == int(synth_env["NINEBYTE_PREVIEW"])
+
+    analyzer_env = compose["services"]["analyzer"]["environment"]
+    for k, v in analyzer_env.items():
+        monkeypatch.setenv(k, str(v))
+    args = analyzer_parser().parse_args([])
+    assert args.source == analyzer_env["NINEBYTE_SOURCE"]
+    assert args.connect == analyzer_env["NINEBYTE_CONNECT"]
+    assert args.record == analyzer_env["NINEBYTE_RECORD"]
+    # and a flag still wins over its variable
+    assert analyzer_parser().parse_args(["--connect", "elsewhere:1"]).connect == "elsewhere:1"
