@@ -21,6 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--csv", action="append", default=[], help="labelled FAP CSV to learn from (repeatable)")
     parser.add_argument("--labels", help="labels TSV to join (see protocol.model.learn)")
     parser.add_argument("--label-column", help="label column in the CSV")
+    parser.add_argument("--evidence-weight", type=float, help="likelihood tempering, as printed by protocol.model.evaluate")
+    parser.add_argument("--evidence-note", help="how the evidence weight was chosen (provenance)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.csv:
@@ -28,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
         extra = ["--out", args.out] + [a for c in args.csv for a in ("--csv", c)]
         extra += ["--labels", args.labels] if args.labels else []
         extra += ["--label-column", args.label_column] if args.label_column else []
+        extra += ["--evidence-weight", str(args.evidence_weight)] if args.evidence_weight is not None else []
+        extra += ["--evidence-note", args.evidence_note] if args.evidence_note else []
         return learn.main(extra)
     model = expert_model()
     bif, js = model.save(args.out)

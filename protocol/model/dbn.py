@@ -3,7 +3,10 @@
 The DBN links only the Theta nodes of consecutive slices (Fig. 9, a first-order HMM on
 Theta), so each step is: prior = transition applied to the last posterior; likelihood
 P(e_t | Theta_t) = the static BN's exact likelihood with the hidden AU layer summed out
-(`protocol.model.compiled`); posterior proportional to likelihood x prior.
+(`protocol.model.compiled`); posterior proportional to likelihood ** w x prior, where w is
+the model's evidence weight (`ExpressionModel.evidence_weight`, 1 = the plain BN posterior; a
+tempered likelihood, because the conditionally independent FAP nodes double-count correlated
+measurements - see `protocol.model.learn` for how w is chosen).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ class ExpressionFilter:
         self.model = model
         self._compiled = model.compiled
         self._transition = model.transition_matrix()
+        self._weight = model.evidence_weight
         n = len(model.expressions)
         self._initial = np.full(n, 1.0 / n) if initial is None else _distribution(initial, n)
         self._posterior = self._initial.copy()
@@ -49,13 +53,20 @@ class ExpressionFilter:
         if levels is None:
             self._posterior = prior
         else:
-            self._posterior = _bayes(self._compiled.likelihood(levels), prior)
+            self._posterior = _bayes(self._tempered(self._compiled.likelihood(levels)), prior)
         return self._posterior.copy()
 
     def classify(self, values: Values) -> np.ndarray:
         """A still: one step from the initial prior, without touching the filter's state."""
         prior = self._initial @ self._transition
-        return _bayes(self._compiled.likelihood(self.model.discretize(values)), prior)
+        return _bayes(self._tempered(self._compiled.likelihood(self.model.discretize(values))), prior)
+
+    def _tempered(self, likelihood: np.ndarray) -> np.ndarray:
+        if self._weight == 1.0:
+            return likelihood
+        # Scale first: the tempered ratios are what matter, and tiny likelihoods stay representable.
+        top = likelihood.max()
+        return (likelihood / top) ** self._weight if top > 0 else likelihood
 
     def run(self, values: np.ndarray) -> np.ndarray:
         """Filter a whole sequence: ``values`` (n, n_fap) FAPU in `measure_keys` order, NaN =

@@ -4,7 +4,9 @@ Leave-one-performer-out: for each performer, learn a model (thresholds, f_max, E
 expert prior) on every other performer's rows, classify the held-out performer's expression
 photos (one DBN step from the uniform prior, i.e. a still), and pool the predictions into a
 confusion matrix (rows = posed label, columns = arg max P(Theta)). ``--no-learn`` scores a
-given model as is (e.g. the expert prior, which saw no data).
+given model as is (e.g. the expert prior, which saw no data). It also prints the evidence
+weight (likelihood tempering, `protocol.model.dbn`) that best calibrates the held-out
+probabilities; the build takes it as ``--evidence-weight``.
 """
 
 from __future__ import annotations
@@ -32,13 +34,13 @@ def predict(model: ExpressionModel, data: FapTable) -> np.ndarray:
     return joint / joint.sum(axis=1, keepdims=True)
 
 
-def leave_one_performer_out(data: FapTable, start: ExpressionModel, *, iterations: int = 40,
-                            strength: float = PRIOR_STRENGTH, learn_model: bool = True):
-    """Returns (labels (m,), predictions (m,), performers (m,)) over the expression rows."""
+def held_out_posteriors(data: FapTable, start: ExpressionModel, *, iterations: int = 40,
+                        strength: float = PRIOR_STRENGTH, learn_model: bool = True):
+    """Returns (labels (m,), P(Theta | e) (m, 6) untempered, performers (m,)) over the expression rows."""
     performers = sorted({p for p in data.performers if p is not None})
     if learn_model and len(performers) < 2:
         raise DataError("leave-one-performer-out needs a performer for each row (at least two performers)")
-    y, yhat, who = [], [], []
+    y, post, who = [], [], []
     theta = data.theta_index()
     for p in performers if learn_model else [None]:
         test_mask = np.array([(q == p) if learn_model else True for q in data.performers]) & (theta >= 0)
@@ -51,10 +53,35 @@ def leave_one_performer_out(data: FapTable, start: ExpressionModel, *, iteration
             model = start
         test = data.subset(test_mask)
         y += list(test.theta_index())
-        yhat += list(predict(model, test).argmax(axis=1))
+        post.append(predict(model, test))
         who += [p] * len(test)
         log.info("performer %s: %d rows", p, len(test))
-    return np.array(y), np.array(yhat), who
+    return np.array(y), (np.concatenate(post) if post else np.zeros((0, 6))), who
+
+
+def leave_one_performer_out(data: FapTable, start: ExpressionModel, *, iterations: int = 40,
+                            strength: float = PRIOR_STRENGTH, learn_model: bool = True):
+    """Returns (labels (m,), predictions (m,), performers (m,)) over the expression rows."""
+    y, post, who = held_out_posteriors(data, start, iterations=iterations, strength=strength, learn_model=learn_model)
+    return y, post.argmax(axis=1), who
+
+
+WEIGHTS = np.round(np.arange(0.05, 1.001, 0.05), 2)
+
+
+def fit_evidence_weight(y: np.ndarray, post: np.ndarray) -> tuple[float, float, float]:
+    """Temperature scaling (Guo et al. 2017) of held-out stills: the evidence weight w in
+    WEIGHTS maximizing the mean log P_w(label | e), P_w proportional to P(e | Theta) ** w
+    (a uniform prior, so P(e | Theta) is proportional to the posterior). Arg max, hence top-1
+    accuracy, does not depend on w. Returns (w, mean log-likelihood at w, at w = 1)."""
+    logp = np.log(np.clip(post, 1e-300, None))
+    def score(w):
+        z = w * logp
+        z -= z.max(axis=1, keepdims=True)
+        return float(np.mean(z[np.arange(len(y)), y] - np.log(np.exp(z).sum(axis=1))))
+    scores = [score(w) for w in WEIGHTS]
+    best = int(np.argmax(scores))
+    return float(WEIGHTS[best]), scores[best], score(1.0)
 
 
 def confusion(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
@@ -88,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         data = load_table(args.csv, args.labels, args.label_column, args.tsv_label)
         start = ExpressionModel.load(args.model) if args.model else expert_model()
-        y, yhat, _ = leave_one_performer_out(data, start, iterations=args.iterations, strength=args.strength,
-                                             learn_model=not args.no_learn)
+        y, post, _ = held_out_posteriors(data, start, iterations=args.iterations, strength=args.strength,
+                                         learn_model=not args.no_learn)
+        yhat = post.argmax(axis=1)
     except (DataError, ModelError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2
@@ -99,6 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     how = "as given (no learning)" if args.no_learn else "leave-one-performer-out"
     print(f"top-1 accuracy {how}: {np.mean(y == yhat):.1%} ({int(np.sum(y == yhat))}/{len(y)}; chance 16.7%)")
     print(format_confusion(confusion(y, yhat)))
+    w, at_w, at_1 = fit_evidence_weight(y, post)
+    print(f"evidence weight for the filter (held-out calibration): {w:g} (mean log P(label) {at_w:.3f}; "
+          f"{at_1:.3f} at weight 1); pass it to `python -m protocol.model.build --evidence-weight`")
     return 0
 
 

@@ -2,14 +2,14 @@
 
 ``python -m protocol.model.learn --csv FAPS.csv [--csv ...] (--labels labels.tsv | --label-column COL) --out DIR``
 
-1. Thresholds per FAP (FAPU), from measured statistics: "rest" values are the FAP in
-   frames whose expression has no Table V AU coding it (plus neutral frames); "moving" values
-   are the FAP in frames whose expression does (if fewer than MIN_VALUES rest values, as for
-   FAPs 3/5_ that every expression codes through AU25/26: only primary AUs count). low|middle = the REST_QUANTILE quantile of
-   rest (a motion bigger than most faces show by chance); middle|high = the median of the
-   moving values above that cut (halving the moving faces). Too few values: prior kept.
+1. Thresholds per FAP (FAPU): the pair of cut points, among fixed quantiles of the FAP's
+   values in labelled expression frames (and >= MIN_CUT, so neutral stays low), with the
+   largest mutual information between the level and the label (`estimate_thresholds`).
+   Unmeasured FAPs (41/42) keep the prior.
 2. f_max per FAP per expression: the F_MAX_QUANTILE quantile of that expression's values
-   (stills are apex frames), >= 0. Unmeasured FAPs (41/42) keep the prior.
+   (stills are apex frames), clipped to [0, F_MAX_CAP x the largest Table VI value of the
+   FAP's unit]: the tracker's extreme frames (a lip corner 0.75 MNS up) would otherwise set
+   amplitudes the synthesizer's face cannot take. Unmeasured FAPs (41/42) keep the prior.
 3. CPTs by EM (Dempster et al.), because the AU layer is hidden: Theta is clamped to the
    label (neutral/unlabelled rows: Theta unknown), the E-step is the model's exact
    posterior over its hidden configurations (`protocol.model.compiled`), the M-step is the
@@ -30,53 +30,69 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.facs import AU_FAPS, MEASURES, TABLE_V
+from protocol.facs import MEASURES
 from protocol.model.calibrate import calibrate_neutral
 from protocol.model.data import DataError, FapTable, read_fap_csv, read_labels_tsv
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
-from protocol.model.prior import expert_model
-from protocol.model.structure import FAP_NODES, MEASURE_KEYS, NODES
+from protocol.model.prior import FMAX_BY_FAPU, expert_model
+from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
 from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger(__name__)
 
-REST_QUANTILE = 0.9
-F_MAX_QUANTILE = 0.95
-PRIOR_STRENGTH = 4.0
+CUT_QUANTILES = np.round(np.arange(0.05, 0.951, 0.05), 2)  # candidate cut points (fixed, not tuned)
+F_MAX_QUANTILE = 0.9
+F_MAX_CAP = 2.0  # x the Table VI value of the FAP's unit (prior.FMAX_BY_FAPU): a physiological bound
+PRIOR_STRENGTH = 50.0  # Dirichlet pseudo-counts per row: best of the fixed grid {4, 20, 50, 100} by LOPO (see README)
 MIN_VALUES = 5
 MIN_CUT = 1.0  # FAPU: a cut point below this is measurement noise
 
 
-def _coded_by(expression: str, primary_only: bool = False) -> set[str]:
-    t = TABLE_V[expression]
-    groups = t.primary if primary_only else t.primary + t.auxiliary
-    return {k for g in groups for au in g for k in AU_FAPS[au]}
+def _mutual_information(levels: np.ndarray, theta: np.ndarray) -> float:
+    """I(level; Theta) in nats from the empirical joint of two small integer arrays."""
+    joint = np.zeros((len(LEVELS), len(EXPRESSIONS)))
+    np.add.at(joint, (levels, theta), 1.0)
+    joint /= joint.sum()
+    outer = joint.sum(axis=1, keepdims=True) @ joint.sum(axis=0, keepdims=True)
+    nz = joint > 0
+    return float((joint[nz] * np.log(joint[nz] / outer[nz])).sum())
 
 
 def estimate_thresholds(data: FapTable, prior: ExpressionModel) -> tuple[dict[str, tuple[float, float]], int]:
-    """Cut points per FAP from data (see module doc); returns them and how many were estimated."""
+    """Cut points per FAP from data (see module doc); returns them and how many were estimated.
+
+    Candidates are the CUT_QUANTILES of the FAP's values in expression frames, kept only above
+    MIN_CUT so that a neutral face (every value ~0) stays "low" (the neutral calibration rests
+    on that); the pair with the largest I(level; Theta) on the labelled frames wins. A
+    supervised discretization (as in Fayyad & Irani's entropy cut points) rather than "rest vs
+    moving" by Table V, because real faces move FAPs that Table V does not list for them (eyes
+    narrow in disgust and sadness: FAP 19/20), which made the rest quantile land above the
+    very motions that tell expressions apart."""
     out, estimated = {}, 0
+    theta = data.theta_index()
     for j, k in enumerate(MEASURE_KEYS):
-        if not MEASURES[k].measured:
+        col = data.values[:, j]
+        ok = (theta >= 0) & ~np.isnan(col)
+        x, y = col[ok], theta[ok]
+        if not MEASURES[k].measured or len(x) < MIN_VALUES or len(set(y.tolist())) < 2:
             out[k] = tuple(prior.thresholds[j])
             continue
-        for primary_only in (False, True):  # FAP 3 / 5_: every expression codes them (AU25/26)
-            rest, moving = [], []
-            for v, lb in zip(data.values[:, j], data.labels):
-                if np.isnan(v) or lb is None:
-                    continue
-                (moving if lb in EXPRESSIONS and k in _coded_by(lb, primary_only) else rest).append(v)
-            if len(rest) >= MIN_VALUES:
-                break
-        rest_a, moving_a = np.array(rest), np.array(moving)
-        if len(rest_a) >= MIN_VALUES and len(moving_a) >= MIN_VALUES:
-            t1 = max(float(np.quantile(rest_a, REST_QUANTILE)), MIN_CUT)
-            above = moving_a[moving_a > t1]
-            t2 = float(np.median(above)) if len(above) >= 2 else 2.0 * t1
-            out[k] = (t1, max(t2, t1 + MIN_CUT))
+        cands = np.unique(np.quantile(x, CUT_QUANTILES))
+        cands = cands[cands >= MIN_CUT]
+        if len(cands) < 2:  # the FAP hardly ever acts in this data: everything low
+            top = max(float(x.max()), MIN_CUT) if len(x) else MIN_CUT
+            out[k] = (top + MIN_CUT, top + 2 * MIN_CUT)
             estimated += 1
-        else:
-            out[k] = tuple(prior.thresholds[j])
+            continue
+        best = (-1.0, 0.0, 0.0)
+        for a in range(len(cands)):
+            above_a = x >= cands[a]
+            for b in range(a + 1, len(cands)):
+                score = _mutual_information(above_a.astype(np.int64) + (x >= cands[b]), y)
+                if score > best[0]:
+                    best = (score, float(cands[a]), float(cands[b]))
+        out[k] = (best[1], best[2])
+        estimated += 1
     return out, estimated
 
 
@@ -88,7 +104,8 @@ def estimate_f_max(data: FapTable, prior: ExpressionModel) -> tuple[dict[str, di
         for j, k in enumerate(MEASURE_KEYS):
             col = rows[:, j][~np.isnan(rows[:, j])] if len(rows) else np.array([])
             if MEASURES[k].measured and len(col) >= 3:
-                out[e][k] = max(float(np.quantile(col, F_MAX_QUANTILE)), 0.0)
+                cap = F_MAX_CAP * FMAX_BY_FAPU[MEASURES[k].fapu]
+                out[e][k] = float(np.clip(np.quantile(col, F_MAX_QUANTILE), 0.0, cap))
                 estimated += 1
             else:
                 out[e][k] = float(prior.f_max[t, j])
@@ -153,7 +170,8 @@ def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
 
 
 def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
-          strength: float = PRIOR_STRENGTH, source_note: str = "the given data") -> tuple[ExpressionModel, dict]:
+          strength: float = PRIOR_STRENGTH, source_note: str = "the given data",
+          evidence_weight: float | None = None, evidence_note: str = "") -> tuple[ExpressionModel, dict]:
     thresholds, n_th = estimate_thresholds(data, start)
     f_max, n_fm = estimate_f_max(data, start)
     staged = start.replace(thresholds=thresholds, f_max=f_max)
@@ -164,17 +182,23 @@ def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
     desc = ", ".join(f"{k or 'unlabelled'} {v}" for k, v in counts.items() if v)
     prov = dict(start.provenance)
     prov["thresholds"] = (f"estimated from {source_note} ({len(data)} rows: {desc}) for {n_th} of "
-                          f"{len(MEASURE_KEYS)} FAPs: low|middle = q{REST_QUANTILE:g} of the FAP in frames of "
-                          "expressions not coding it (and neutral), middle|high = median of the coding "
-                          "expressions' values above that; the rest kept from: " + start.provenance.get("thresholds", "?"))
-    prov["f_max"] = (f"estimated from {source_note}: q{F_MAX_QUANTILE:g} of each expression's values "
+                          f"{len(MEASURE_KEYS)} FAPs: the pair of candidate cut points (quantiles "
+                          f"{CUT_QUANTILES[0]:g}..{CUT_QUANTILES[-1]:g} step 0.05 of the expression frames' values, "
+                          f">= {MIN_CUT:g} FAPU) with the largest mutual information between level and label; "
+                          "the rest kept from: " + start.provenance.get("thresholds", "?"))
+    prov["f_max"] = (f"estimated from {source_note}: q{F_MAX_QUANTILE:g} of each expression's values, clipped "
+                     f"to [0, {F_MAX_CAP:g} x the largest Table VI value of the FAP's unit] "
                      f"({n_fm} FAP x expression cells); 41/42 and cells with < 3 values kept from the prior")
     note = (f"EM ({len(history)} iterations, log-likelihood {history[0]:.1f} -> {history[-1]:.1f}) on {source_note}, "
             f"Theta clamped to the label, Dirichlet prior of {strength:g} pseudo-counts per row from the "
             "starting model; structural zeros and FACS ORs fixed")
     prov["cpt.expression_au_layers"] = note + "; start: " + start.provenance.get("cpt.expression_au_layers", "?")
     prov["cpt.fap_layer"] = note + "; start: " + start.provenance.get("cpt.fap_layer", "?")
-    model = model.replace(provenance=prov)
+    changes = {}
+    if evidence_weight is not None:
+        changes["evidence_weight"] = evidence_weight
+        prov["evidence_weight"] = f"{evidence_weight:g}: " + (evidence_note or "given on the command line")
+    model = model.replace(provenance=prov, **changes)
     report = {"rows": len(data), "thresholds_estimated": n_th, "f_max_estimated": n_fm,
               "iterations": len(history), "loglik": history}
     return model, report
@@ -199,13 +223,17 @@ def main(argv: list[str] | None = None) -> int:
                         help="start from the expert prior (default) or the committed model")
     parser.add_argument("--iterations", type=int, default=100)
     parser.add_argument("--strength", type=float, default=PRIOR_STRENGTH, help="Dirichlet pseudo-counts per CPT row")
+    parser.add_argument("--evidence-weight", type=float, default=None,
+                        help="likelihood tempering of the filter, in (0, 1] (see protocol.model.evaluate)")
+    parser.add_argument("--evidence-note", default="", help="how the evidence weight was chosen (provenance)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         data = load_table(args.csv, args.labels, args.label_column, args.tsv_label)
         start = expert_model() if args.start == "prior" else load_default_model()
         note = " + ".join(Path(c).name for c in args.csv) + (f" labelled by {Path(args.labels).name}" if args.labels else "")
-        model, report = learn(data, start, iterations=args.iterations, strength=args.strength, source_note=note)
+        model, report = learn(data, start, iterations=args.iterations, strength=args.strength, source_note=note,
+                              evidence_weight=args.evidence_weight, evidence_note=args.evidence_note)
         bif, js = model.save(args.out)
     except (DataError, ModelError, OSError) as exc:
         print(f"learn: {exc}", file=sys.stderr)

@@ -50,7 +50,7 @@ class ExpressionModel:
 
     def __init__(self, cpts: Mapping[str, np.ndarray], thresholds: Mapping[str, tuple[float, float]],
                  f_max: Mapping[str, Mapping[str, float]], stay: float,
-                 provenance: Mapping[str, str]):
+                 provenance: Mapping[str, str], evidence_weight: float = 1.0):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -80,6 +80,9 @@ class ExpressionModel:
         if not 0.0 <= float(stay) <= 1.0:
             raise ModelError("transition stay probability must be in [0, 1]")
         self.stay = float(stay)
+        if not 0.0 < float(evidence_weight) <= 1.0:
+            raise ModelError("evidence weight must be in (0, 1]")
+        self.evidence_weight = float(evidence_weight)
         self.provenance = dict(provenance)
 
     # ---- vocabulary -------------------------------------------------------------------
@@ -106,6 +109,14 @@ class ExpressionModel:
                 "doc": "P(Theta_t=j | Theta_t-1=i) = stay*[i==j] + (1-stay)/6. Uniform Theta is "
                        "neutral, so with no face (prediction only) the distribution relaxes "
                        "geometrically toward neutral: distance to uniform shrinks by `stay` per frame.",
+            },
+            "evidence": {
+                "weight": self.evidence_weight,
+                "doc": "The filter weighs each frame's likelihood as P(e_t | Theta_t) ** weight (likelihood "
+                       "tempering): the FAP nodes are treated as independent given the AUs, but left/right "
+                       "pairs and a FAP and its opposite variant measure nearly the same motion, so the plain "
+                       "product counts evidence several times and is overconfident. weight = 1 is the plain "
+                       "BN posterior; the arg max of a still does not depend on it.",
             },
             "provenance": dict(sorted(self.provenance.items())),
         }
@@ -144,15 +155,16 @@ class ExpressionModel:
         try:
             return cls(cpts={n: cpts[n] for n in NODES},
                        thresholds={k: (v["low_middle"], v["middle_high"]) for k, v in meta["thresholds"].items()},
-                       f_max=meta["f_max"], stay=meta["transition"]["stay"], provenance=meta["provenance"])
+                       f_max=meta["f_max"], stay=meta["transition"]["stay"], provenance=meta["provenance"],
+                       evidence_weight=meta.get("evidence", {}).get("weight", 1.0))
         except (KeyError, TypeError) as exc:
             raise ModelError(f"{js}: missing field {exc}") from None
 
     def replace(self, **changes) -> ExpressionModel:
-        """A copy with some of cpts / thresholds / f_max / stay / provenance replaced."""
+        """A copy with some of cpts / thresholds / f_max / stay / provenance / evidence_weight replaced."""
         args = dict(cpts=self.cpts, thresholds=dict(zip(MEASURE_KEYS, map(tuple, self.thresholds))),
                     f_max={e: dict(zip(MEASURE_KEYS, row)) for e, row in zip(EXPRESSIONS, self.f_max)},
-                    stay=self.stay, provenance=self.provenance)
+                    stay=self.stay, provenance=self.provenance, evidence_weight=self.evidence_weight)
         args.update(changes)
         return ExpressionModel(**args)
 

@@ -21,6 +21,7 @@ def test_bif_round_trip_read_by_pyagrum(model, tmp_path):
 
 
 def test_filter_step_equals_pyagrum_with_missing_evidence(model, tmp_path, rng):
+    model = model.replace(evidence_weight=1.0)  # the plain BN posterior (tempering: the test below)
     bn = load_bn(model, tmp_path)
     theta = rng.integers(0, 6, 12)
     levels = sample_levels(model, theta, rng).astype(int)
@@ -68,3 +69,20 @@ def test_virtual_evidence_on_theta_gives_the_same_map(model, tmp_path, rng):
     ie.makeInference()
     ref = np.array([ie.posterior(n).toarray() for n in FAP_NODES]) @ np.array([0.0, 0.5, 1.0])
     np.testing.assert_allclose(FapSynthesizer(model).probabilities(p), ref, atol=1e-9, rtol=0)
+
+
+def test_tempered_filter_step_equals_pyagrum_likelihood_raised(model, tmp_path, rng):
+    """With evidence weight w the step is prior x P(e | Theta) ** w, P(e | Theta) from pyAgrum."""
+    tempered = model.replace(evidence_weight=0.35)
+    bn = load_bn(tempered, tmp_path)  # the weight lives in the JSON; the BN is the same
+    theta = rng.integers(0, 6, 6)
+    levels = sample_levels(model, theta, rng).astype(int)
+    levels[:, [MEASURE_KEYS.index("41"), MEASURE_KEYS.index("42")]] = -1
+    f = ExpressionFilter(tempered)
+    previous = f.posterior
+    for lv in levels:
+        mine = f.update_levels(lv)
+        lik = posterior_theta(bn, np.full(6, 1 / 6), lv)  # proportional to P(e | Theta)
+        ref = tempered.predict(previous) * lik ** 0.35
+        np.testing.assert_allclose(mine, ref / ref.sum(), atol=1e-9, rtol=0)
+        previous = mine

@@ -25,9 +25,9 @@ def perturbed(model, rng):
 
 def test_em_recovers_what_the_data_identifies(model, rng):
     truth = perturbed(model, rng)
-    theta = rng.integers(0, 6, 1500)
+    theta = rng.integers(0, 6, 3000)  # 500 faces per expression: sampling error of a cell ~0.02
     levels = sample_levels(truth, theta, rng)
-    fitted, history = fit_cpts(levels, theta, model, iterations=25)
+    fitted, history = fit_cpts(levels, theta, model, iterations=25, strength=4.0)  # light smoothing
     assert all(b >= a - 1e-6 for a, b in zip(history, history[1:]))  # EM never decreases the likelihood
     # P(FAP levels | Theta) is what labelled FAP data pins down.
     err_prior = np.abs(model.compiled.fap_given_theta - truth.compiled.fap_given_theta).max()
@@ -70,3 +70,29 @@ def test_cli_round_trip(model, rng, tmp_path):
     assert learned.fingerprint != model.fingerprint
     assert "faps.csv" in learned.provenance["thresholds"]
     assert learn_main(["--csv", str(tmp_path / "nope.csv"), "--label-column", "label", "--out", str(tmp_path)]) == 2
+
+
+def test_evidence_weight_undoes_overconfidence(rng):
+    from protocol.model.evaluate import fit_evidence_weight
+    p = rng.dirichlet(np.ones(6) * 0.7, size=4000)
+    y = np.array([rng.choice(6, p=row) for row in p])
+    calibrated_w, _, _ = fit_evidence_weight(y, p)
+    assert calibrated_w >= 0.9  # already calibrated: (nearly) no tempering
+    over = p ** 3 / (p ** 3).sum(axis=1, keepdims=True)  # three times too confident
+    w, at_w, at_1 = fit_evidence_weight(y, over)
+    assert abs(w - 1 / 3) <= 0.08 and at_w > at_1
+
+
+def test_thresholds_separate_the_expression_that_moves_the_fap(model, rng):
+    from protocol.model.data import FapTable
+    from protocol.model.learn import MIN_CUT
+    n = 600
+    theta = rng.integers(0, 6, n)
+    values = rng.normal(0.0, 3.0, (n, len(MEASURE_KEYS)))
+    j = MEASURE_KEYS.index("59")
+    h = theta == EXPRESSIONS.index("happiness")
+    values[h, j] = rng.normal(100.0, 20.0, h.sum())  # only happiness raises the lip corners
+    data = FapTable(values, [EXPRESSIONS[t] for t in theta], [None] * n, [""] * n)
+    th, _ = estimate_thresholds(data, model)
+    assert 5.0 < th["59"][0] < 60.0  # between the still faces and the smiles
+    assert all(th[k][0] >= MIN_CUT for k in MEASURE_KEYS if MEASURES[k].measured)  # 0 (neutral) stays low

@@ -44,7 +44,8 @@ def test_fingerprint_stable_and_sensitive(model, tmp_path):
 
 def test_discretize_levels_and_missing(model):
     t1, t2 = model.thresholds[MEASURE_KEYS.index("59")]
-    lv = model.discretize({"59": t1 - 1e-6, "60": t2, "53": None, "54": float("nan"), "3": (t1 + t2) / 2})
+    u1, u2 = model.thresholds[MEASURE_KEYS.index("60")]
+    lv = model.discretize({"59": t1 - 1e-6, "60": u2, "53": None, "54": float("nan"), "3": (t1 + t2) / 2})
     j = MEASURE_KEYS.index
     assert lv[j("59")] == 0 and lv[j("60")] == 2 and lv[j("53")] == -1 and lv[j("54")] == -1
     assert lv[j("41")] == -1  # absent keys are unobserved, never "low"
@@ -70,3 +71,18 @@ def test_structural_zero_broken_is_refused(model):
     broken = model.replace(cpts=cpts)
     with pytest.raises(StructureError, match="H6"):
         broken.compiled
+
+
+def test_evidence_weight_round_trip_default_and_bounds(model, tmp_path):
+    w = model.replace(evidence_weight=0.3)
+    assert w.fingerprint != model.replace(evidence_weight=0.6).fingerprint
+    w.save(tmp_path)
+    assert ExpressionModel.load(tmp_path).evidence_weight == 0.3
+    js = tmp_path / JSON_NAME
+    meta = json.loads(js.read_text())
+    del meta["evidence"]  # a file written before the weight existed: the plain posterior
+    js.write_text(json.dumps(meta))
+    assert ExpressionModel.load(tmp_path).evidence_weight == 1.0
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ModelError, match="evidence weight"):
+            model.replace(evidence_weight=bad)
