@@ -43,7 +43,7 @@ log = logging.getLogger(__name__)
 CUT_QUANTILES = np.round(np.arange(0.05, 0.951, 0.05), 2)  # candidate cut points (fixed, not tuned)
 F_MAX_QUANTILE = 0.9
 F_MAX_CAP = 2.0  # x the Table VI value of the FAP's unit (prior.FMAX_BY_FAPU): a physiological bound
-PRIOR_STRENGTH = 50.0  # Dirichlet pseudo-counts per row: best of the fixed grid {4, 20, 50, 100} by LOPO (see README)
+PRIOR_STRENGTH = 50.0  # Dirichlet pseudo-counts per row: best of the fixed grid {4, 20, 50, 100} by LOPO; nested check in README
 MIN_VALUES = 5
 MIN_CUT = 1.0  # FAPU: a cut point below this is measurement noise
 
