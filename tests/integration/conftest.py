@@ -33,7 +33,8 @@ def sample_clip() -> Path:
 
 @pytest.fixture(scope="session")
 def long_clip(tmp_path_factory, sample_clip) -> Path:
-    """The sample clip three times over (about 7 s), for sessions that must outlive a restart."""
+    """The sample clip eight times over (about 19 s), for a session that must outlive a server restart
+    even on a loaded machine (start-up of the second server plus up to 5 s of reconnect backoff)."""
     cap = cv2.VideoCapture(str(sample_clip))
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
     frames = []
@@ -46,7 +47,7 @@ def long_clip(tmp_path_factory, sample_clip) -> Path:
     path = tmp_path_factory.mktemp("clips") / "long.mp4"
     h, w = frames[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-    for _ in range(3):
+    for _ in range(8):
         for img in frames:
             writer.write(img)
     writer.release()
