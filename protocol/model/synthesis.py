@@ -12,7 +12,10 @@ difference, is still linear in P(Theta), and lies in [0, 1] like a probability.
 
 Eq. 11: f = (p_c - p_n) / (p_a - p_n) * f_max, with p_n = P(true | uniform Theta = neutral),
 p_a = P(true | Theta = the dominant expression), f_max per FAP per expression (model JSON);
-f = 0 when p_c <= p_n or p_a <= p_n (guard), clamped to [0, f_max].
+f = 0 when p_c <= p_n, and 0 when the dominant expression barely moves the FAP
+(p_a - p_n < MIN_SPAN): dividing by a near-zero span would turn the small rise that *other*
+expressions give the FAP into a full f_max (seen: P(fear) = 0.32 dominant on a neutral face,
+fear's FAP-3 span 0.0099, and the jaw dropped wide open); clamped to [0, f_max].
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ from protocol.facs import MEASURES
 from protocol.model.model import ExpressionModel
 
 _INTENSITY = np.array([0.0, 0.5, 1.0])  # E[level] / 2
-_GUARD = 1e-9  # p_a - p_n below this: the FAP does not move with the expression
+MIN_SPAN = 0.02  # p_a - p_n below this: the FAP does not move with the expression (Eq. 11 guard, Table VI)
 _ROUNDING = 1e-12  # p_c - p_n below this is float rounding of "equal"
 
 
@@ -67,7 +70,7 @@ class FapSynthesizer:
         dominant = p.argmax(axis=1)
         span = self.span[dominant]
         f_max = self.f_max[dominant]
-        ok = span > _GUARD
+        ok = span >= MIN_SPAN
         rise = p_c - self.neutral
         rise = np.where(rise > _ROUNDING, rise, 0.0)  # p_c <= p_n (up to float rounding) -> 0
         ratio = np.where(ok, rise / np.where(ok, span, 1.0), 0.0)
@@ -92,4 +95,4 @@ def table_vi(model: ExpressionModel, expression: str) -> list[tuple[str, float, 
     s = FapSynthesizer(model)
     t = model.expressions.index(expression)
     return [(k, float(s.neutral[j]), float(s.apex[t, j]), float(s.f_max[t, j]))
-            for j, k in enumerate(s.measure_keys) if s.span[t, j] > 0.01]
+            for j, k in enumerate(s.measure_keys) if s.span[t, j] >= MIN_SPAN]

@@ -5,7 +5,7 @@ import pytest
 
 from protocol.model import FapSynthesizer
 from protocol.model.structure import MEASURE_KEYS
-from protocol.model.synthesis import table_vi
+from protocol.model.synthesis import MIN_SPAN, table_vi
 from protocol.vocabulary import EXPRESSIONS
 
 H = EXPRESSIONS.index("happiness")
@@ -16,7 +16,7 @@ def test_neutral_gives_zero_and_apex_gives_f_max(model):
     assert all(v == 0.0 for v in s.amplitudes(np.full(6, 1 / 6)).values())
     amp = s.amplitudes(np.eye(6)[H])
     for j, k in enumerate(MEASURE_KEYS):
-        if s.span[H, j] > 1e-6:
+        if s.span[H, j] >= MIN_SPAN:
             assert amp[k] == pytest.approx(model.f_max[H, j])
         else:
             assert amp[k] == 0.0
@@ -47,6 +47,34 @@ def test_eq11_edge_cases(model):
     s2 = FapSynthesizer(model)
     s2.span = s2.span * 0.5
     assert s2.amplitudes(np.eye(6)[H])["59"] == pytest.approx(model.f_max[H, j59])
+
+
+def test_a_fap_the_dominant_expression_barely_moves_stays_still(model):
+    """Eq. 11 divides by p_a - p_n of the dominant expression: a near-zero span must not turn
+    the rise other expressions give a FAP into its full f_max (a neutral-looking face with fear
+    slightly ahead once opened the jaw wide)."""
+    F, S = EXPRESSIONS.index("fear"), EXPRESSIONS.index("surprise")
+    j = MEASURE_KEYS.index("3")
+    p = np.full(6, 0.1125)
+    p[F], p[S] = 0.3, 0.25  # fear dominant; surprise raises P(FAP 3)
+
+    def synthesizer(fear_apex: float) -> FapSynthesizer:
+        s = FapSynthesizer(model)
+        s.apex = s.apex.copy()
+        s.apex[:, j] = 0.1
+        s.apex[F, j], s.apex[S, j] = fear_apex, 0.5
+        s.neutral = s.apex.mean(axis=0)
+        s.span = s.apex - s.neutral
+        s.f_max = np.full_like(s.f_max, 100.0)
+        return s
+
+    barely = synthesizer(0.192)  # fear's span 0.01: fear does not open the jaw
+    assert 0 < barely.span[F, j] < MIN_SPAN
+    assert barely.probabilities(p)[j] > barely.neutral[j] + 0.04  # the rise comes from surprise
+    assert barely.amplitudes(p)["3"] == 0.0
+    moves = synthesizer(0.25)  # fear's span 0.058: Eq. 11 applies, ratio 0.91
+    rise = moves.probabilities(p)[j] - moves.neutral[j]
+    assert moves.amplitudes(p)["3"] == pytest.approx(100.0 * rise / moves.span[F, j])
 
 
 def test_signed_fap_values_combine_opposites(model):
