@@ -89,6 +89,18 @@ def _magic_mismatch(data: bytes | bytearray | memoryview, start: int, magic: byt
     return seen != magic[:len(seen)]
 
 
+def _parse_exactly(parse, data: bytes | bytearray | memoryview, what: str):
+    """``parse(data)``'s message, which must take all of ``data``: incomplete or trailing
+    bytes are `RemoteProtocolError` (shared by `SessionHeader.decode` and `decode_reply`)."""
+    parsed = parse(data)
+    if parsed is None:
+        raise RemoteProtocolError(len(data), f"{what} incomplete: {len(data)} bytes")
+    message, end = parsed
+    if end != len(data):
+        raise RemoteProtocolError(end, f"{len(data) - end} bytes after the {what}")
+    return message
+
+
 @dataclass(frozen=True)
 class SessionHeader:
     """What the analyzer tells the synthesizer before the first frame.
@@ -173,13 +185,7 @@ class SessionHeader:
     @classmethod
     def decode(cls, data: bytes | bytearray | memoryview) -> "SessionHeader":
         """Parse exactly one header; incomplete or trailing bytes are `RemoteProtocolError`."""
-        parsed = parse_header(data)
-        if parsed is None:
-            raise RemoteProtocolError(len(data), f"header incomplete: {len(data)} bytes")
-        header, end = parsed
-        if end != len(data):
-            raise RemoteProtocolError(end, f"{len(data) - end} bytes after the header")
-        return header
+        return _parse_exactly(parse_header, data, "header")
 
 
 def parse_header(data: bytes | bytearray | memoryview, start: int = 0, *,
@@ -344,13 +350,7 @@ def parse_reply(data: bytes | bytearray | memoryview, start: int = 0, *,
 
 def decode_reply(data: bytes | bytearray | memoryview) -> Reply:
     """Parse exactly one reply; incomplete or trailing bytes are `RemoteProtocolError`."""
-    parsed = parse_reply(data)
-    if parsed is None:
-        raise RemoteProtocolError(len(data), f"reply incomplete: {len(data)} bytes")
-    reply, end = parsed
-    if end != len(data):
-        raise RemoteProtocolError(end, f"{len(data) - end} bytes after the reply")
-    return reply
+    return _parse_exactly(parse_reply, data, "reply")
 
 
 # ---------------------------------------------------------------------------- policy
