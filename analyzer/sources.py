@@ -99,6 +99,20 @@ def read_image(path: Path) -> np.ndarray:
     return image
 
 
+def read_video_frames(path: str | Path) -> list[np.ndarray]:
+    """Every frame of a video file in order, BGR uint8 (empty if OpenCV cannot read it)."""
+    cap = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        while True:
+            ok, image = cap.read()
+            if not ok:
+                return frames
+            frames.append(image)
+    finally:
+        cap.release()
+
+
 class ImageSource(Source):
     """One still image, or a folder of images taken in name order (natural sort: 2 before 10)."""
 
@@ -270,6 +284,10 @@ class _Worker:
     def stop(self) -> None:
         self._stop.set()
 
+    def close(self) -> None:
+        self.stop()
+        self._thread.join(timeout=2.0)
+
 
 class Prefetcher(_Worker):
     """Decode ahead in a thread, lossless, at most `depth` frames buffered."""
@@ -295,10 +313,6 @@ class Prefetcher(_Worker):
                     raise self.error
                 return
             yield item
-
-    def close(self) -> None:
-        self.stop()
-        self._thread.join(timeout=2.0)
 
 
 class LatestFrameGrabber(_Worker):
@@ -333,10 +347,6 @@ class LatestFrameGrabber(_Worker):
                     raise self.error
                 return
             yield item
-
-    def close(self) -> None:
-        self.stop()
-        self._thread.join(timeout=2.0)
 
 
 def threaded_frames(source: Source, depth: int = 4):
