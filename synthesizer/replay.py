@@ -19,7 +19,7 @@ from protocol.recording import iter_recording
 from .pipeline import FaceAnimator, FrameRenderer
 from .server import aggregate_stats
 from .session import SessionResult, draw_frame
-from .sinks import FapCsvSink, Mp4Sink, PngSink
+from .sinks import close_sinks, open_sinks
 
 log = logging.getLogger(__name__)
 
@@ -60,13 +60,10 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640,
                     header_fps = event.header.fps
                     renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias,
                                              animator=animator, timer=result.timer)
-                    sinks.append(Mp4Sink(out_mp4, header_fps, (width, height)))
+                    sinks = open_sinks(out_mp4, header_fps, (width, height), renderer.animator.synthesizer.amplitudes,
+                                       csv_path=csv_path, frames_dir=frames_dir)
                     result.mp4 = Path(out_mp4)
-                    if csv_path is not None:
-                        sinks.append(FapCsvSink(csv_path, renderer.animator.synthesizer.amplitudes))
-                        result.csv = Path(csv_path)
-                    if frames_dir is not None:
-                        sinks.append(PngSink(frames_dir))
+                    result.csv = Path(csv_path) if csv_path is not None else None
                     started = time.perf_counter()
                 elif isinstance(event, FrameReceived):
                     if realtime and started is not None and header_fps:
@@ -88,8 +85,7 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640,
         if renderer is None:
             raise ReplayError(f"{path}: no complete session header ({truncated} bytes)")
     finally:
-        for sink in sinks:
-            sink.close()
+        close_sinks(sinks, str(path))
         if renderer is not None:
             renderer.close()
     if truncated:

@@ -32,7 +32,7 @@ from protocol.errors import RemoteProtocolError
 from protocol.header import Reject, RejectCode, check_header, reject_for
 
 from .pipeline import FaceAnimator, FrameRenderer, StageTimer
-from .sinks import FapCsvSink, Mp4Sink, PngSink, PreviewHub
+from .sinks import PreviewHub, close_sinks, open_sinks
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,11 @@ class SessionResult:
                 "stage_ms": {k: round(v, 4) for k, v in self.timer.mean_ms().items()}}
 
 
+def output_paths(config: SessionConfig, session_id: str) -> tuple[Path, Path]:
+    """Where a session's video and FAP CSV go: OUT/<id>.mp4 and OUT/<id>.faps.csv."""
+    return config.out_dir / f"{session_id}.mp4", config.out_dir / f"{session_id}.faps.csv"
+
+
 def draw_frame(renderer: FrameRenderer, sinks: list, index: int, frame, result: SessionResult) -> np.ndarray:
     """The per-frame path every output shares (live sessions and replay): render, then every sink.
     Returns the (BGR) image."""
@@ -106,12 +111,11 @@ class SessionRenderer:
         self.sinks: list = []
         self.renderer = FrameRenderer(cfg.width, cfg.height, channel_order="bgr", antialias=cfg.antialias,
                                       animator=animator, timer=self.result.timer)
+        mp4, csv = output_paths(cfg, session_id)
         try:
-            self.sinks.append(Mp4Sink(cfg.out_dir / f"{session_id}.mp4", fps, (cfg.width, cfg.height)))
-            self.sinks.append(FapCsvSink(cfg.out_dir / f"{session_id}.faps.csv",
-                                         self.renderer.animator.synthesizer.amplitudes))
-            if cfg.frames_dir is not None:
-                self.sinks.append(PngSink(cfg.frames_dir / session_id))
+            self.sinks = open_sinks(mp4, fps, (cfg.width, cfg.height), self.renderer.animator.synthesizer.amplitudes,
+                                    csv_path=csv,
+                                    frames_dir=cfg.frames_dir / session_id if cfg.frames_dir is not None else None)
         except Exception:
             self.close()
             raise
@@ -121,11 +125,7 @@ class SessionRenderer:
         return image if self.keep_images else None  # images cross a process boundary only for the preview
 
     def close(self) -> dict:
-        for sink in self.sinks:
-            try:
-                sink.close()
-            except Exception:
-                log.exception("%s: closing %s failed", self.result.session_id, type(sink).__name__)
+        close_sinks(self.sinks, self.result.session_id)
         self.sinks = []
         if self.renderer is not None:
             self.renderer.close()
@@ -188,8 +188,7 @@ class RenderWorker:
         else:
             self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"render-{sid}")
         self._session: SessionRenderer | None = None  # thread kind only
-        result.mp4 = config.out_dir / f"{sid}.mp4"
-        result.csv = config.out_dir / f"{sid}.faps.csv"
+        result.mp4, result.csv = output_paths(config, sid)
         self._opened = False
 
     def _thread_open(self) -> None:

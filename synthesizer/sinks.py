@@ -102,6 +102,35 @@ class FapCsvSink:
             self._file.close()
 
 
+def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], amplitudes=None, *,
+               csv_path: Path | str | None = None, frames_dir: Path | str | None = None) -> list:
+    """The file sinks of one rendering (live session or replay): the MP4, and the FAP CSV and
+    PNG frames when asked.  A folder or file that cannot be made is a `SinkError` (an output,
+    not an input, failed); whatever was already opened is closed first."""
+    sinks: list = []
+    try:
+        sinks.append(Mp4Sink(mp4, fps, size))
+        if csv_path is not None:
+            sinks.append(FapCsvSink(csv_path, amplitudes))
+        if frames_dir is not None:
+            sinks.append(PngSink(frames_dir))
+    except BaseException as exc:
+        close_sinks(sinks)
+        if isinstance(exc, OSError):
+            raise SinkError(f"cannot create {exc.filename or mp4}: {exc.strerror or exc}") from None
+        raise
+    return sinks
+
+
+def close_sinks(sinks: list, owner: str = "") -> None:
+    """Close every sink, even when one fails (logged, naming ``owner``): each video must still be finished."""
+    for sink in sinks:
+        try:
+            sink.close()
+        except Exception:
+            log.exception("%s: closing %s failed", owner, type(sink).__name__)
+
+
 class PreviewHub:
     """Newest frame per live session, shared between render threads and the preview server."""
 
