@@ -29,6 +29,7 @@ import cv2
 import numpy as np
 
 from analyzer.pipeline import Analyzer, AnalyzerConfig, load_expression_filter
+from analyzer.sources import read_video_frames
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 
@@ -73,12 +74,8 @@ def generated_clip(path: Path, frames: int) -> Path:
     """.assets/single_face.mp4 letterboxed to 640x480 and looped (forward, backward) to `frames`."""
     from protocol.assets import asset_path
 
-    cap = cv2.VideoCapture(str(asset_path("single_face.mp4")))
     src = []
-    while True:
-        ok, f = cap.read()
-        if not ok:
-            break
+    for f in read_video_frames(asset_path("single_face.mp4")):
         h, w = f.shape[:2]
         scale = min(640 / w, 480 / h)
         f = cv2.resize(f, (int(w * scale), int(h * scale)))
@@ -86,7 +83,6 @@ def generated_clip(path: Path, frames: int) -> Path:
         y, x = (480 - f.shape[0]) // 2, (640 - f.shape[1]) // 2
         canvas[y:y + f.shape[0], x:x + f.shape[1]] = f
         src.append(canvas)
-    cap.release()
     loop = src + src[::-1]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, (640, 480))
     for i in range(frames):

@@ -29,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from analyzer.sources import read_video_frames
 from protocol.assets import AssetError, asset_path
 from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
@@ -64,18 +65,6 @@ def _wait_listening(port: int, proc: subprocess.Popen, timeout: float = 30.0) ->
         except OSError:
             time.sleep(0.05)
     raise DemoError(f"the synthesizer did not listen on port {port} within {timeout:.0f} s")
-
-
-def _read_frames(path: Path) -> list[np.ndarray]:
-    cap = cv2.VideoCapture(str(path))
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
-    cap.release()
-    return frames
 
 
 def draw_bars(width: int, probabilities, height: int = 110) -> np.ndarray:
@@ -217,8 +206,8 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
         raise DemoError(f"the synthesizer wrote no session video into {sessions}")
     session_mp4 = mp4s[-1]
     fap_csv = session_mp4.with_suffix("").with_suffix(".faps.csv")
-    avatars = _read_frames(session_mp4)
-    inputs = _read_frames(Path(source)) if not source.startswith("/dev/video") else []
+    avatars = read_video_frames(session_mp4)
+    inputs = read_video_frames(Path(source)) if not source.startswith("/dev/video") else []
     if not inputs:  # a camera cannot be read twice: show the avatar alone
         inputs = [np.zeros_like(a) for a in avatars]
     n = compose_side_by_side(inputs, avatars, probabilities, out_dir / "demo.mp4", fps)

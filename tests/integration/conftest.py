@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import pytest
 
+from analyzer.sources import read_video_frames
 from loopback_helpers import Synthesizer, free_port
 from protocol.assets import asset_path
 
@@ -37,13 +38,8 @@ def long_clip(tmp_path_factory, sample_clip) -> Path:
     even on a loaded machine (start-up of the second server plus up to 5 s of reconnect backoff)."""
     cap = cv2.VideoCapture(str(sample_clip))
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-    frames = []
-    while True:
-        ok, img = cap.read()
-        if not ok:
-            break
-        frames.append(img)
     cap.release()
+    frames = read_video_frames(sample_clip)
     path = tmp_path_factory.mktemp("clips") / "long.mp4"
     h, w = frames[0].shape[:2]
     writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))

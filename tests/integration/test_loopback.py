@@ -12,6 +12,7 @@ import signal
 import numpy as np
 import pytest
 
+from analyzer.sources import read_video_frames
 from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, ReplyDecoder, StreamDecoder, StreamEnded, iter_events
 from protocol.frame import FRAME_SIZE
 from protocol.header import Accept
@@ -154,8 +155,6 @@ def test_replay_renders_the_same_as_live(tmp_path, synthesizer_factory, sample_c
     import subprocess
     import sys
 
-    import cv2
-
     out = tmp_path / "sessions"
     synth = synthesizer_factory(out=out)
     res = run_analyzer(str(sample_clip), "--connect", f"127.0.0.1:{synth.port}", "--record", str(tmp_path / "a.nb"),
@@ -168,16 +167,7 @@ def test_replay_renders_the_same_as_live(tmp_path, synthesizer_factory, sample_c
                         "--size", "160x120"], capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr
 
-    def frames(path):
-        cap = cv2.VideoCapture(str(path))
-        got = []
-        while True:
-            ok, img = cap.read()
-            if not ok:
-                return got
-            got.append(img)
-
-    a, b = frames(live), frames(replay)
+    a, b = read_video_frames(live), read_video_frames(replay)
     assert len(a) == len(b) == 40
     for i, (x, y) in enumerate(zip(a, b)):
         assert np.array_equal(x, y), f"frame {i} differs"
