@@ -53,11 +53,11 @@ class FapSynthesizer:
 
     def amplitudes(self, p_theta) -> dict[str, float]:
         """Eq. 11 amplitude (FAPU, >= 0) of every FAP measure, by MEASURES key."""
-        return dict(zip(self.measure_keys, self.amplitudes_many(np.asarray(p_theta)[None])[0].tolist()))
+        return dict(zip(self.measure_keys, self.amplitudes_many(_check(p_theta, 1)[None])[0].tolist()))
 
     def fap_values(self, p_theta) -> dict[int, float]:
         """Signed MPEG-4 FAP values in FAPU by FAP number (e.g. 31 = amp(31) - amp(31_))."""
-        return dict(zip(self.fap_numbers, self.fap_values_many(np.asarray(p_theta)[None])[0].tolist()))
+        return dict(zip(self.fap_numbers, self.fap_values_many(_check(p_theta, 1)[None])[0].tolist()))
 
     # ---- many frames (n, 6) -----------------------------------------------------------
     def probabilities_many(self, p_theta) -> np.ndarray:
