@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analyzer.errors import AnalyzerError, ConfigError
+from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
@@ -289,27 +289,26 @@ class Analyzer:
             except ValueError as exc:
                 raise ConfigError(f"--connect: {exc}") from None
         source = open_source(cfg.source, realtime=cfg.realtime, fps=cfg.fps, width=cfg.width, height=cfg.height)
-        if cfg.stills and not source.still:
-            source.close()
-            raise ConfigError(f"--stills needs an image or a folder of images, got {cfg.source}")
-        filt, fingerprint = load_expression_filter() if cfg.use_model else (None, None)
-        header = None
-        if fingerprint is not None:
-            header = SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
-                                   session_name=cfg.session_name or Path(str(source.name)).stem,
-                                   source=str(source.name)[:200], frame_size=tuple(source.size))
-        control, weights = control_set(cfg.pose_points)
-        # A fixed neutral face is resolved before any output file is opened: a bad
-        # --neutral fails with nothing half-written.
-        # A lone image has no "first frames" to be neutral: it gets the generic face.
-        lone_still = source.still and source.frame_count == 1
-        neutral = cfg.neutral or (GENERIC if cfg.stills or lone_still else None)
-        if neutral is not None and not (cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
-            try:
+        try:  # whatever fails before the outputs open, the source (a camera, a decoder) is released
+            if cfg.stills and not source.still:
+                raise ConfigError(f"--stills needs an image or a folder of images, got {cfg.source}")
+            filt, fingerprint = load_expression_filter() if cfg.use_model else (None, None)
+            header = None
+            if fingerprint is not None:
+                header = SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
+                                       session_name=cfg.session_name or Path(str(source.name)).stem,
+                                       source=str(source.name)[:200], frame_size=tuple(source.size))
+            control, weights = control_set(cfg.pose_points)
+            # A fixed neutral face is resolved before any output file is opened: a bad
+            # --neutral fails with nothing half-written.
+            # A lone image has no "first frames" to be neutral: it gets the generic face.
+            lone_still = source.still and source.frame_count == 1
+            neutral = cfg.neutral or (GENERIC if cfg.stills or lone_still else None)
+            if neutral is not None and not (cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
                 neutral = resolve_neutral(neutral, cfg.neutral_frames, control=control, weights=weights)
-            except AnalyzerError:
-                source.close()
-                raise
+        except BaseException:
+            source.close()
+            raise
         stats = StageStats()
         csv_sink = recorder = None
         previous = {}
