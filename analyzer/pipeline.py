@@ -315,7 +315,7 @@ class Analyzer:
         if threading.current_thread() is threading.main_thread():
             for sig in (signal.SIGINT, signal.SIGTERM):
                 previous[sig] = signal.signal(sig, self.request_stop)
-        bar = None
+        bar = results = None
         try:
             if cfg.csv:
                 csv_sink = CsvSink(cfg.csv, stills=source.still and cfg.stills)
@@ -359,6 +359,10 @@ class Analyzer:
                     bar.update(1)
             wall = time.perf_counter() - t_start
         finally:
+            if results is not None:
+                # Ends the decode thread and the landmarker now, not at garbage collection:
+                # an error mid-loop must not release the source under a thread still reading it.
+                results.close()
             if bar is not None:
                 bar.close()
             if self.client is not None:

@@ -78,3 +78,35 @@ def test_analyze_frames_without_model_gives_faps_only():
     assert len(results) == 8 and all(r.success for r in results)
     assert all(r.probabilities is None and r.frame_bytes is None for r in results)
     assert all(isinstance(r.faps, dict) and r.faps["3"] is not None for r in results)
+
+
+def test_an_output_failing_mid_run_stops_the_decode_thread_before_the_source_closes(tmp_path, monkeypatch):
+    import threading
+
+    from analyzer import outputs, sources
+
+    written = []
+    real_write = outputs.CsvSink.write
+
+    def write_then_fail(self, r):
+        if len(written) == 2:
+            raise OSError("disk full")
+        written.append(r.index)
+        real_write(self, r)
+
+    decoding_at_close = []
+    real_close = sources.VideoFileSource.close
+    before = set(threading.enumerate())  # only this run's decode thread counts
+
+    def close(self):
+        decoding_at_close.append(any(t.name == "decode" and t.is_alive()
+                                     for t in set(threading.enumerate()) - before))
+        real_close(self)
+
+    monkeypatch.setattr(outputs.CsvSink, "write", write_then_fail)
+    monkeypatch.setattr(sources.VideoFileSource, "close", close)
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), csv=str(tmp_path / "s.csv"), quiet=True, use_model=False)
+    with pytest.raises(OSError, match="disk full"):
+        Analyzer(cfg).run()
+    assert written == [0, 1]
+    assert decoding_at_close == [False]  # the source was released after its reader thread ended
