@@ -31,6 +31,7 @@ from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, Neutra
 from analyzer.pose import CONTROL_LANDMARKS, Pose, control_set, face_frame_points
 from analyzer.sources import Frame, Source, open_source, threaded_frames
 from analyzer.tracker import Detection, FaceTracker
+from protocol.errors import LocalProtocolError
 from protocol.frame import encode_frame
 
 log = logging.getLogger(__name__)
@@ -295,9 +296,12 @@ class Analyzer:
             filt, fingerprint = load_expression_filter() if cfg.use_model else (None, None)
             header = None
             if fingerprint is not None:
-                header = SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
-                                       session_name=cfg.session_name or Path(str(source.name)).stem,
-                                       source=str(source.name)[:200], frame_size=tuple(source.size))
+                try:
+                    header = SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
+                                           session_name=cfg.session_name or Path(str(source.name)).stem,
+                                           source=str(source.name)[:200], frame_size=tuple(source.size))
+                except LocalProtocolError as exc:  # e.g. an --fps the header cannot carry
+                    raise ConfigError(f"session header: {exc}") from None
             control, weights = control_set(cfg.pose_points)
             # A fixed neutral face is resolved before any output file is opened: a bad
             # --neutral fails with nothing half-written.

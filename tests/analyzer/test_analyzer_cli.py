@@ -50,6 +50,11 @@ def test_bad_connect_value():
     assert_one_line_error(proc, "HOST:PORT")
 
 
+def test_fps_the_header_cannot_carry(tmp_path):
+    proc = run_cli(str(asset("single_face.mp4")), "--fps", "-5", "--max-frames", "1")
+    assert_one_line_error(proc, "fps", "-5")
+
+
 def test_environment_supplies_the_source(tmp_path):
     proc = run_cli(env={"NINEBYTE_SOURCE": str(tmp_path / "from_env.mp4")})
     assert_one_line_error(proc, "from_env.mp4")
