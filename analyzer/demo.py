@@ -165,7 +165,8 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
     out_dir.mkdir(parents=True, exist_ok=True)
     if source is None:
         source = str(asset_path("single_face.mp4"))
-    elif not source.startswith("/dev/video") and not Path(source).exists():
+    camera = source.startswith("/dev/video")
+    if not camera and not Path(source).exists():
         raise DemoError(f"source {source!r} does not exist")
     sessions = out_dir / "sessions"
     if sessions.exists():
@@ -182,10 +183,9 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
         cmd = [py, "-m", "analyzer", source, "--connect", f"127.0.0.1:{port}",
                "--record", str(out_dir / "demo.nb"), "--csv", str(out_dir / "demo.csv"),
                "--stats-json", str(analyzer_stats), "--session-name", "demo"]
-        if max_frames:
-            cmd += ["--max-frames", str(max_frames)]
-        if source.startswith("/dev/video"):
-            cmd += ["--max-frames", str(max_frames or 300)]
+        limit = max_frames or (300 if camera else None)  # a camera never ends by itself
+        if limit:
+            cmd += ["--max-frames", str(limit)]
         rc = subprocess.run(cmd).returncode
         if rc != 0:
             raise DemoError(f"the analyzer failed (exit status {rc})")
@@ -207,7 +207,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
     session_mp4 = mp4s[-1]
     fap_csv = session_mp4.with_suffix("").with_suffix(".faps.csv")
     avatars = read_video_frames(session_mp4)
-    inputs = read_video_frames(Path(source)) if not source.startswith("/dev/video") else []
+    inputs = [] if camera else read_video_frames(source)
     if not inputs:  # a camera cannot be read twice: show the avatar alone
         inputs = [np.zeros_like(a) for a in avatars]
     n = compose_side_by_side(inputs, avatars, probabilities, out_dir / "demo.mp4", fps)
