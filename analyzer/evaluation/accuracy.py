@@ -12,15 +12,12 @@ from __future__ import annotations
 
 import csv
 import logging
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
 from analyzer.evaluation import plots
-from analyzer.evaluation.clips import PROJECT_ROOT, _file_hash, data_root
+from analyzer.evaluation.clips import ClipUnavailable, _file_hash, data_root, run_analyzer_to_csv
 from analyzer.evaluation.experiments import Context, Unavailable
 from analyzer.evaluation.report import Section
 from protocol.vocabulary import EXPRESSIONS
@@ -34,19 +31,11 @@ def _analyse_photos(ctx: Context, folder: Path, labels: Path) -> Path:
     cached = ctx.cache / f"tcce-{_file_hash(labels)}-{ctx.version}.csv"
     if cached.is_file():
         return cached
-    tmp = cached.with_suffix(".partial.csv")
-    cmd = [sys.executable, "-m", "analyzer", str(folder / "images"), "--stills", "--neutral-from-labels",
-           str(labels), "--csv", str(tmp), "--quiet"]
-    log.info("analysing tcce_dev: %s", " ".join(cmd))
     try:
-        proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=dict(os.environ, PYTHONPATH=str(PROJECT_ROOT)),
-                              capture_output=True, text=True, timeout=TIMEOUT_S)
-    except subprocess.TimeoutExpired:
-        raise Unavailable(f"the analyzer took longer than {TIMEOUT_S} s on tcce_dev") from None
-    if proc.returncode != 0 or not tmp.is_file():
-        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise Unavailable(f"`python -m analyzer ... --stills` failed (exit {proc.returncode}): {last}")
-    tmp.replace(cached)
+        run_analyzer_to_csv([str(folder / "images"), "--stills", "--neutral-from-labels", str(labels)],
+                            cached, "tcce_dev", TIMEOUT_S)
+    except ClipUnavailable as exc:
+        raise Unavailable(str(exc)) from None
     for stale in ctx.cache.glob("tcce-*"):  # older code versions
         if stale != cached:
             stale.unlink(missing_ok=True)

@@ -153,6 +153,25 @@ def _fps(path: Path) -> float:
     return float(fps) if fps and math.isfinite(fps) and fps > 0 else 30.0
 
 
+def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: float) -> None:
+    """``python -m analyzer ARGS --csv csv_path --quiet``; the CSV appears only complete.
+
+    Writes to a ``.partial.csv`` beside it and renames on success; failures raise
+    `ClipUnavailable` naming `what`, with the analyzer's last stderr line."""
+    tmp = csv_path.with_suffix(".partial.csv")
+    cmd = [sys.executable, "-m", "analyzer", *args, "--csv", str(tmp), "--quiet"]
+    log.info("analysing %s (%s)", what, " ".join(cmd))
+    env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
+    try:
+        proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise ClipUnavailable(f"{what}: the analyzer took longer than {timeout_s} s") from None
+    if proc.returncode != 0 or not tmp.is_file():
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ClipUnavailable(f"{what}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
+    tmp.replace(csv_path)
+
+
 def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version: str | None = None) -> AnalysedClip:
     """The analyzer's output for `path`, from the cache when the clip and the code are unchanged.
 
@@ -163,21 +182,8 @@ def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version:
     cap = f"-n{max_frames}" if max_frames else ""
     cached = cache_dir / f"{name}-{_file_hash(path)}-{version or code_version()}{cap}.csv"
     if not cached.is_file():
-        tmp = cached.with_suffix(".partial.csv")
-        cmd = [sys.executable, "-m", "analyzer", str(path), "--csv", str(tmp), "--quiet"]
-        if max_frames:
-            cmd += ["--max-frames", str(max_frames)]
-        log.info("analysing %s (%s)", name, " ".join(cmd))
-        env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
-        try:
-            proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True,
-                                  timeout=ANALYZER_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            raise ClipUnavailable(f"{name}: the analyzer took longer than {ANALYZER_TIMEOUT_S} s") from None
-        if proc.returncode != 0 or not tmp.is_file():
-            last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-            raise ClipUnavailable(f"{name}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
-        tmp.replace(cached)
+        args = [str(path)] + (["--max-frames", str(max_frames)] if max_frames else [])
+        run_analyzer_to_csv(args, cached, name, ANALYZER_TIMEOUT_S)
         for stale in cache_dir.glob(f"{name}-*.csv"):  # older code versions of this clip
             if stale != cached and stale.name.count("-") == cached.name.count("-"):
                 stale.unlink(missing_ok=True)
