@@ -93,7 +93,11 @@ class CountingRelay:
                 client, _ = self._srv.accept()
             except (socket.timeout, OSError):
                 continue
-            upstream = socket.create_connection(("127.0.0.1", self.target_port))
+            try:
+                upstream = socket.create_connection(("127.0.0.1", self.target_port))
+            except OSError:  # no synthesizer right now: refuse this client, keep relaying later ones
+                client.close()
+                continue
             buf = bytearray()
             self.sent_by_client.append(buf)
             threading.Thread(target=self._pump, args=(client, upstream, buf), daemon=True).start()
