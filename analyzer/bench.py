@@ -128,7 +128,9 @@ def main(argv: list[str] | None = None) -> int:
         clips.append((f"generated 640x480 x{args.frames}", generated_clip(Path(tmp) / "bench.mp4", args.frames)))
         try:
             for label, clip in clips:
-                w, h = (int(cv2.VideoCapture(str(clip)).get(k)) for k in (3, 4))
+                cap = cv2.VideoCapture(str(clip))
+                w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
+                cap.release()
                 print(describe(f"{label} {w}x{h} as fast as possible", run_one(clip, sink, False, args.max_frames)))
                 if not args.no_live:
                     live = run_one(clip, sink, True, args.max_frames)
