@@ -19,6 +19,7 @@ import csv
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -169,9 +170,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
     if not camera and not Path(source).exists():
         raise DemoError(f"source {source!r} does not exist")
     sessions = out_dir / "sessions"
-    if sessions.exists():
-        for old in sessions.iterdir():
-            old.unlink()
+    shutil.rmtree(sessions, ignore_errors=True)  # the demo's own output folder: last run's sessions go
     port = _free_port()
     py = sys.executable
     synth_stats, analyzer_stats = out_dir / "synthesizer_stats.json", out_dir / "analyzer_stats.json"

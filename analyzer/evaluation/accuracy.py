@@ -11,7 +11,6 @@ matrix, and the distribution on the neutral photos (how close to uniform).
 from __future__ import annotations
 
 import csv
-import logging
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +21,6 @@ from analyzer.evaluation.experiments import Context, Unavailable
 from analyzer.evaluation.report import Section
 from protocol.vocabulary import EXPRESSIONS
 
-log = logging.getLogger(__name__)
 TIMEOUT_S = 900
 
 
