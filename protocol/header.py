@@ -211,25 +211,10 @@ def parse_header(data: bytes | bytearray | memoryview, start: int = 0, *,
     if available < HEADER_FIXED_SIZE + block_len:
         return None
     block_start = start + HEADER_FIXED_SIZE
-    known: dict[int, object] = {}
-    extras: list[tuple[int, bytes]] = []
-    pos = block_start
     block_end = block_start + block_len
-    while pos < block_end:
-        where = base + (pos - start)
-        if block_end - pos < _TLV.size:
-            raise RemoteProtocolError(where, f"optional field header needs {_TLV.size} bytes, {block_end - pos} left in the block")
-        kind, length = _TLV.unpack_from(data, pos)
-        value = bytes(data[pos + _TLV.size:pos + _TLV.size + length])
-        if len(value) < length:
-            raise RemoteProtocolError(where, f"optional field {kind} declares {length} bytes, {len(value)} left in the block")
-        if kind in _KNOWN_TYPES:
-            if kind in known:
-                raise RemoteProtocolError(where, f"optional field {FieldType(kind).name} appears twice")
-            known[kind] = _parse_known_field(FieldType(kind), value, where)
-        else:
-            extras.append((kind, value))
-        pos += _TLV.size + length
+    # The fields are parsed from a copy of exactly the block (at most 4 KiB): a field can never
+    # reach the bytes after it, so the verdict cannot depend on whether frames came in the same read.
+    known, extras = _parse_fields(bytes(data[block_start:block_end]), base + HEADER_FIXED_SIZE)
     try:
         header = SessionHeader(
             fps=centi_fps / 100,
@@ -244,6 +229,32 @@ def parse_header(data: bytes | bytearray | memoryview, start: int = 0, *,
     except LocalProtocolError as exc:  # values the parser let through but the type refuses
         raise RemoteProtocolError(base, f"invalid header: {exc}") from None
     return header, block_end
+
+
+def _parse_fields(block: bytes, base: int) -> tuple[dict[int, object], list[tuple[int, bytes]]]:
+    """The TLV fields of one optional block (``base``: the block's stream offset):
+    known types parsed by type, unknown ones kept as ``(type, value)``."""
+    known: dict[int, object] = {}
+    extras: list[tuple[int, bytes]] = []
+    pos = 0
+    while pos < len(block):
+        where = base + pos
+        left = len(block) - pos
+        if left < _TLV.size:
+            raise RemoteProtocolError(where, f"optional field header needs {_TLV.size} bytes, {left} left in the block")
+        kind, length = _TLV.unpack_from(block, pos)
+        if length > left - _TLV.size:
+            raise RemoteProtocolError(where, f"optional field {kind} declares {length} bytes, "
+                                             f"{left - _TLV.size} left in the block")
+        value = block[pos + _TLV.size:pos + _TLV.size + length]
+        if kind in _KNOWN_TYPES:
+            if kind in known:
+                raise RemoteProtocolError(where, f"optional field {FieldType(kind).name} appears twice")
+            known[kind] = _parse_known_field(FieldType(kind), value, where)
+        else:
+            extras.append((kind, value))
+        pos += _TLV.size + length
+    return known, extras
 
 
 def _parse_known_field(kind: FieldType, value: bytes, where: int) -> object:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import struct
+
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -58,6 +60,38 @@ def test_any_chunking_gives_identical_events(cuts):
     reference, _ = run(StreamDecoder(), [STREAM])
     events, error = run(StreamDecoder(), split(STREAM, cuts))
     assert error is None and events == reference
+
+
+# Optional-field blocks as a sender (honest or not) might build them: TLVs of known and unknown
+# types whose declared length may be shorter or longer than the value that follows it.
+tlv_fields = st.lists(st.tuples(st.sampled_from([1, 2, 3, 4, 200]), st.binary(max_size=12), st.integers(-3, 3)),
+                      max_size=5)
+
+
+def optional_block(fields) -> bytes:
+    return b"".join(bytes([kind]) + struct.pack("<H", max(0, len(value) + delta)) + value
+                    for kind, value, delta in fields)
+
+
+def header_with_block(block: bytes) -> bytes:
+    return b"9BYT\x01\x00" + struct.pack("<H", 3000) + bytes(32) + struct.pack("<H", len(block)) + block
+
+
+@settings(max_examples=150, deadline=None)
+@given(tlv_fields, st.integers(0, 4), st.lists(st.integers(0, 200), max_size=8))
+def test_every_split_of_a_header_with_optional_fields_gives_the_same_events(fields, frames, cuts):
+    data = header_with_block(optional_block(fields)) + b"".join(FRAMES[:frames])
+    reference = run(StreamDecoder(), [data])
+    assert run(StreamDecoder(), split(data, cuts)) == reference
+    assert run(StreamDecoder(), [data[i:i + 1] for i in range(len(data))]) == reference
+
+
+def test_a_field_overrunning_its_block_is_refused_even_with_frames_in_the_same_read():
+    # A name declaring 12 bytes in a 5-byte block: the 7 bytes after the block are frame bytes.
+    raw = header_with_block(b"\x01\x0c\x00ab")
+    for data in (raw, raw + b"".join(FRAMES[:3])):
+        events, error = run(StreamDecoder(), [data])
+        assert events == [] and error.offset == 42 and "declares 12 bytes, 2 left" in error.reason
 
 
 def test_byte_at_a_time_equals_all_at_once_and_memory_stays_bounded():
