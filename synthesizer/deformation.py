@@ -44,6 +44,70 @@ SQUEEZE_KNEES = (80.0, 160.0)  # ES: where the brow-squeeze table bends (see `Fa
 CORNER_KNEE = 400.0  # MNS: where the mouth-corner-raise table bends
 
 
+@dataclass(frozen=True)
+class FapRule:
+    """How one FAP deforms the face: the settings its region, trajectory and table are built from.
+
+    region: "blob" (a raised cosine around the feature point, masked as below), "upper_lid" /
+        "lower_lid" (the lid between its margins, `FaceRig._lid_weights`), or "jaw" (a rotation of
+        the lower lip, chin and jaw plate, `FaceRig._jaw_table`).
+    radii: (3,) cm, the blob's ellipsoid.
+    area: the part of the face a blob may move: "skin", "upper_lip" or "lower_lip".
+    midline_fade: cm; a blob on one side fades to 0 at the midline over this width (brows drawn
+        together, nostril wings) instead of the usual soft half-face mask.
+    above_lids: a blob stops above the upper lid (the brows do not drag the lids).
+    trajectory: how the feature point moves with the amplitude (`FaceRig.trajectory`): "line",
+        "lid_arc" (over the eyeball), "squeeze" (saturating at SQUEEZE_KNEES), "corner_stretch"
+        (wrapping back around the face), "corner_raise" (slope halves beyond CORNER_KNEE),
+        "cheek_lift" (bulging forward).
+    breakpoints: the table's amplitudes (FAPU), containing 0; None: (-1024, 0, 1024), or (0, 1024)
+        for a unidirectional FAP.
+    """
+
+    region: str = "blob"
+    radii: tuple[float, float, float] = (1.5, 1.5, 1.5)
+    area: str = "skin"
+    midline_fade: float | None = None
+    above_lids: bool = False
+    trajectory: str = "line"
+    breakpoints: tuple[float, ...] | None = None
+
+
+_LID_BREAKPOINTS = (-512.0, -256.0, 0.0, 256.0, 512.0, 768.0, 1024.0, 1280.0)
+_UPPER_LID = FapRule(region="upper_lid", trajectory="lid_arc", breakpoints=_LID_BREAKPOINTS)
+_LOWER_LID = FapRule(region="lower_lid", trajectory="lid_arc", breakpoints=_LID_BREAKPOINTS)
+_UPPER_LIP_MIDDLE = FapRule(radii=(2.3, 1.7, 2.0), area="upper_lip")
+_LOWER_LIP_MIDDLE = FapRule(radii=(2.3, 1.6, 2.0), area="lower_lip")
+# Outer lip corners: both lips and the cheek beside them.
+_CORNER_STRETCH = FapRule(radii=(3.0, 3.0, 2.6), trajectory="corner_stretch")
+_CORNER_RAISE = FapRule(radii=(3.0, 3.0, 2.6), trajectory="corner_raise",
+                        breakpoints=(-1024.0, -CORNER_KNEE, 0.0, CORNER_KNEE, 1024.0))
+_BROW = FapRule(radii=(1.9, 1.7, 1.8), above_lids=True)
+# A squeeze fades toward the midline, so the two brows never fold over it.
+_SQUEEZE = FapRule(radii=(1.9, 1.7, 1.8), above_lids=True, midline_fade=1.8, trajectory="squeeze",
+                   breakpoints=(-1024.0, 0.0, *SQUEEZE_KNEES, 1024.0))
+_CHEEK = FapRule(radii=(2.3, 2.2, 2.2), area="upper_lip", trajectory="cheek_lift")  # above the lips
+_NOSTRIL = FapRule(radii=(1.0, 1.0, 1.2), midline_fade=0.45)
+
+#: The per-FAP settings; a FAP not listed gets `FapRule()` (a generic blob moving in a line).
+FAP_RULES: dict[int, FapRule] = {
+    3: FapRule(region="jaw", breakpoints=(0.0, 256.0, 512.0, 1024.0, 1536.0, 2048.0)),
+    4: _UPPER_LIP_MIDDLE, 17: _UPPER_LIP_MIDDLE,
+    5: _LOWER_LIP_MIDDLE, 16: _LOWER_LIP_MIDDLE,
+    18: FapRule(radii=(2.6, 1.8, 2.5), area="lower_lip"),  # chin boss
+    19: _UPPER_LID, 20: _UPPER_LID, 21: _LOWER_LID, 22: _LOWER_LID,
+    31: _BROW, 32: _BROW, 35: _BROW, 36: _BROW, 37: _SQUEEZE, 38: _SQUEEZE,
+    41: _CHEEK, 42: _CHEEK,
+    53: _CORNER_STRETCH, 54: _CORNER_STRETCH, 59: _CORNER_RAISE, 60: _CORNER_RAISE,
+    61: _NOSTRIL, 62: _NOSTRIL,
+}
+
+
+def fap_rule(fap: int) -> FapRule:
+    """The settings of one FAP (`FAP_RULES`, or the generic default)."""
+    return FAP_RULES.get(fap, FapRule())
+
+
 def fap_direction(fap: int) -> np.ndarray:
     """Unit vector of a FAP's positive direction in the face frame."""
     axis, sign = FAPS[fap].axis_sign  # type: ignore[misc]
@@ -91,6 +155,7 @@ class FaceRig:
         eps = 0.12 + 0.5 * np.maximum(np.abs(self._x) - mouth_half, 0.0)
         self.upper_lip = smoothstep(-eps, eps, s) * self._skin
         self.lower_lip = (1.0 - smoothstep(-eps, eps, s)) * self._skin
+        self._areas = {"skin": self._skin, "upper_lip": self.upper_lip, "lower_lip": self.lower_lip}
         self.tables: dict[int, Table] = {}
         for fap in faps:
             self.tables[fap] = self._table(fap)
@@ -140,76 +205,72 @@ class FaceRig:
         return w
 
     def _weights(self, fap: int) -> np.ndarray:
-        m = self.model
-        v = m.vertices
-        name = FAPS[fap].name
-        fp = FAPS[fap].feature_point
-        c = m.point(fp)  # type: ignore[arg-type]
-        side = self._side(fap)
-        if fap in (19, 20):
-            w = self._lid_weights(fap, upper_lid=True)
-        elif fap in (21, 22):
-            w = self._lid_weights(fap, upper_lid=False)
-        elif fap in (4, 17):  # upper lip middle
-            w = raised_cosine(v, c, [2.3, 1.7, 2.0]) * self.upper_lip
-        elif fap in (5, 16):  # lower lip middle
-            w = raised_cosine(v, c, [2.3, 1.6, 2.0]) * self.lower_lip
-        elif fap == 18:  # chin boss
-            w = raised_cosine(v, c, [2.6, 1.8, 2.5]) * self.lower_lip
-        elif fap in (53, 54, 59, 60):  # outer lip corners: both lips and the cheek beside them
-            w = raised_cosine(v, c, [3.0, 3.0, 2.6]) * side * self._skin
-        elif fap in (31, 32, 35, 36, 37, 38):  # brows: not the lids below them
-            up_c, _, _ = self._eye_contours(fap)
-            lid_top = contour_y(v, up_c, self._x)
-            if fap in (37, 38):  # a squeeze fades toward the midline, so the two brows never fold over it
-                side = smoothstep(0.0, 1.8, self._x if fap == 37 else -self._x)
-            w = raised_cosine(v, c, [1.9, 1.7, 1.8]) * side * smoothstep(lid_top + 0.15, lid_top + 0.75, self._y)
-            w *= self._skin
-        elif fap in (41, 42):  # cheeks: above the lips
-            w = raised_cosine(v, c, [2.3, 2.2, 2.2]) * side * self.upper_lip
-        elif fap in (61, 62):  # nostril wings
-            w = raised_cosine(v, c, [1.0, 1.0, 1.2]) * smoothstep(0.0, 0.45, self._x if "_l_" in name else -self._x)
-            w *= self._skin
-        else:  # a FAP outside the expression model: a generic region
-            w = raised_cosine(v, c, [1.5, 1.5, 1.5]) * side * self._skin
-        fpi = m.feature_vertices[fp]  # type: ignore[index]
+        rule = fap_rule(fap)
+        if rule.region in ("upper_lid", "lower_lid"):
+            w = self._lid_weights(fap, upper_lid=rule.region == "upper_lid")
+        else:
+            w = self._blob_weights(fap, rule)
+        fpi = self.model.feature_vertices[FAPS[fap].feature_point]  # type: ignore[index]
         if w[fpi] > 0:
             w = w / w[fpi]  # the feature point itself follows its trajectory exactly
         return w
 
+    def _blob_weights(self, fap: int, rule: FapRule) -> np.ndarray:
+        """A raised cosine around the feature point, cut to its side, above the lids, to its area."""
+        v = self.model.vertices
+        c = self.model.point(FAPS[fap].feature_point)  # type: ignore[arg-type]
+        if rule.midline_fade is None:
+            side = self._side(fap)
+        else:
+            side = smoothstep(0.0, rule.midline_fade, self._x if "_l_" in FAPS[fap].name else -self._x)
+        w = raised_cosine(v, c, rule.radii) * side
+        if rule.above_lids:
+            lid_top = contour_y(v, self._eye_contours(fap)[0], self._x)
+            w = w * smoothstep(lid_top + 0.15, lid_top + 0.75, self._y)
+        return w * self._areas[rule.area]
+
     # --- trajectories -----------------------------------------------------------------------
     def trajectory(self, fap: int, amplitudes: np.ndarray) -> np.ndarray:
         """Feature-point displacement (len(amplitudes), 3) cm at these amplitudes (FAPU): the table's rows."""
-        m = self.model
         a = np.asarray(amplitudes, float)
-        unit = m.fapu[FAPS[fap].fapu]  # type: ignore[index]
+        unit = self.model.fapu[FAPS[fap].fapu]  # type: ignore[index]
         d = fap_direction(fap)
-        out = a[:, None] * unit * d[None]
-        if fap in (19, 20, 21, 22):
-            # The lid margin slides over the eyeball: its depth follows a circle about the ball centre.
-            p = m.point(FAPS[fap].feature_point)  # type: ignore[arg-type]
-            eye = self._eye_contours(fap)[2]
-            rel = p - eye.centre
-            rho = np.hypot(rel[1], rel[2])
-            y = rel[1] + out[:, 1]
-            z = np.sqrt(np.maximum(rho ** 2 - np.clip(y, -rho, rho) ** 2, 0.0))
-            out[:, 2] = z - rel[2]
-        elif fap in (37, 38):
-            # Brows drawn together stop short of each other: the table saturates (its own limit,
-            # like the paper's measured tables), linear up to SQUEEZE_KNEES[0] ES.
-            k0, k1 = SQUEEZE_KNEES
-            sat = np.where(a <= k0, a, np.where(a <= k1, k0 + 0.5 * (a - k0), k0 + 0.5 * (k1 - k0) + 0.1 * (a - k1)))
-            out = sat[:, None] * unit * d[None]
-        elif fap in (53, 54):
-            out[:, 2] = -0.35 * np.abs(out[:, 0])  # a stretched corner wraps back around the face
-        elif fap in (59, 60):
-            # A mouth corner rises freely at first, then against the cheek: the table's slope
-            # halves beyond CORNER_KNEE MNS (a large learned f_max would otherwise fold the skin).
-            sat = np.where(np.abs(a) <= CORNER_KNEE, a, np.sign(a) * (CORNER_KNEE + 0.5 * (np.abs(a) - CORNER_KNEE)))
-            out = sat[:, None] * unit * d[None]
-            out[:, 2] = -0.15 * np.abs(out[:, 1])
-        elif fap in (41, 42):
-            out[:, 2] = 0.25 * out[:, 1]  # a lifted cheek bulges forward
+        line = a[:, None] * unit * d[None]
+        shape = self._TRAJECTORIES[fap_rule(fap).trajectory]
+        return line if shape is None else shape(self, fap, a, unit, d, line)
+
+    def _lid_arc(self, fap, a, unit, d, out):
+        # The lid margin slides over the eyeball: its depth follows a circle about the ball centre.
+        p = self.model.point(FAPS[fap].feature_point)  # type: ignore[arg-type]
+        eye = self._eye_contours(fap)[2]
+        rel = p - eye.centre
+        rho = np.hypot(rel[1], rel[2])
+        y = rel[1] + out[:, 1]
+        z = np.sqrt(np.maximum(rho ** 2 - np.clip(y, -rho, rho) ** 2, 0.0))
+        out[:, 2] = z - rel[2]
+        return out
+
+    def _squeeze(self, fap, a, unit, d, out):
+        # Brows drawn together stop short of each other: the table saturates (its own limit,
+        # like the paper's measured tables), linear up to SQUEEZE_KNEES[0] ES.
+        k0, k1 = SQUEEZE_KNEES
+        sat = np.where(a <= k0, a, np.where(a <= k1, k0 + 0.5 * (a - k0), k0 + 0.5 * (k1 - k0) + 0.1 * (a - k1)))
+        return sat[:, None] * unit * d[None]
+
+    def _corner_stretch(self, fap, a, unit, d, out):
+        out[:, 2] = -0.35 * np.abs(out[:, 0])  # a stretched corner wraps back around the face
+        return out
+
+    def _corner_raise(self, fap, a, unit, d, out):
+        # A mouth corner rises freely at first, then against the cheek: the table's slope
+        # halves beyond CORNER_KNEE MNS (a large learned f_max would otherwise fold the skin).
+        sat = np.where(np.abs(a) <= CORNER_KNEE, a, np.sign(a) * (CORNER_KNEE + 0.5 * (np.abs(a) - CORNER_KNEE)))
+        out = sat[:, None] * unit * d[None]
+        out[:, 2] = -0.15 * np.abs(out[:, 1])
+        return out
+
+    def _cheek_lift(self, fap, a, unit, d, out):
+        out[:, 2] = 0.25 * out[:, 1]  # a lifted cheek bulges forward
         return out
 
     def _jaw_rotation(self, amplitudes: np.ndarray):
@@ -222,35 +283,37 @@ class FaceRig:
         target = np.asarray(amplitudes, float) * m.fapu["MNS"]
         return pivot, np.interp(target, drop, thetas)
 
-    def _table(self, fap: int) -> Table:
+    def _jaw_table(self, fap: int, amps: np.ndarray) -> Table:
+        """The jaw rotates: each vertex of the lower lip, chin and jaw plate holds its own arc."""
         m = self.model
-        if fap == 3:
-            amps = np.array([0.0, 256, 512, 1024, 1536, 2048])
-            w = self.lower_lip.copy()
-            w[m.cavity_jaw] = 1.0
-            idx = np.flatnonzero(w > 1e-4)
-            pivot, thetas = self._jaw_rotation(amps)
-            rel = m.vertices[idx] - pivot
-            fields = []
-            for t in thetas:
-                c, s = np.cos(t), np.sin(t)
-                rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-                fields.append(w[idx, None] * (rel @ rot.T - rel))
-            return Table(fap, idx, amps, np.asarray(fields))
+        w = self.lower_lip.copy()
+        w[m.cavity_jaw] = 1.0
+        idx = np.flatnonzero(w > 1e-4)
+        pivot, thetas = self._jaw_rotation(amps)
+        rel = m.vertices[idx] - pivot
+        fields = []
+        for t in thetas:
+            c, s = np.cos(t), np.sin(t)
+            rot = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+            fields.append(w[idx, None] * (rel @ rot.T - rel))
+        return Table(fap, idx, amps, np.asarray(fields))
+
+    def _table(self, fap: int) -> Table:
+        rule = fap_rule(fap)
+        if rule.breakpoints is not None:
+            amps = np.array(rule.breakpoints, dtype=float)
+        else:
+            amps = np.array([-1024.0, 0.0, 1024.0] if FAPS[fap].bidirectional else [0.0, 1024.0])
+        if rule.region == "jaw":
+            return self._jaw_table(fap, amps)
         w = self._weights(fap)
         idx = np.flatnonzero(w > 1e-4)
-        if fap in (19, 20, 21, 22):
-            amps = np.array([-512.0, -256, 0, 256, 512, 768, 1024, 1280])
-        elif fap in (37, 38):
-            amps = np.array([-1024.0, 0.0, *SQUEEZE_KNEES, 1024.0])
-        elif fap in (59, 60):
-            amps = np.array([-1024.0, -CORNER_KNEE, 0.0, CORNER_KNEE, 1024.0])
-        elif FAPS[fap].bidirectional:
-            amps = np.array([-1024.0, 0.0, 1024.0])
-        else:
-            amps = np.array([0.0, 1024.0])
         traj = self.trajectory(fap, amps)
         return Table(fap, idx, amps, w[idx][None, :, None] * traj[:, None, :])
+
+    # FapRule.trajectory -> the shape that bends the straight line (None: it stays straight).
+    _TRAJECTORIES = {"line": None, "lid_arc": _lid_arc, "squeeze": _squeeze, "corner_stretch": _corner_stretch,
+                     "corner_raise": _corner_raise, "cheek_lift": _cheek_lift}
 
     # --- the matrix ---------------------------------------------------------------------------
     def _build_matrix(self) -> None:
