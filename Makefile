@@ -38,24 +38,24 @@ $(STAMP): requirements.lock
 	touch $@
 
 assets: venv
-	$(PY) -m protocol.assets fetch
+	$(PY) -m lab.assets fetch
 
 test: setup
 	$(PY) -m pytest -q
 
 demo: setup
-	$(PY) -m analyzer.demo --out out
+	$(PY) -m lab.demo --out out
 
 live: setup
-	$(PY) -m analyzer.demo --out out --source /dev/video0
+	$(PY) -m lab.demo --out out --source /dev/video0
 
 bench: setup
-	$(PY) -m protocol.model.bench
-	$(PY) -m analyzer.bench
-	$(PY) -m synthesizer.bench
+	$(PY) -m lab.bench.model
+	$(PY) -m lab.bench.analyzer
+	$(PY) -m lab.bench.synthesizer
 
 experiments: setup
-	$(PY) -m analyzer.evaluation --out out/experiments
+	$(PY) -m lab.evaluation --out out/experiments
 
 clean:
 	rm -rf out .pytest_cache

@@ -9,5 +9,6 @@ COPY requirements.lock pyproject.toml Makefile README.md ./
 COPY protocol protocol
 COPY analyzer analyzer
 COPY synthesizer synthesizer
+COPY lab lab
 RUN make venv assets PYTHON=python3
 ENV PATH=/app/.venv/bin:$PATH PYTHONUNBUFFERED=1

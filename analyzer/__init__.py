@@ -5,11 +5,13 @@ A pipeline of small stages, one module each:
 * `sources`: camera (V4L2), video file, image, folder of images; decode thread; newest-frame
   capture for live sources.
 * `tracker`: MediaPipe FaceLandmarker (478 landmarks, blendshapes, head matrix).
-* `canonical_face`: the tracker's generic 3D face, read from the .task bundle.
+* (`protocol.canonical_face`: the tracker's generic 3D face, read from the .task bundle.)
 * `pose`: weak-perspective pose and pose removal (Eqs. 2-5); `fapu` / `neutral`: the neutral
   face and its FAPUs (Table II); `faps`: the Table III measures in FAPU, missing when unreliable.
 * `pipeline`: `analyze_frames`, `analyze_stills` (iterators of `FrameResult`) and `Analyzer`
   (the daemon loop); `client`: the TCP client; `outputs`: CSV, statistics.
-* `cli` (``python -m analyzer``), `bench` (``python -m analyzer.bench``),
-  `evaluate_pose` (``python -m analyzer.evaluate_pose``).
+* `cli` (``python -m analyzer``).
+
+Its bench (``python -m lab.bench.analyzer``) and pose evaluation (``python -m lab.evaluate_pose``)
+are in `lab`; this package never imports `synthesizer` or `lab`.
 """

@@ -196,7 +196,7 @@ def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
     fits, `CanonicalFace.procrustes_weights` > 0), equal weights: with the bundle's
     weights the pitch came out 5-6 degrees further from the landmarker's matrix on
     video_dev and the AFLW sample.  It agrees better with the landmarker's own head
-    transform (see `analyzer.evaluate_pose`) and is the analyzer's default (``--pose-points``);
+    transform (see `lab.evaluate_pose`) and is the analyzer's default (``--pose-points``);
     this function's own default stays the paper's set.
     """
     if name == "paper":

@@ -5,7 +5,7 @@ must increase, which `FaceTracker.track` enforces), IMAGE mode for unrelated sti
 "No face" is said explicitly: `track` returns None, never an empty array.
 
 The blendshapes and the facial transformation matrix are kept on each `Detection`; the
-matrix is only a reference to evaluate our own pose (`analyzer.evaluate_pose`).
+matrix is only a reference to evaluate our own pose (`lab.evaluate_pose`).
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ class FaceTracker:
         from mediapipe.tasks.python import BaseOptions, vision
 
         if model_path is None:
-            from protocol.assets import asset_path
+            from protocol.asset_dir import asset_path
 
             model_path = asset_path("face_landmarker.task")
         self._mp_image = __import__("mediapipe").Image

@@ -151,7 +151,7 @@ def parse_geometry_metadata(blob: bytes) -> CanonicalFace:
 def load_canonical_face(task_path: str | Path | None = None) -> CanonicalFace:
     """The canonical face from the landmarker bundle (default: the project's asset)."""
     if task_path is None:
-        from protocol.assets import asset_path
+        from protocol.asset_dir import asset_path
 
         task_path = asset_path("face_landmarker.task")
     return _load(str(task_path))

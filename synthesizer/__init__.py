@@ -8,7 +8,8 @@ Layers, each testable alone:
 * `pipeline` - P(Theta) + pose -> FAPs (`protocol.model`) -> mesh -> image (`FrameRenderer`);
 * `sinks` - MP4, PNG, FAP CSV, live preview;
 * `session` / `server` / `preview` - the asyncio TCP server, a render process per session;
-* `replay`, `pictures`, `bench`, ``__main__`` - ``python -m synthesizer serve|replay|inspect``.
+* `replay`, `pictures`, ``__main__`` - ``python -m synthesizer serve|replay|inspect``
+  (its bench: ``python -m lab.bench.synthesizer``).
 
 Library entry points: ``synthesizer.pipeline.FrameRenderer(width, height).render(p, yaw, pitch,
 roll)`` -> (h, w, 3) uint8 RGB; ``synthesizer.server.SynthesizerServer`` / ``run_in_thread``;

@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.DEBUG if args.verbose else logging.INFO,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    from protocol.assets import AssetError
+    from protocol.asset_dir import AssetError
     from protocol.model import ModelError
 
     from protocol.canonical_face import MeshFormatError

@@ -5,8 +5,8 @@
 * `ExpressionFilter` - the analysis end's DBN filter (Eqs. 6-7): FAPs -> P(Theta).
 * `FapSynthesizer` - the synthesis end (Eqs. 8-11): P(Theta) -> P(FAP true) -> amplitudes.
 
-See structure.py for the graph and its wiring decisions, prior.py for the expert numbers,
-compiled.py for the exact inference, learn.py for estimation from data.
+See structure.py for the graph and its wiring decisions, compiled.py for the exact inference;
+the expert numbers and the learning that made the files are in `lab.model` (lab/model/README.md).
 """
 
 from protocol.model.dbn import ExpressionFilter

@@ -6,7 +6,7 @@ P(e_t | Theta_t) = the static BN's exact likelihood with the hidden AU layer sum
 (`protocol.model.compiled`); posterior proportional to likelihood ** w x prior, where w is
 the model's evidence weight (`ExpressionModel.evidence_weight`, 1 = the plain BN posterior; a
 tempered likelihood, because the conditionally independent FAP nodes double-count correlated
-measurements - see `protocol.model.learn` for how w is chosen).
+measurements - see `lab.model.learn` for how w is chosen).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Helpers for the analyzer tests: asset paths, shared data, polling, a real TCP synthesizer stand-in.
+"""Helpers for the analyzer tests: asset paths, polling, a real TCP synthesizer stand-in.
 
 A plain module (not conftest) so test files can import it by name under pytest's default
 import mode, which puts this folder on sys.path.
@@ -14,12 +14,9 @@ from pathlib import Path
 
 import pytest
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
-SHARED_DATA = PROJECT_ROOT.parent / "shared" / "data"
-
 
 def asset(name: str) -> Path:
-    from protocol.assets import AssetError, asset_path
+    from lab.assets import AssetError, asset_path
 
     try:
         return asset_path(name)

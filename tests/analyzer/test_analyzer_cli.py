@@ -8,7 +8,9 @@ import sys
 
 import pytest
 
-from analyzer_helpers import PROJECT_ROOT, SHARED_DATA, asset
+from analyzer_helpers import asset
+from lab.shared_data import SHARED_DATA
+from protocol.asset_dir import PROJECT_ROOT
 
 
 def run_cli(*args, env=None, timeout=120):

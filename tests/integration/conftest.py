@@ -10,7 +10,7 @@ import pytest
 
 from analyzer.sources import read_video_frames
 from loopback_helpers import Synthesizer, free_port
-from protocol.assets import asset_path
+from lab.assets import asset_path
 
 
 @pytest.fixture

@@ -16,7 +16,7 @@ import jsonschema
 import pytest
 import yaml
 
-from protocol.assets import asset_path
+from lab.assets import asset_path
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -4,7 +4,7 @@ import numpy as np
 import pyagrum as gum
 
 from protocol.model import ExpressionFilter, FapSynthesizer
-from protocol.model.sampling import sample_levels, levels_to_values
+from lab.model.sampling import sample_levels, levels_to_values
 from protocol.model.structure import FAP_NODES, MEASURE_KEYS, NODES
 from tests.model.reference import fap_marginals, load_bn, posterior_theta
 

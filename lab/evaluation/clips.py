@@ -1,0 +1,186 @@
+"""Real clips for the experiments: find them, run the analyzer once per clip, cache its CSV.
+
+The analyzer is run through its own command line (``python -m analyzer SOURCE --csv
+FILE``), exactly as a user would, so the experiments measure the shipped pipeline.
+A CSV is cached under ``<cache>/<clip stem>-<clip hash>-<code hash>.csv``: the clip's
+content hash and a hash of the analyzer's and protocol's source files, so editing
+either re-runs the analysis and nothing else does.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import logging
+import math
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lab.shared_data import shared_data_root
+from protocol.asset_dir import ASSET_DIR, PROJECT_ROOT
+from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.vocabulary import EXPRESSIONS
+
+log = logging.getLogger(__name__)
+
+DEMO_CLIP = ASSET_DIR / "single_face.mp4"
+ANALYZER_TIMEOUT_S = 600
+
+
+class ClipUnavailable(RuntimeError):
+    """A clip could not be analysed; the message says why in one line."""
+
+
+@dataclass(frozen=True)
+class AnalysedClip:
+    """The analyzer's per-frame output for one clip.
+
+    measures: per frame a dict measure key -> FAPU value (None = that value missing),
+        or None for a frame without a face.
+    probabilities: (frames, 6) in `EXPRESSIONS` order, as the analyzer sent them (NaN if absent).
+    pose_deg: (frames, 3) yaw, pitch, roll in degrees (NaN where unknown).
+    """
+
+    name: str
+    path: Path
+    fps: float
+    measures: list[dict[str, float | None] | None]
+    probabilities: np.ndarray
+    pose_deg: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.measures)
+
+    @property
+    def success_rate(self) -> float:
+        return sum(m is not None for m in self.measures) / max(1, self.n_frames)
+
+
+def real_clips() -> list[Path]:
+    """The demo clip, then the video_dev clips that exist (sorted by name)."""
+    clips = [DEMO_CLIP] if DEMO_CLIP.is_file() else []
+    root = shared_data_root()
+    if root is not None and (root / "video_dev").is_dir():
+        clips += sorted(p for p in (root / "video_dev").rglob("*.mp4"))
+    return clips
+
+
+def clip_name(path: Path) -> str:
+    return "demo" if path == DEMO_CLIP else path.stem
+
+
+def _file_hash(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:12]
+
+
+def code_version() -> str:
+    """Hash of the analysis code (analyzer/ without evaluation/, protocol/)."""
+    h = hashlib.sha256()
+    files = sorted(
+        p for pkg in ("analyzer", "protocol") for p in (PROJECT_ROOT / pkg).rglob("*")
+        if p.is_file() and p.suffix in {".py", ".bif", ".json", ".tsv"} and "evaluation" not in p.parts
+        and "__pycache__" not in p.parts
+    )
+    for p in files:
+        h.update(str(p.relative_to(PROJECT_ROOT)).encode())
+        h.update(p.read_bytes())
+    return h.hexdigest()[:12]
+
+
+def _cell(value: str) -> float | None:
+    value = value.strip()
+    if value == "":
+        return None
+    try:
+        v = float(value)
+    except ValueError:
+        return None
+    return v if math.isfinite(v) else None
+
+
+def _truthy(value: str) -> bool:
+    return value.strip().lower() in {"1", "true", "yes", "ok"}
+
+
+def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None = None) -> AnalysedClip:
+    """Parse the analyzer's CSV (frame, timestamp_s, success, ..., fap_<key>..., p_<expression>...)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        raise ClipUnavailable(f"{path.name}: the analyzer wrote no frames")
+    columns = rows[0].keys()
+    missing = [m.column for k, m in MEASURES.items() if k in MEASURED_KEYS and m.column not in columns]
+    if missing:
+        raise ClipUnavailable(f"{path.name}: CSV lacks columns {missing[:4]}...")
+    measures: list[dict[str, float | None] | None] = []
+    probs = np.full((len(rows), len(EXPRESSIONS)), np.nan)
+    pose = np.full((len(rows), 3), np.nan)
+    for t, row in enumerate(rows):
+        values = {k: _cell(row[MEASURES[k].column]) for k in MEASURED_KEYS}
+        ok = _truthy(row.get("success", "1")) and any(v is not None for v in values.values())
+        measures.append(values if ok else None)
+        for i, e in enumerate(EXPRESSIONS):
+            v = _cell(row.get(f"p_{e}", ""))
+            probs[t, i] = np.nan if v is None else v
+        for i, c in enumerate(("yaw_deg", "pitch_deg", "roll_deg")):
+            v = _cell(row.get(c, ""))
+            pose[t, i] = np.nan if v is None else v
+    return AnalysedClip(name, clip_path or path, fps, measures, probs, pose)
+
+
+def _fps(path: Path) -> float:
+    import cv2
+
+    cap = cv2.VideoCapture(str(path))
+    try:
+        fps = cap.get(cv2.CAP_PROP_FPS)
+    finally:
+        cap.release()
+    return float(fps) if fps and math.isfinite(fps) and fps > 0 else 30.0
+
+
+def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: float) -> None:
+    """``python -m analyzer ARGS --csv csv_path --quiet``; the CSV appears only complete.
+
+    Writes to a ``.partial.csv`` beside it and renames on success; failures raise
+    `ClipUnavailable` naming `what`, with the analyzer's last stderr line."""
+    tmp = csv_path.with_suffix(".partial.csv")
+    cmd = [sys.executable, "-m", "analyzer", *args, "--csv", str(tmp), "--quiet"]
+    log.info("analysing %s (%s)", what, " ".join(cmd))
+    env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
+    try:
+        proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise ClipUnavailable(f"{what}: the analyzer took longer than {timeout_s} s") from None
+    if proc.returncode != 0 or not tmp.is_file():
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ClipUnavailable(f"{what}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
+    tmp.replace(csv_path)
+
+
+def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version: str | None = None) -> AnalysedClip:
+    """The analyzer's output for `path`, from the cache when the clip and the code are unchanged.
+
+    `version`: the code hash to key on (computed once per run by the caller, so one report
+    never mixes analyses keyed by different versions while the code is being edited)."""
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    name = clip_name(path)
+    cap = f"-n{max_frames}" if max_frames else ""
+    cached = cache_dir / f"{name}-{_file_hash(path)}-{version or code_version()}{cap}.csv"
+    if not cached.is_file():
+        args = [str(path)] + (["--max-frames", str(max_frames)] if max_frames else [])
+        run_analyzer_to_csv(args, cached, name, ANALYZER_TIMEOUT_S)
+        for stale in cache_dir.glob(f"{name}-*.csv"):  # older code versions of this clip
+            if stale != cached and stale.name.count("-") == cached.name.count("-"):
+                stale.unlink(missing_ok=True)
+    return read_analyzer_csv(cached, name, _fps(path), path)

@@ -1,0 +1,137 @@
+"""``python -m lab.model.evaluate``: person-independent top-1 accuracy on labelled stills.
+
+Leave-one-performer-out: for each performer, learn a model (thresholds, f_max, EM from the
+expert prior) on every other performer's rows, classify the held-out performer's expression
+photos (one DBN step from the uniform prior, i.e. a still), and pool the predictions into a
+confusion matrix (rows = posed label, columns = arg max P(Theta)). ``--no-learn`` scores a
+given model as is (e.g. the expert prior, which saw no data). It also prints the evidence
+weight (likelihood tempering, `protocol.model.dbn`) that best calibrates the held-out
+probabilities; the build takes it as ``--evidence-weight``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+import numpy as np
+
+from lab.model.data import DataError, FapTable
+from lab.model.learn import PRIOR_STRENGTH, learn, load_table
+from protocol.model.model import ExpressionModel, ModelError
+from lab.model.prior import expert_model
+from protocol.vocabulary import EXPRESSIONS
+
+log = logging.getLogger(__name__)
+
+
+def predict(model: ExpressionModel, data: FapTable) -> np.ndarray:
+    """(n, 6) P(Theta | e) of each row as a still."""
+    lik = model.compiled.likelihood_many(model.discretize_array(data.values))
+    prior = model.predict(np.full(6, 1 / 6))
+    joint = lik * prior
+    return joint / joint.sum(axis=1, keepdims=True)
+
+
+def held_out_posteriors(data: FapTable, start: ExpressionModel, *, iterations: int = 40,
+                        strength: float = PRIOR_STRENGTH, learn_model: bool = True):
+    """Returns (labels (m,), P(Theta | e) (m, 6) untempered, performers (m,)) over the expression rows."""
+    performers = sorted({p for p in data.performers if p is not None})
+    if learn_model and len(performers) < 2:
+        raise DataError("leave-one-performer-out needs a performer for each row (at least two performers)")
+    y, post, who = [], [], []
+    theta = data.theta_index()
+    for p in performers if learn_model else [None]:
+        test_mask = np.array([(q == p) if learn_model else True for q in data.performers]) & (theta >= 0)
+        if not test_mask.any():
+            continue
+        if learn_model:
+            train = data.subset(np.array([q != p for q in data.performers]))
+            model, _ = learn(train, start, iterations=iterations, strength=strength, source_note="fold")
+        else:
+            model = start
+        test = data.subset(test_mask)
+        y += list(test.theta_index())
+        post.append(predict(model, test))
+        who += [p] * len(test)
+        log.info("performer %s: %d rows", p, len(test))
+    return np.array(y), (np.concatenate(post) if post else np.zeros((0, 6))), who
+
+
+def leave_one_performer_out(data: FapTable, start: ExpressionModel, *, iterations: int = 40,
+                            strength: float = PRIOR_STRENGTH, learn_model: bool = True):
+    """Returns (labels (m,), predictions (m,), performers (m,)) over the expression rows."""
+    y, post, who = held_out_posteriors(data, start, iterations=iterations, strength=strength, learn_model=learn_model)
+    return y, post.argmax(axis=1), who
+
+
+WEIGHTS = np.round(np.arange(0.05, 1.001, 0.05), 2)
+
+
+def fit_evidence_weight(y: np.ndarray, post: np.ndarray) -> tuple[float, float, float]:
+    """Temperature scaling (Guo et al. 2017) of held-out stills: the evidence weight w in
+    WEIGHTS maximizing the mean log P_w(label | e), P_w proportional to P(e | Theta) ** w
+    (a uniform prior, so P(e | Theta) is proportional to the posterior). Arg max, hence top-1
+    accuracy, does not depend on w. Returns (w, mean log-likelihood at w, at w = 1)."""
+    logp = np.log(np.clip(post, 1e-300, None))
+    def score(w):
+        z = w * logp
+        z -= z.max(axis=1, keepdims=True)
+        return float(np.mean(z[np.arange(len(y)), y] - np.log(np.exp(z).sum(axis=1))))
+    scores = [score(w) for w in WEIGHTS]
+    best = int(np.argmax(scores))
+    return float(WEIGHTS[best]), scores[best], score(1.0)
+
+
+def confusion(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
+    m = np.zeros((6, 6), dtype=int)
+    np.add.at(m, (y, yhat), 1)
+    return m
+
+
+def format_confusion(m: np.ndarray) -> str:
+    short = [e[:4] for e in EXPRESSIONS]
+    lines = ["posed \\ predicted " + " ".join(f"{s:>5}" for s in short) + "  recall"]
+    for e, row in zip(EXPRESSIONS, m):
+        rec = row[EXPRESSIONS.index(e)] / row.sum() if row.sum() else float("nan")
+        lines.append(f"{e:>17} " + " ".join(f"{v:5d}" for v in row) + f"  {rec:6.1%}")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m lab.model.evaluate", description=__doc__.splitlines()[0])
+    parser.add_argument("--csv", action="append", required=True, help="analyzer FAP CSV of the stills (repeatable)")
+    parser.add_argument("--labels", help="labels TSV (path, performer, posed_label ...)")
+    parser.add_argument("--tsv-label", default="posed_label")
+    parser.add_argument("--label-column")
+    parser.add_argument("--iterations", type=int, default=40)
+    parser.add_argument("--strength", type=float, default=PRIOR_STRENGTH)
+    parser.add_argument("--no-learn", action="store_true", help="score the model given by --model as is")
+    parser.add_argument("--model", help="model directory for --no-learn (default: expert prior)")
+    parser.add_argument("--verbose", action="store_true")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    try:
+        data = load_table(args.csv, args.labels, args.label_column, args.tsv_label)
+        start = ExpressionModel.load(args.model) if args.model else expert_model()
+        y, post, _ = held_out_posteriors(data, start, iterations=args.iterations, strength=args.strength,
+                                         learn_model=not args.no_learn)
+        yhat = post.argmax(axis=1)
+    except (DataError, ModelError) as exc:
+        print(f"evaluate: {exc}", file=sys.stderr)
+        return 2
+    if len(y) == 0:
+        print("evaluate: no labelled expression rows", file=sys.stderr)
+        return 2
+    how = "as given (no learning)" if args.no_learn else "leave-one-performer-out"
+    print(f"top-1 accuracy {how}: {np.mean(y == yhat):.1%} ({int(np.sum(y == yhat))}/{len(y)}; chance 16.7%)")
+    print(format_confusion(confusion(y, yhat)))
+    w, at_w, at_1 = fit_evidence_weight(y, post)
+    print(f"evidence weight for the filter (held-out calibration): {w:g} (mean log P(label) {at_w:.3f}; "
+          f"{at_1:.3f} at weight 1); pass it to `python -m lab.model.build --evidence-weight`")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
