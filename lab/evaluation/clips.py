@@ -1,9 +1,10 @@
 """Real clips for the experiments: find them, run the analyzer once per clip, cache its CSV.
 
 The analyzer is run through its own command line (``python -m analyzer SOURCE --csv
-FILE``), exactly as a user would, so the experiments measure the shipped pipeline.
-A CSV is cached under ``<cache>/<clip stem>-<clip hash>-<code hash>.csv``: the clip's
-content hash and a hash of the analyzer's and protocol's source files, so editing
+FILE --record REC``), exactly as a user would, so the experiments measure the shipped
+pipeline.  A CSV is cached under ``<cache>/<clip stem>-<clip hash>-<code hash>.csv``, the
+recording of the same run beside it (``.nb``: the wire bytes the synthesizer replays): the
+clip's content hash and a hash of the analyzer's and protocol's source files, so editing
 either re-runs the analysis and nothing else does.
 """
 
@@ -44,6 +45,7 @@ class AnalysedClip:
         or None for a frame without a face.
     probabilities: (frames, 6) in `EXPRESSIONS` order, as the analyzer sent them (NaN if absent).
     pose_deg: (frames, 3) yaw, pitch, roll in degrees (NaN where unknown).
+    recording: the session the same run recorded (one wire frame per CSV row), if any.
     """
 
     name: str
@@ -52,6 +54,7 @@ class AnalysedClip:
     measures: list[dict[str, float | None] | None]
     probabilities: np.ndarray
     pose_deg: np.ndarray
+    recording: Path | None = None
 
     @property
     def n_frames(self) -> int:
@@ -112,7 +115,8 @@ def _truthy(value: str) -> bool:
     return value.strip().lower() in {"1", "true", "yes", "ok"}
 
 
-def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None = None) -> AnalysedClip:
+def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None = None,
+                      recording: Path | None = None) -> AnalysedClip:
     """Parse the analyzer's CSV (frame, timestamp_s, success, ..., fap_<key>..., p_<expression>...)."""
     with open(path, newline="") as f:
         rows = list(csv.DictReader(f))
@@ -135,7 +139,7 @@ def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None 
         for i, c in enumerate(("yaw_deg", "pitch_deg", "roll_deg")):
             v = _cell(row.get(c, ""))
             pose[t, i] = np.nan if v is None else v
-    return AnalysedClip(name, clip_path or path, fps, measures, probs, pose)
+    return AnalysedClip(name, clip_path or path, fps, measures, probs, pose, recording)
 
 
 def _fps(path: Path) -> float:
@@ -149,13 +153,19 @@ def _fps(path: Path) -> float:
     return float(fps) if fps and math.isfinite(fps) and fps > 0 else 30.0
 
 
-def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: float) -> None:
-    """``python -m analyzer ARGS --csv csv_path --quiet``; the CSV appears only complete.
+def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: float,
+                        record: Path | None = None) -> None:
+    """``python -m analyzer ARGS --csv csv_path [--record record] --quiet``; the outputs appear
+    only complete.
 
-    Writes to a ``.partial.csv`` beside it and renames on success; failures raise
-    `ClipUnavailable` naming `what`, with the analyzer's last stderr line."""
+    Writes to ``.partial`` files beside them and renames on success (the recording first, so a
+    CSV never stands without its recording); failures raise `ClipUnavailable` naming `what`,
+    with the analyzer's last stderr line."""
     tmp = csv_path.with_suffix(".partial.csv")
+    tmp_rec = None if record is None else record.with_suffix(".partial.nb")
     cmd = [sys.executable, "-m", "analyzer", *args, "--csv", str(tmp), "--quiet"]
+    if tmp_rec is not None:
+        cmd += ["--record", str(tmp_rec)]
     log.info("analysing %s (%s)", what, " ".join(cmd))
     env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
     try:
@@ -165,6 +175,8 @@ def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: f
     if proc.returncode != 0 or not tmp.is_file():
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         raise ClipUnavailable(f"{what}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
+    if tmp_rec is not None:
+        tmp_rec.replace(record)
     tmp.replace(csv_path)
 
 
@@ -177,10 +189,30 @@ def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version:
     name = clip_name(path)
     cap = f"-n{max_frames}" if max_frames else ""
     cached = cache_dir / f"{name}-{_file_hash(path)}-{version or code_version()}{cap}.csv"
-    if not cached.is_file():
+    recording = cached.with_suffix(".nb")
+    if not (cached.is_file() and recording.is_file()):
         args = [str(path)] + (["--max-frames", str(max_frames)] if max_frames else [])
-        run_analyzer_to_csv(args, cached, name, ANALYZER_TIMEOUT_S)
-        for stale in cache_dir.glob(f"{name}-*.csv"):  # older code versions of this clip
-            if stale != cached and stale.name.count("-") == cached.name.count("-"):
+        run_analyzer_to_csv(args, cached, name, ANALYZER_TIMEOUT_S, record=recording)
+        for stale in [*cache_dir.glob(f"{name}-*.csv"), *cache_dir.glob(f"{name}-*.nb")]:  # older code versions
+            if stale not in (cached, recording) and stale.name.count("-") == cached.name.count("-"):
                 stale.unlink(missing_ok=True)
-    return read_analyzer_csv(cached, name, _fps(path), path)
+    return read_analyzer_csv(cached, name, _fps(path), path, recording)
+
+
+def replay_to_csv(recording: Path, csv_path: Path, what: str, timeout_s: float = ANALYZER_TIMEOUT_S) -> Path:
+    """``python -m synthesizer replay REC --csv csv_path``: the FAPs the synthesis end rebuilds
+    from the recorded wire bytes, through the shipped command (a tiny unsmoothed video is
+    rendered on the way and kept beside the CSV)."""
+    csv_path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = csv_path.with_suffix(".partial.csv")
+    cmd = [sys.executable, "-m", "synthesizer", "replay", str(recording), "--out", str(csv_path.with_suffix(".mp4")),
+           "--csv", str(tmp), "--size", "96x72", "--antialias", "none"]
+    env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
+    try:
+        proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        raise ClipUnavailable(f"{what}: the replay took longer than {timeout_s} s") from None
+    if proc.returncode != 0 or not tmp.is_file():
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise ClipUnavailable(f"{what}: `python -m synthesizer replay` failed (exit {proc.returncode}): {last}")
+    return tmp.replace(csv_path)

@@ -465,6 +465,12 @@ def accuracy_section(ctx: Context) -> Section:
     return accuracy(ctx)
 
 
+def fap_fidelity_section(ctx: Context) -> Section:
+    from lab.evaluation.fap_fidelity_report import fap_fidelity_section as section
+
+    return section(ctx)
+
+
 EXPERIMENTS: tuple[tuple[str, Callable[[Context], Section]], ...] = (
     ("1. Temporal course of expressions (Figs. 13, 15, 16, 17, 20, 21)", temporal_course),
     ("2. Missing features (Fig. 14)", missing_features),
@@ -472,6 +478,7 @@ EXPERIMENTS: tuple[tuple[str, Callable[[Context], Section]], ...] = (
     ("4. Tolerance to FAP measurement errors (Fig. 24)", tolerance_section),
     ("5. Accuracy on real faces (tcce_dev)", accuracy_section),
     ("6. Bit rate and delay against MPEG-4 FAP coding", bitrate_section),
+    ("7. FAP fidelity: measured vs rebuilt FAPs", fap_fidelity_section),
 )
 
 

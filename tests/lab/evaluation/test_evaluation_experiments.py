@@ -94,15 +94,15 @@ def test_report_links_figures_relative(tmp_path):
 
 @pytest.mark.skipif(not DEMO_CLIP.is_file(), reason="demo clip .assets/single_face.mp4 not fetched")
 def test_end_to_end_on_the_demo_clip(tmp_path):
-    """The real thing: the analyzer on the demo clip, then the missing-feature, fidelity and
-    bit-rate sections; every table filled, every linked figure written."""
+    """The real thing: the analyzer on the demo clip, then the missing-feature, fidelity,
+    bit-rate and FAP-fidelity sections; every table filled, every linked figure written."""
     try:
         from protocol.model import load_default_model  # noqa: F401
     except ImportError:
         pytest.skip("protocol.model is not there yet")
     out = tmp_path / "exp"
     proc = subprocess.run([sys.executable, "-m", "lab.evaluation", "--out", str(out), "--clips", "demo",
-                           "--only", "2.", "3.", "6."], cwd=PROJECT_ROOT, capture_output=True, text=True,
+                           "--only", "2.", "3.", "6.", "7."], cwd=PROJECT_ROOT, capture_output=True, text=True,
                           timeout=240)
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = (out / "report.md").read_text()
@@ -112,4 +112,8 @@ def test_end_to_end_on_the_demo_clip(tmp_path):
     for line in report.splitlines():
         if line.startswith("!["):
             assert (out / line.split("](")[1].rstrip(")")).is_file()
-    assert list((out / "cache").glob("demo-*.csv"))
+    assert list((out / "cache").glob("demo-*.csv")) and list((out / "cache").glob("demo-*.nb"))
+    # the FAP-fidelity table: the demo replayed through the synthesizer, its smile FAPs move
+    section7 = report.split("## 7.")[1]
+    demo_row = next(line for line in section7.splitlines() if line.startswith("| demo |"))
+    assert int(demo_row.split("|")[2]) > 0 and "n/a" not in demo_row.split("|")[5]
