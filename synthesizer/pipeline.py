@@ -11,8 +11,9 @@ The six steps at the end of the paper's Section VI, steps 4-6 here:
 
 `FaceAnimator` is the CPU part (no GL, safe to share between threads: read-only
 arrays).  `FrameRenderer` adds a `Renderer`, so it belongs to the one thread that
-made it.  The live server, ``replay`` and the demo all call `FrameRenderer.render_frame`
-or `FrameRenderer.render`: one code path for every output.
+made it.  The live server and ``replay`` both call `FrameRenderer.render_frame`: one code
+path for every output.  Its `RenderedFrame` carries the image and the FAPs and amplitudes
+it was drawn with forward to the sinks, which never recompute them.
 """
 
 from __future__ import annotations
@@ -71,6 +72,15 @@ def default_fingerprint() -> bytes:
 
 
 @dataclass(frozen=True)
+class RenderedFrame:
+    """One frame drawn: what every sink is handed (computed once, passed forward)."""
+
+    image: np.ndarray  # (h, w, 3) uint8, top row first, in the renderer's channel order
+    fap_values: Mapping[int, float]  # signed MPEG-4 FAP values (FAPU) the face was posed with
+    amplitudes: Mapping[str, float]  # Eq. 11 amplitude of every FAP measure, by MEASURES key
+
+
+@dataclass(frozen=True)
 class PosedFace:
     fap_values: dict[int, float]  # signed MPEG-4 FAP values, FAPU
     vertices: np.ndarray  # (n, 3) posed
@@ -90,6 +100,10 @@ class FaceAnimator:
     def fap_values(self, probabilities: Sequence[float]) -> dict[int, float]:
         """Steps 4-5: signed FAP values (FAPU) by FAP number, incl. the inferred cheeks 41/42."""
         return self.synthesizer.fap_values(np.asarray(probabilities, dtype=np.float64))
+
+    def amplitudes(self, probabilities: Sequence[float]) -> dict[str, float]:
+        """Step 5: the Eq. 11 amplitude (FAPU, >= 0) of every FAP measure."""
+        return self.synthesizer.amplitudes(np.asarray(probabilities, dtype=np.float64))
 
     def pose(self, fap_values: Mapping[int, float], yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
         """Step 6: deform the frontal face, then turn the head; (vertices, normals), each (n, 3)."""
@@ -114,7 +128,6 @@ class FrameRenderer:
                                  antialias=antialias, channel_order=channel_order)
         self.timer = timer or StageTimer()
         self.width, self.height = width, height
-        self.last_fap_values: dict[int, float] = {}
 
     def render_faps(self, fap_values: Mapping[int, float], yaw: float = 0.0, pitch: float = 0.0,
                     roll: float = 0.0) -> np.ndarray:
@@ -132,13 +145,15 @@ class FrameRenderer:
         t0 = time.perf_counter()
         faps = self.animator.fap_values(probabilities)
         self.timer.add("bn", time.perf_counter() - t0)
-        self.last_fap_values = faps
         return self.render_faps(faps, yaw, pitch, roll)
 
-    def render_frame(self, frame) -> tuple[np.ndarray, dict[int, float]]:
-        """A `protocol.frame.Frame` -> (image, the FAP values it was drawn with)."""
-        image = self.render(frame.probabilities, frame.yaw, frame.pitch, frame.roll)
-        return image, self.last_fap_values
+    def render_frame(self, frame) -> RenderedFrame:
+        """A `protocol.frame.Frame` -> its image with the FAPs and amplitudes it was drawn with."""
+        t0 = time.perf_counter()
+        faps = self.animator.fap_values(frame.probabilities)
+        amplitudes = self.animator.amplitudes(frame.probabilities)
+        self.timer.add("bn", time.perf_counter() - t0)
+        return RenderedFrame(self.render_faps(faps, frame.yaw, frame.pitch, frame.roll), faps, amplitudes)
 
     def close(self) -> None:
         self.renderer.release()

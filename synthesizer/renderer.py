@@ -242,7 +242,10 @@ class Renderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
         self._interleaved = np.empty((n_vertices, 6), np.float32)
-        self._background = BACKGROUND[::-1] if bgr else BACKGROUND  # cleared outside the FXAA box
+        # The clear colour is not shaded, so it is put in the output's channel order here: the
+        # scene FXAA reads stays RGB (FXAA swaps as it writes), every other target is the output.
+        self._background = BACKGROUND[::-1] if bgr else BACKGROUND
+        self._scene_background = BACKGROUND if self.fxaa else self._background
 
     def render(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Draw with these (n, 3) positions and normals; return a new (h, w, 3) uint8 image, top row first."""
@@ -254,7 +257,7 @@ class Renderer:
         self._interleaved[:, 3:] = normals
         self.dynamic.write(self._interleaved)
         self.draw_fbo.use()
-        self.draw_fbo.clear(*BACKGROUND, 1.0, depth=1.0)
+        self.draw_fbo.clear(*self._scene_background, 1.0, depth=1.0)
         self.ctx.enable(moderngl.DEPTH_TEST)
         self.vao.render(moderngl.TRIANGLES)
         if self.msaa:

@@ -1,7 +1,7 @@
 """Render a recording (`protocol.recording`) to an MP4, frame for frame as a live session would.
 
 The recording is read in chunks (constant memory) and every frame goes through the same
-`session.draw_frame` as a live session's.  A recording cut inside a frame renders every
+`render_worker.draw_frame` as a live session's.  A recording cut inside a frame renders every
 whole frame and reports the cut; bytes that break the format mid-file stop the replay there
 (everything before them is rendered and the video is closed properly) and are reported.
 """
@@ -17,8 +17,8 @@ from protocol.errors import RemoteProtocolError
 from protocol.recording import iter_recording
 
 from .pipeline import FaceAnimator, FrameRenderer
-from .server import aggregate_stats
-from .session import SessionResult, draw_frame
+from .render_worker import draw_frame
+from .results import SessionResult, aggregate_stats
 from .sinks import close_sinks, open_sinks
 
 log = logging.getLogger(__name__)
@@ -60,8 +60,8 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640,
                     header_fps = event.header.fps
                     renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias,
                                              animator=animator, timer=result.timer)
-                    sinks = open_sinks(out_mp4, header_fps, (width, height), renderer.animator.synthesizer.amplitudes,
-                                       csv_path=csv_path, frames_dir=frames_dir)
+                    sinks = open_sinks(out_mp4, header_fps, (width, height), csv_path=csv_path,
+                                       frames_dir=frames_dir)
                     result.mp4 = Path(out_mp4)
                     result.csv = Path(csv_path) if csv_path is not None else None
                     started = time.perf_counter()

@@ -22,9 +22,10 @@ import threading
 import time
 from pathlib import Path
 
-from .pipeline import STAGES, FaceAnimator, StageTimer, default_fingerprint
+from .pipeline import FaceAnimator, default_fingerprint
 from .preview import PreviewServer
-from .session import SessionConfig, SessionResult, run_session
+from .results import SessionResult, aggregate_stats
+from .session import SessionConfig, run_session
 from .sinks import PreviewHub
 
 log = logging.getLogger(__name__)
@@ -77,7 +78,7 @@ class SynthesizerServer:
         self._live += 1
         try:
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.animator,
-                              self.preview_hub, busy=busy, on_result=self.results.append,
+                              self.preview_hub, has_room=lambda: not busy, on_result=self.results.append,
                               stopping=self._stopping)
         except asyncio.CancelledError:
             pass
@@ -120,22 +121,6 @@ class SynthesizerServer:
     def stats(self) -> dict:
         """``{"frames", "fps", "stage_ms", "sessions"}`` over every finished session."""
         return aggregate_stats(self.results)
-
-
-def aggregate_stats(results: list[SessionResult]) -> dict:
-    frames = sum(r.frames for r in results)
-    timer = StageTimer()
-    for r in results:
-        timer.merge(r.timer)
-    starts = [r.first_frame_at for r in results if r.first_frame_at is not None]
-    ends = [r.last_frame_at for r in results if r.last_frame_at is not None]
-    span = (max(ends) - min(starts)) if starts and ends else 0.0
-    return {
-        "frames": frames,
-        "fps": round(frames / span, 2) if span > 0 else 0.0,  # rendering rate, start-up excluded
-        "stage_ms": {s: round(timer.mean_ms().get(s, 0.0), 4) for s in STAGES},
-        "sessions": [r.summary() for r in results],
-    }
 
 
 def run_in_thread(out_dir: Path | str, host: str = "127.0.0.1", port: int = 0, **kwargs):

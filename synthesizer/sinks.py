@@ -1,6 +1,7 @@
 """Where rendered frames go: an MP4 file, PNG files, the FAP CSV, the live preview.
 
-Every sink has ``write(index, image, frame, fap_values)`` and ``close()`` (idempotent;
+Every sink has ``write(index, frame, rendered)`` (the received `protocol.frame.Frame` and
+the `pipeline.RenderedFrame` drawn from it) and ``close()`` (idempotent;
 closing is what makes an MP4 playable, so sessions close in ``finally``).  Images are
 BGR (OpenCV's order; the session renders in that order directly).  Sinks run in the
 session's render worker.  The preview is different: `PreviewHub` keeps only the newest
@@ -42,8 +43,8 @@ class Mp4Sink:
             raise SinkError(f"cannot open {self.path} for writing (OpenCV mp4v)")
         self.frames = 0
 
-    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
-        self._writer.write(image)
+    def write(self, index: int, frame, rendered) -> None:
+        self._writer.write(rendered.image)
         self.frames += 1
 
     def close(self) -> None:
@@ -60,9 +61,9 @@ class PngSink:
         self.directory.mkdir(parents=True, exist_ok=True)
         self.prefix = prefix
 
-    def write(self, index: int, image: np.ndarray, frame=None, fap_values=None) -> None:
+    def write(self, index: int, frame, rendered) -> None:
         path = self.directory / f"{self.prefix}_{index:06d}.png"
-        if not cv2.imwrite(str(path), image):
+        if not cv2.imwrite(str(path), rendered.image):
             raise SinkError(f"cannot write {path}")
 
     def close(self) -> None:
@@ -77,21 +78,20 @@ CSV_COLUMNS = ("frame", *(f"p_{e}" for e in EXPRESSIONS), "yaw", "pitch", "roll"
 class FapCsvSink:
     """DIR/<session>.faps.csv: per frame its index, the six received probabilities, the pose,
     every reconstructed signed FAP value (FAPU, columns fap_3 ... fap_62) and the Eq. 11
-    amplitude of every measure (amp_3, amp_5_, ...)."""
+    amplitude of every measure (amp_3, amp_5_, ...), as the pipeline computed them."""
 
-    def __init__(self, path: Path | str, amplitudes=None):
+    def __init__(self, path: Path | str):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file = open(self.path, "w", newline="")
         self._csv = csv.writer(self._file)
         self._csv.writerow(CSV_COLUMNS)
-        self._amplitudes = amplitudes  # callable: probabilities -> {measure key: amplitude}
         self.rows = 0
 
-    def write(self, index: int, image, frame, fap_values) -> None:
-        amps = self._amplitudes(frame.probabilities) if self._amplitudes else {}
+    def write(self, index: int, frame, rendered) -> None:
+        faps, amps = rendered.fap_values, rendered.amplitudes
         row = [index, *(f"{p:.6f}" for p in frame.probabilities), f"{frame.yaw:.3f}", f"{frame.pitch:.3f}",
-               f"{frame.roll:.3f}", *(f"{fap_values.get(n, 0.0):.3f}" for n in USED_FAPS),
+               f"{frame.roll:.3f}", *(f"{faps.get(n, 0.0):.3f}" for n in USED_FAPS),
                *(f"{amps.get(k, 0.0):.3f}" for k in MEASURES)]
         self._csv.writerow(row)
         self.rows += 1
@@ -102,8 +102,7 @@ class FapCsvSink:
             self._file.close()
 
 
-def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], amplitudes=None, *,
-               csv_path: Path | str | None = None, frames_dir: Path | str | None = None) -> list:
+def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: Path | str | None = None, frames_dir: Path | str | None = None) -> list:
     """The file sinks of one rendering (live session or replay): the MP4, and the FAP CSV and
     PNG frames when asked.  A folder or file that cannot be made is a `SinkError` (an output,
     not an input, failed); whatever was already opened is closed first."""
@@ -111,7 +110,7 @@ def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], amplitudes=No
     try:
         sinks.append(Mp4Sink(mp4, fps, size))
         if csv_path is not None:
-            sinks.append(FapCsvSink(csv_path, amplitudes))
+            sinks.append(FapCsvSink(csv_path))
         if frames_dir is not None:
             sinks.append(PngSink(frames_dir))
     except BaseException as exc:

@@ -90,7 +90,7 @@ def _session_process(k: int, width: int, height: int, seconds: float, pace_fps: 
 def bench_sessions(sessions: int, width: int, height: int, seconds: float, pace_fps: float | None) -> list[float]:
     """Per-session achieved fps with ``sessions`` renderers at once, each in its own process as
     the server runs them (flat out, or paced at ``pace_fps``)."""
-    from synthesizer.session import process_context
+    from synthesizer.render_worker import process_context
 
     ctx = process_context()
     barrier = ctx.Barrier(sessions)

@@ -85,3 +85,20 @@ def test_the_opened_jaw_shows_the_mouth_inside(renderer):
         return ((r < 110) & (g < 60)).mean()
 
     assert dark_red(opened) > dark_red(closed) + 0.1
+
+
+@pytest.mark.parametrize("antialias", ["fxaa", "msaa", "none"])
+def test_the_background_keeps_its_colour_in_either_channel_order(antialias):
+    """BGR output (what every video and replay gets) must be the RGB image with channels reversed,
+    background included, whatever the anti-aliasing."""
+    rgb = FrameRenderer(64, 48, antialias=antialias)
+    bgr = FrameRenderer(64, 48, antialias=antialias, channel_order="bgr")
+    try:
+        a, b = rgb.render(NEUTRAL), bgr.render(NEUTRAL)
+    finally:
+        rgb.close()
+        bgr.close()
+    expected = np.round(np.array(BACKGROUND) * 255)
+    assert np.abs(a[0, 0].astype(int) - expected).max() <= 1
+    assert np.abs(b[0, 0, ::-1].astype(int) - expected).max() <= 1
+    assert np.abs(a.astype(int) - b[..., ::-1].astype(int)).max() <= 1
