@@ -6,6 +6,7 @@ import argparse
 import asyncio
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -45,6 +46,37 @@ def _listen(text: str) -> tuple[str, int]:
     except ValueError:
         raise argparse.ArgumentTypeError(f"--listen must be HOST:PORT, got {text!r}") from None
     return host or "127.0.0.1", p
+
+
+def _seconds(text: str) -> float:
+    """A timeout: a finite number of seconds above zero (0 or less would end every session at once)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds above 0, got {text!r}")
+    return value
+
+
+def _at_least_one(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a whole number, at least 1, got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"must be a port number 0..65535 (0: any free port), got {text!r}")
+    return value
 
 
 def _write_stats(path: str | None, stats: dict) -> None:
@@ -111,11 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="HOST:PORT (default 127.0.0.1:9999)")
     s.add_argument("--out", type=Path, required=_env("NINEBYTE_OUT") is None, default=_env("NINEBYTE_OUT"),
                    help="output folder")
-    s.add_argument("--idle-timeout", type=float, default=_env("NINEBYTE_IDLE_TIMEOUT", 10.0),
+    s.add_argument("--idle-timeout", type=_seconds, default=_env("NINEBYTE_IDLE_TIMEOUT", 10.0),
                    help="seconds without bytes before a session ends")
-    s.add_argument("--handshake-timeout", type=float, default=5.0, help="seconds to send the session header")
-    s.add_argument("--max-sessions", type=int, default=16)
-    s.add_argument("--preview", type=int, default=_env("NINEBYTE_PREVIEW"), metavar="PORT",
+    s.add_argument("--handshake-timeout", type=_seconds, default=5.0, help="seconds to send the session header")
+    s.add_argument("--max-sessions", type=_at_least_one, default=16, help="sessions rendered at once (default 16)")
+    s.add_argument("--preview", type=_port, default=_env("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")

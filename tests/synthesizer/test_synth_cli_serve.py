@@ -10,6 +10,8 @@ import sys
 import threading
 from pathlib import Path
 
+import pytest
+
 from synth_helpers import frames, open_session, video_frame_count, wait_for
 
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
@@ -88,3 +90,31 @@ def test_ctrl_c_closes_a_live_session_with_a_playable_video(tmp_path, fingerprin
     assert proc.returncode == 0
     assert "server shut down" in out
     assert video_frame_count(next((tmp_path / "out").glob("*-live.mp4"))) == 6
+
+
+@pytest.mark.parametrize("flags, needle", [
+    (["--idle-timeout", "-1"], "--idle-timeout"),
+    (["--idle-timeout", "0"], "--idle-timeout"),
+    (["--idle-timeout", "nan"], "--idle-timeout"),
+    (["--handshake-timeout", "inf"], "--handshake-timeout"),
+    (["--max-sessions", "0"], "--max-sessions"),
+    (["--max-sessions", "-4"], "--max-sessions"),
+    (["--preview", "70000"], "--preview"),
+    (["--size", "0x480"], "--size"),
+    (["--listen", "127.0.0.1:65536"], "--listen"),
+])
+def test_serve_refuses_nonsense_settings_in_one_line_before_starting(tmp_path, capsys, flags, needle):
+    from synthesizer.__main__ import main
+    with pytest.raises(SystemExit) as exit_info:
+        main(["serve", "--out", str(tmp_path), *flags])
+    assert exit_info.value.code == 2
+    errors = [line for line in capsys.readouterr().err.splitlines() if "error:" in line]
+    assert len(errors) == 1 and needle in errors[0] and repr(flags[1]) in errors[0]
+
+
+def test_a_nonsense_environment_default_is_refused_like_a_flag(tmp_path, capsys, monkeypatch):
+    from synthesizer.__main__ import main
+    monkeypatch.setenv("NINEBYTE_IDLE_TIMEOUT", "-1")
+    with pytest.raises(SystemExit):
+        main(["serve", "--out", str(tmp_path)])
+    assert "--idle-timeout" in capsys.readouterr().err
