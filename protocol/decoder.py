@@ -33,7 +33,7 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 
 from .errors import LocalProtocolError, RemoteProtocolError
-from .frame import FRAME_SIZE, Frame, decode_frame
+from .frame import Frame, decode_frame
 from .header import MAX_HEADER_SIZE, MAX_REPLY_SIZE, Accept, Reject, SessionHeader, parse_header, parse_reply
 
 __all__ = [
@@ -65,7 +65,7 @@ class HeaderReceived:
 
 @dataclass(frozen=True)
 class FrameReceived:
-    """Frame number ``index`` (0-based) and its 9 wire bytes."""
+    """Frame number ``index`` (0-based) and its wire bytes (9, or 9 + k with the residual layer)."""
 
     frame: Frame
     index: int
@@ -196,13 +196,14 @@ class StreamDecoder(_BufferedDecoder):
             self.header = header
             self.state = _State.EXPECT_FRAMES
             return HeaderReceived(header, bytes(self._buf[self._pos:end])), end - self._pos
-        if self.buffered < FRAME_SIZE:
+        size = self.header.frame_bytes  # type: ignore[union-attr]
+        if self.buffered < size:
             return None
-        raw = bytes(self._buf[self._pos:self._pos + FRAME_SIZE])
-        frame = decode_frame(raw, stream_offset=self.offset)
+        raw = bytes(self._buf[self._pos:self._pos + size])
+        frame = decode_frame(raw, stream_offset=self.offset, residual=self.header.residual)  # type: ignore[union-attr]
         index = self.frames_received
         self.frames_received += 1
-        return FrameReceived(frame, index, raw), FRAME_SIZE
+        return FrameReceived(frame, index, raw), size
 
 
 class ReplyDecoder(_BufferedDecoder):

@@ -1,4 +1,4 @@
-"""The 9-byte frame: six expression probabilities and the head pose.
+"""The 9-byte frame: six expression probabilities and the head pose (and the residual layer).
 
 No I/O; standard library only.  One frame per video frame, encoded the moment it
 is known (zero coding delay: no frame depends on another).
@@ -16,6 +16,9 @@ byte  type   meaning
 7     int8   pitch (tilt φ)  in units of 90/127 degree
 8     int8   roll  (swing κ) in units of 90/127 degree
 ====  =====  ==============================================================
+
+A session with the residual layer (`protocol.residual`, negotiated in the header) appends
+k bytes to every frame: ``9 + k`` bytes, the 9 above unchanged.
 
 Signs and rotation order are those of `protocol.pose_convention` (right-handed
 rotations about the face frame x = face's left, y = up, z = forward;
@@ -71,6 +74,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from .errors import LocalProtocolError, RemoteProtocolError
+from .residual import Residual
 from .vocabulary import EXPRESSIONS
 
 __all__ = [
@@ -97,12 +101,14 @@ class Frame:
         frame holds multiples of 1/255 that sum to 1, one built to be encoded may
         hold any weights (encoding normalises them).
     yaw, pitch, roll: degrees, sign convention of `protocol.pose_convention`.
+    residual: the residual layer's bytes of this frame, or None in a 9-byte session.
     """
 
     probabilities: tuple[float, ...]
     yaw: float
     pitch: float
     roll: float
+    residual: Residual | None = None
 
     def __post_init__(self) -> None:
         probabilities = tuple(_finite(p, "probability") for p in _checked_length(self.probabilities))
@@ -111,10 +117,13 @@ class Frame:
         object.__setattr__(self, "probabilities", probabilities)
         for name in _ANGLE_NAMES:
             object.__setattr__(self, name, _finite(getattr(self, name), name))
+        if self.residual is not None and not isinstance(self.residual, Residual):
+            raise LocalProtocolError(f"residual must be a protocol.residual.Residual or None, got {self.residual!r}")
 
     def encode(self) -> bytes:
-        """The 9 wire bytes of this frame (see `encode_frame`)."""
-        return encode_frame(self.probabilities, self.yaw, self.pitch, self.roll)
+        """The wire bytes of this frame: the 9 of `encode_frame`, then the residual's k, if any."""
+        nine = encode_frame(self.probabilities, self.yaw, self.pitch, self.roll)
+        return nine if self.residual is None else nine + self.residual.encode()
 
     def as_dict(self) -> dict[str, float]:
         """{expression name: probability}."""
@@ -185,17 +194,21 @@ def encode_frame(probabilities: Sequence[float], yaw: float, pitch: float, roll:
     return bytes(quantize_probabilities(probabilities)) + _POSE.pack(*pose)
 
 
-def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, stream_offset: int | None = None) -> Frame:
-    """Parse the frame at ``data[offset:offset + 9]``.
+def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, stream_offset: int | None = None,
+                 residual: tuple[int, int] | None = None) -> Frame:
+    """Parse the frame at ``data[offset:offset + 9]`` (``+ k`` with ``residual`` = (layout, k),
+    the session header's `SessionHeader.residual`).
 
     ``stream_offset`` (default: ``offset``) is where that frame starts in the whole
-    stream; errors name it.  Raises `RemoteProtocolError` if fewer than 9 bytes are
-    there, if bytes 0-5 do not sum to 255, or if an angle byte is 0x80.
+    stream; errors name it.  Raises `RemoteProtocolError` if fewer than 9 (9 + k) bytes are
+    there, if bytes 0-5 do not sum to 255, or if an angle byte is 0x80 (any residual byte
+    is a valid code).
     """
     where = offset if stream_offset is None else stream_offset
-    chunk = bytes(data[offset:offset + FRAME_SIZE])
-    if len(chunk) < FRAME_SIZE:
-        raise RemoteProtocolError(where, f"frame needs {FRAME_SIZE} bytes, got {len(chunk)}")
+    size = FRAME_SIZE + (residual[1] if residual else 0)
+    chunk = bytes(data[offset:offset + size])
+    if len(chunk) < size:
+        raise RemoteProtocolError(where, f"frame needs {size} bytes, got {len(chunk)}")
     total = sum(chunk[:_N])
     if total != PROBABILITY_TOTAL:
         raise RemoteProtocolError(where, f"frame bytes sum to {total}, expected {PROBABILITY_TOTAL}")
@@ -209,4 +222,5 @@ def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, strea
         yaw=angles[0] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
         pitch=angles[1] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
         roll=angles[2] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
+        residual=Residual(residual[0], chunk[FRAME_SIZE:]) if residual else None,
     )

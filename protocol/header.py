@@ -8,7 +8,7 @@ Session header::
     offset size  field
     0      4     magic b"9BYT"
     4      1     version, u8 (this module writes 1)
-    5      1     flags, u8 (version 1 defines none: 0)
+    5      1     flags, u8 (version 1 defines bit 0, `FLAG_RESIDUAL`; the others are 0)
     6      2     fps in 1/100 frame per second, u16 (3000 = 30.00 fps; 0 is invalid)
     8      32    model fingerprint: sha256 of the coupled expression model, opaque
     40     2     length L of the optional-field block, u16, at most 4096
@@ -20,13 +20,21 @@ different magic).  That is why any version's header can be parsed here and the
 version policy lives in `check_header`, not in the parser.
 
 Optional field types (`FieldType`): 1 session name (utf-8), 2 source
-description (utf-8), 3 analysed video frame size (u16 width, u16 height).  A
+description (utf-8), 3 analysed video frame size (u16 width, u16 height),
+4 residual layer (u8 layout, u8 k: every frame is 9 + k bytes, `protocol.residual`).  A
 reader keeps the types it does not know, uninterpreted, in
 ``SessionHeader.extra_fields`` and otherwise skips them, so old readers survive
 new fields.  A known type twice, a known type with a bad value, or a field that
 overruns the block is malformed.  The block length is checked against its cap
 before the block is read, so a hostile length never makes anyone wait for or
 hold 64 KiB.
+
+The residual layer changes the frames, so a reader that does not know it must refuse
+the session rather than skip the field: a sender sets `FLAG_RESIDUAL` with the field,
+and readers from before the layer refuse any flag (`check_header`).  The field alone
+decides how long the frames are (the parser accepts any layout id and k in 1..7, so a
+stream can be framed without knowing its layout); whether the flag, the field and the
+layout agree is `check_header`'s call, not the parser's.
 
 Reply (synthesizer -> analyzer, once)::
 
@@ -45,12 +53,14 @@ import struct
 from dataclasses import dataclass
 
 from .errors import LocalProtocolError, RemoteProtocolError
+from .frame import FRAME_SIZE
+from .residual import LAYOUTS, MAX_RESIDUAL_BYTES
 
 __all__ = [
     "HEADER_MAGIC", "REPLY_MAGIC", "PROTOCOL_VERSION", "SUPPORTED_VERSIONS", "HEADER_FIXED_SIZE",
     "MAX_OPTIONAL_BLOCK", "MAX_HEADER_SIZE", "REPLY_FIXED_SIZE", "MAX_REASON_BYTES", "MAX_REPLY_SIZE",
     "FieldType", "SessionHeader", "parse_header", "RejectCode", "Accept", "Reject", "Reply",
-    "parse_reply", "decode_reply", "check_header", "reject_for",
+    "parse_reply", "decode_reply", "check_header", "reject_for", "FLAG_RESIDUAL",
 ]
 
 HEADER_MAGIC = b"9BYT"
@@ -63,6 +73,9 @@ MAX_OPTIONAL_BLOCK = 4096
 MAX_HEADER_SIZE = HEADER_FIXED_SIZE + MAX_OPTIONAL_BLOCK
 _TLV = struct.Struct("<BH")
 _FRAME_SIZE_VALUE = struct.Struct("<HH")
+_RESIDUAL_VALUE = struct.Struct("<BB")
+FLAG_RESIDUAL = 0x01  # frames carry the residual layer of the RESIDUAL field
+_KNOWN_FLAGS = FLAG_RESIDUAL
 FINGERPRINT_SIZE = 32
 _MAX_CENTI_FPS = 0xFFFF
 
@@ -78,6 +91,7 @@ class FieldType(enum.IntEnum):
     SESSION_NAME = 1
     SOURCE = 2
     FRAME_SIZE = 3
+    RESIDUAL = 4
 
 
 _KNOWN_TYPES = frozenset(int(t) for t in FieldType)
@@ -107,6 +121,8 @@ class SessionHeader:
 
     fps is kept at the wire's resolution (rounded to 1/100 fps on construction),
     so ``SessionHeader.decode(h.encode()) == h`` always holds.
+    residual: (layout, k) of the residual layer, or None for 9-byte frames; a sender
+    also sets `FLAG_RESIDUAL` (see `with_residual`).
     """
 
     fps: float
@@ -117,6 +133,17 @@ class SessionHeader:
     frame_size: tuple[int, int] | None = None
     extra_fields: tuple[tuple[int, bytes], ...] = ()
     flags: int = 0
+    residual: tuple[int, int] | None = None
+
+    @classmethod
+    def with_residual(cls, layout: int, k: int, **fields) -> "SessionHeader":
+        """A header for a session with the residual layer: the field and its flag."""
+        return cls(residual=(layout, k), flags=fields.pop("flags", 0) | FLAG_RESIDUAL, **fields)
+
+    @property
+    def frame_bytes(self) -> int:
+        """Bytes of every frame of this session: 9, or 9 + k with the residual layer."""
+        return FRAME_SIZE + (self.residual[1] if self.residual else 0)
 
     def __post_init__(self) -> None:
         if not isinstance(self.fps, numbers.Real) or not math.isfinite(self.fps):
@@ -144,6 +171,15 @@ class SessionHeader:
             if len(size) != 2 or not all(isinstance(v, int) and 1 <= v <= 0xFFFF for v in size):
                 raise LocalProtocolError(f"frame_size must be (width, height), each 1..65535, got {self.frame_size!r}")
             object.__setattr__(self, "frame_size", size)
+        if self.residual is not None:
+            try:
+                layout, k = self.residual
+            except (TypeError, ValueError):
+                raise LocalProtocolError(f"residual must be (layout, k), got {self.residual!r}") from None
+            if not (isinstance(layout, int) and 1 <= layout <= 255 and isinstance(k, int)
+                    and 1 <= k <= MAX_RESIDUAL_BYTES):
+                raise LocalProtocolError(f"residual must be (layout 1..255, k 1..{MAX_RESIDUAL_BYTES}), got {self.residual!r}")
+            object.__setattr__(self, "residual", (layout, k))
         extras = []
         for field in self.extra_fields:
             try:
@@ -168,6 +204,8 @@ class SessionHeader:
             fields.append((FieldType.SOURCE, self.source.encode("utf-8")))
         if self.frame_size is not None:
             fields.append((FieldType.FRAME_SIZE, _FRAME_SIZE_VALUE.pack(*self.frame_size)))
+        if self.residual is not None:
+            fields.append((FieldType.RESIDUAL, _RESIDUAL_VALUE.pack(*self.residual)))
         fields.extend(self.extra_fields)
         out = bytearray()
         for kind, value in fields:
@@ -224,6 +262,7 @@ def parse_header(data: bytes | bytearray | memoryview, start: int = 0, *,
             session_name=known.get(FieldType.SESSION_NAME),  # type: ignore[arg-type]
             source=known.get(FieldType.SOURCE),  # type: ignore[arg-type]
             frame_size=known.get(FieldType.FRAME_SIZE),  # type: ignore[arg-type]
+            residual=known.get(FieldType.RESIDUAL),  # type: ignore[arg-type]
             extra_fields=tuple(extras),
         )
     except LocalProtocolError as exc:  # values the parser let through but the type refuses
@@ -265,6 +304,14 @@ def _parse_known_field(kind: FieldType, value: bytes, where: int) -> object:
         if 0 in size:
             raise RemoteProtocolError(where, f"FRAME_SIZE {size[0]}x{size[1]} has a zero side")
         return size
+    if kind is FieldType.RESIDUAL:
+        if len(value) != _RESIDUAL_VALUE.size:
+            raise RemoteProtocolError(where, f"RESIDUAL field is {len(value)} bytes, expected {_RESIDUAL_VALUE.size}")
+        layout, k = _RESIDUAL_VALUE.unpack(value)
+        if layout == 0 or not 1 <= k <= MAX_RESIDUAL_BYTES:
+            raise RemoteProtocolError(where, f"RESIDUAL layout {layout} with {k} bytes: layout must be >= 1, "
+                                             f"k 1..{MAX_RESIDUAL_BYTES}")
+        return layout, k
     try:
         return value.decode("utf-8")
     except UnicodeDecodeError:
@@ -282,6 +329,7 @@ class RejectCode(enum.IntEnum):
     MODEL_MISMATCH = 3
     MALFORMED = 4
     BUSY = 5
+    UNSUPPORTED_LAYOUT = 6
 
 
 _REJECT_CODES = frozenset(int(c) for c in RejectCode)
@@ -377,8 +425,10 @@ def check_header(header: SessionHeader | bytes | bytearray | memoryview, expecte
                  supported_versions: tuple[int, ...] = SUPPORTED_VERSIONS) -> Reply:
     """The synthesizer's verdict on a session header (parsed, or its raw bytes).
 
-    Checks, in this order: magic, version, structure, flags (version 1 defines
-    none), model fingerprint.  Never raises for bad input; returns a `Reject`.
+    Checks, in this order: magic, version, structure, flags (version 1 defines only
+    `FLAG_RESIDUAL`, which must come with a RESIDUAL field and the field with it), the
+    residual layout (one `protocol.residual.LAYOUTS` knows, with its k), model
+    fingerprint.  Never raises for bad input; returns a `Reject`.
     (BUSY is the server's own decision, not made here.)
     """
     if not isinstance(header, SessionHeader):
@@ -394,8 +444,17 @@ def check_header(header: SessionHeader | bytes | bytearray | memoryview, expecte
             return reject_for(exc)
     if header.version not in supported_versions:
         return Reject(RejectCode.UNKNOWN_VERSION, _version_reason(header.version, supported_versions))
-    if header.flags:
-        return Reject(RejectCode.MALFORMED, f"version {header.version} defines no flags, got 0x{header.flags:02x}")
+    if header.flags & ~_KNOWN_FLAGS:
+        return Reject(RejectCode.MALFORMED, f"version {header.version} defines only flag 0x{_KNOWN_FLAGS:02x}, "
+                                            f"got 0x{header.flags:02x}")
+    if bool(header.flags & FLAG_RESIDUAL) != (header.residual is not None):
+        return Reject(RejectCode.MALFORMED, "the residual flag and the RESIDUAL field must come together")
+    if header.residual is not None:
+        layout, k = header.residual
+        if len(LAYOUTS.get(layout, ())) != k:
+            known = ", ".join(f"{n} ({len(c)} bytes)" for n, c in LAYOUTS.items())
+            return Reject(RejectCode.UNSUPPORTED_LAYOUT, f"residual layout {layout} with {k} bytes is not supported "
+                                                         f"(supported: {known})")
     if bytes(header.model_fingerprint) != bytes(expected_fingerprint):
         return Reject(RejectCode.MODEL_MISMATCH,
                       f"model fingerprint {header.model_fingerprint.hex()[:12]}... does not match "

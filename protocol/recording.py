@@ -2,7 +2,7 @@
 
 This is the one module of `protocol` that does I/O (files only).  A recording is
 exactly the bytes the analyzer sends on the wire — the session header, then one
-9-byte frame per video frame — so replaying a recording is sending the file,
+frame per video frame (9 bytes, or 9 + k with the residual layer the header names) — so replaying a recording is sending the file,
 and anything that reads a stream reads a recording.  Suggested extension: `.nb`.
 
 Writing flushes every frame to the operating system as it is written (the file
@@ -24,7 +24,7 @@ from pathlib import Path
 
 from .decoder import FrameReceived, HeaderReceived, StreamDecoder, StreamEnded, iter_events
 from .errors import LocalProtocolError, RemoteProtocolError
-from .frame import FRAME_SIZE, Frame, decode_frame
+from .frame import Frame, decode_frame
 from .header import SessionHeader
 
 __all__ = ["RECORDING_SUFFIX", "RecordingWriter", "Recording", "read_recording", "iter_recording"]
@@ -48,9 +48,10 @@ class RecordingWriter:
         raw_header = header.encode() if isinstance(header, SessionHeader) else bytes(header)
         if not isinstance(header, SessionHeader):
             try:
-                SessionHeader.decode(raw_header)
+                header = SessionHeader.decode(raw_header)
             except RemoteProtocolError as exc:
                 raise LocalProtocolError(f"not a valid session header: {exc}") from None
+        self.header = header
         self.path = Path(path)
         self.fsync = fsync
         self.frames_written = 0
@@ -64,17 +65,16 @@ class RecordingWriter:
         self.bytes_written = len(raw_header)
 
     def write_frame(self, frame: bytes | bytearray | memoryview | Frame) -> None:
-        """Append one frame: its 9 wire bytes (checked) or a `Frame` (encoded)."""
+        """Append one frame: its wire bytes (checked against the header's layout) or a `Frame` (encoded)."""
         if self._file.closed:
             raise LocalProtocolError(f"{self.path}: recording already closed")
-        if isinstance(frame, Frame):
-            raw = frame.encode()
-        else:
-            raw = bytes(frame)
-            if len(raw) != FRAME_SIZE:
-                raise LocalProtocolError(f"a frame is {FRAME_SIZE} bytes, got {len(raw)}")
+        raw = frame.encode() if isinstance(frame, Frame) else bytes(frame)
+        size = self.header.frame_bytes
+        if len(raw) != size:
+            raise LocalProtocolError(f"a frame of this session is {size} bytes, got {len(raw)}")
+        if not isinstance(frame, Frame):
             try:
-                decode_frame(raw)
+                decode_frame(raw, residual=self.header.residual)
             except RemoteProtocolError as exc:
                 raise LocalProtocolError(f"not a valid frame: {exc.reason}") from None
         self._write(raw)

@@ -49,8 +49,9 @@ headers = st.builds(
     session_name=texts,
     source=texts,
     frame_size=st.one_of(st.none(), st.tuples(st.integers(1, 65535), st.integers(1, 65535))),
-    extra_fields=st.lists(st.tuples(st.integers(4, 255), st.binary(max_size=30)), max_size=4).map(tuple),
+    extra_fields=st.lists(st.tuples(st.integers(5, 255), st.binary(max_size=30)), max_size=4).map(tuple),
     flags=st.integers(0, 255),
+    residual=st.one_of(st.none(), st.tuples(st.integers(1, 255), st.integers(1, 7))),
 )
 
 
