@@ -21,7 +21,9 @@ version policy lives in `check_header`, not in the parser.
 
 Optional field types (`FieldType`): 1 session name (utf-8), 2 source
 description (utf-8), 3 analysed video frame size (u16 width, u16 height),
-4 residual layer (u8 layout, u8 k: every frame is 9 + k bytes, `protocol.residual`).  A
+4 residual layer (u8 layout, u8 k: every frame is 9 + k bytes, `protocol.residual`),
+5 token (the session's shared secret, printable ASCII, `protocol.credentials`; a
+recording never holds it).  A
 reader keeps the types it does not know, uninterpreted, in
 ``SessionHeader.extra_fields`` and otherwise skips them, so old readers survive
 new fields.  A known type twice, a known type with a bad value, or a field that
@@ -50,8 +52,9 @@ import enum
 import math
 import numbers
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
+from .credentials import token_problem
 from .errors import LocalProtocolError, RemoteProtocolError
 from .frame import FRAME_SIZE
 from .residual import LAYOUTS, MAX_RESIDUAL_BYTES
@@ -92,6 +95,7 @@ class FieldType(enum.IntEnum):
     SOURCE = 2
     FRAME_SIZE = 3
     RESIDUAL = 4
+    TOKEN = 5
 
 
 _KNOWN_TYPES = frozenset(int(t) for t in FieldType)
@@ -134,6 +138,7 @@ class SessionHeader:
     extra_fields: tuple[tuple[int, bytes], ...] = ()
     flags: int = 0
     residual: tuple[int, int] | None = None
+    token: str | None = field(default=None, repr=False)  # never printed, never in a recording
 
     @classmethod
     def with_residual(cls, layout: int, k: int, **fields) -> "SessionHeader":
@@ -144,6 +149,10 @@ class SessionHeader:
     def frame_bytes(self) -> int:
         """Bytes of every frame of this session: 9, or 9 + k with the residual layer."""
         return FRAME_SIZE + (self.residual[1] if self.residual else 0)
+
+    def without_token(self) -> "SessionHeader":
+        """This header less its credential: what a recording and a log may hold."""
+        return replace(self, token=None) if self.token is not None else self
 
     def __post_init__(self) -> None:
         if not isinstance(self.fps, numbers.Real) or not math.isfinite(self.fps):
@@ -166,6 +175,8 @@ class SessionHeader:
             value = getattr(self, name)
             if value is not None and not isinstance(value, str):
                 raise LocalProtocolError(f"{name} must be a str or None, got {type(value).__name__}")
+        if self.token is not None and (problem := token_problem(self.token)) is not None:
+            raise LocalProtocolError(problem)
         if self.frame_size is not None:
             size = tuple(self.frame_size)
             if len(size) != 2 or not all(isinstance(v, int) and 1 <= v <= 0xFFFF for v in size):
@@ -206,6 +217,8 @@ class SessionHeader:
             fields.append((FieldType.FRAME_SIZE, _FRAME_SIZE_VALUE.pack(*self.frame_size)))
         if self.residual is not None:
             fields.append((FieldType.RESIDUAL, _RESIDUAL_VALUE.pack(*self.residual)))
+        if self.token is not None:
+            fields.append((FieldType.TOKEN, self.token.encode("ascii")))
         fields.extend(self.extra_fields)
         out = bytearray()
         for kind, value in fields:
@@ -263,6 +276,7 @@ def parse_header(data: bytes | bytearray | memoryview, start: int = 0, *,
             source=known.get(FieldType.SOURCE),  # type: ignore[arg-type]
             frame_size=known.get(FieldType.FRAME_SIZE),  # type: ignore[arg-type]
             residual=known.get(FieldType.RESIDUAL),  # type: ignore[arg-type]
+            token=known.get(FieldType.TOKEN),  # type: ignore[arg-type]
             extra_fields=tuple(extras),
         )
     except LocalProtocolError as exc:  # values the parser let through but the type refuses
@@ -330,6 +344,7 @@ class RejectCode(enum.IntEnum):
     MALFORMED = 4
     BUSY = 5
     UNSUPPORTED_LAYOUT = 6
+    AUTH = 7  # no token, or not the synthesizer's (`protocol.credentials`)
 
 
 _REJECT_CODES = frozenset(int(c) for c in RejectCode)

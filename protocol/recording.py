@@ -2,8 +2,11 @@
 
 This is the one module of `protocol` that does I/O (files only).  A recording is
 exactly the bytes the analyzer sends on the wire — the session header, then one
-frame per video frame (9 bytes, or 9 + k with the residual layer the header names) — so replaying a recording is sending the file,
-and anything that reads a stream reads a recording.  Suggested extension: `.nb`.
+frame per video frame (9 bytes, or 9 + k with the residual layer the header names) — so
+replaying a recording is sending the file, and anything that reads a stream reads a
+recording.  Suggested extension: `.nb`.  One exception: the header's TOKEN field (the
+session's shared secret) is never written, since a recording gets shared and a credential
+must not be.
 
 Writing flushes every frame to the operating system as it is written (the file
 is unbuffered), so a crash loses at most the frame being written; `close`
@@ -35,23 +38,32 @@ RECORDING_SUFFIX = ".nb"
 _CHUNK = 1 << 16
 
 
+def _shareable_header(header: SessionHeader | bytes) -> tuple[SessionHeader, bytes]:
+    """The header a recording holds, and its bytes: the given bytes exactly, unless they carry
+    a token, which is dropped (the header is then re-encoded)."""
+    if isinstance(header, SessionHeader):
+        return header.without_token(), header.without_token().encode()
+    raw = bytes(header)
+    try:
+        parsed = SessionHeader.decode(raw)
+    except RemoteProtocolError as exc:
+        raise LocalProtocolError(f"not a valid session header: {exc}") from None
+    if parsed.token is None:
+        return parsed, raw
+    return parsed.without_token(), parsed.without_token().encode()
+
+
 class RecordingWriter:
     """Writes a recording: the header at once, then each frame as it comes.
 
     ``RecordingWriter(path, header)`` refuses to replace an existing file unless
-    ``overwrite=True`` (a recording is not lost by accident).  Use as a context
-    manager or call `close`.
+    ``overwrite=True`` (a recording is not lost by accident).  A header carrying a
+    token is written without it.  Use as a context manager or call `close`.
     """
 
     def __init__(self, path: str | os.PathLike, header: SessionHeader | bytes, *,
                  overwrite: bool = False, fsync: bool = True) -> None:
-        raw_header = header.encode() if isinstance(header, SessionHeader) else bytes(header)
-        if not isinstance(header, SessionHeader):
-            try:
-                header = SessionHeader.decode(raw_header)
-            except RemoteProtocolError as exc:
-                raise LocalProtocolError(f"not a valid session header: {exc}") from None
-        self.header = header
+        self.header, raw_header = _shareable_header(header)
         self.path = Path(path)
         self.fsync = fsync
         self.frames_written = 0

@@ -64,7 +64,7 @@ def test_any_chunking_gives_identical_events(cuts):
 
 # Optional-field blocks as a sender (honest or not) might build them: TLVs of known and unknown
 # types whose declared length may be shorter or longer than the value that follows it.
-tlv_fields = st.lists(st.tuples(st.sampled_from([1, 2, 3, 4, 200]), st.binary(max_size=12), st.integers(-3, 3)),
+tlv_fields = st.lists(st.tuples(st.sampled_from([1, 2, 3, 4, 5, 200]), st.binary(max_size=12), st.integers(-3, 3)),
                       max_size=5)
 
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.header import (
-    HEADER_FIXED_SIZE, MAX_OPTIONAL_BLOCK, Accept, Reject, RejectCode, SessionHeader, check_header,
+    HEADER_FIXED_SIZE, MAX_OPTIONAL_BLOCK, Accept, FieldType, Reject, RejectCode, SessionHeader, check_header,
     decode_reply, parse_header, parse_reply, reject_for,
 )
 
@@ -41,6 +41,7 @@ def test_minimal_header_bytes():
 
 
 texts = st.one_of(st.none(), st.text(max_size=40))
+UNKNOWN_TYPES = [t for t in range(256) if t not in set(map(int, FieldType))]
 headers = st.builds(
     SessionHeader,
     fps=st.floats(0.01, 655.35),
@@ -49,9 +50,11 @@ headers = st.builds(
     session_name=texts,
     source=texts,
     frame_size=st.one_of(st.none(), st.tuples(st.integers(1, 65535), st.integers(1, 65535))),
-    extra_fields=st.lists(st.tuples(st.integers(5, 255), st.binary(max_size=30)), max_size=4).map(tuple),
+    extra_fields=st.lists(st.tuples(st.sampled_from(UNKNOWN_TYPES), st.binary(max_size=30)), max_size=4).map(tuple),
     flags=st.integers(0, 255),
     residual=st.one_of(st.none(), st.tuples(st.integers(1, 255), st.integers(1, 7))),
+    token=st.one_of(st.none(), st.text(st.characters(min_codepoint=0x21, max_codepoint=0x7E), min_size=1,
+                                       max_size=40)),
 )
 
 
