@@ -4,13 +4,14 @@
 PYTHON ?= python3
 VENV   := .venv
 PY     := $(VENV)/bin/python
-MEDIAPIPE := mediapipe==1.2.3
+# mediapipe's pin lives in requirements.lock, on its "# no-deps:" line (see $(STAMP) for why).
+MEDIAPIPE := $(shell sed -n 's/^\# no-deps: //p' requirements.lock)
 # The venv is rebuilt when the lock changes (the stamp's name carries the lock's hash).
 LOCK_HASH := $(shell sha256sum requirements.lock | cut -c1-12)
 STAMP  := $(VENV)/.installed-$(LOCK_HASH)
 DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium
 
-.PHONY: setup system-deps venv assets test demo live bench experiments clean
+.PHONY: setup system-deps venv runtime-venv assets test demo live bench experiments clean
 
 setup: system-deps venv assets
 
@@ -36,6 +37,13 @@ $(STAMP): requirements.lock
 	$(PY) -m pip install -q --no-deps -e .
 	rm -f $(VENV)/.installed-*
 	touch $@
+
+# The Docker image: pyproject's runtime dependencies only, at the lock's versions, and mediapipe as above.
+runtime-venv:
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c requirements.lock -e .
+	$(PY) -m pip install -q --no-deps $(MEDIAPIPE)
 
 assets: venv
 	$(PY) -m lab.assets fetch

@@ -207,6 +207,11 @@ def _run(args) -> int:
         return 0 if not stats["error"] else 1
     if args.command == "inspect":
         from .pictures import write_pictures
+        try:
+            import pyvista  # noqa: F401 (the mesh picture; an extra that the runtime install leaves out)
+        except ImportError:
+            print("synthesizer inspect: needs pyvista: pip install 'ninebyte[inspect]'", file=sys.stderr)
+            return 1
         for path in write_pictures(args.out):
             print(f"wrote {path}")
         return 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -120,6 +121,17 @@ def test_inspect_writes_the_pictures(tmp_path):
     assert mesh is not None and mesh.shape[0] > 500
     assert ((mesh[..., 2] > 200) & (mesh[..., 1] < 60)).sum() > 50  # red feature-point marks
     assert cv2.imread(str(tmp_path / "pics" / "pose.png")) is not None
+
+
+def test_inspect_without_pyvista_says_which_extra(tmp_path):
+    """The runtime install (Docker image) leaves pyvista out: one line naming the extra, no traceback."""
+    (tmp_path / "pyvista.py").write_text("raise ImportError('pyvista is not installed here')\n")
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")])))
+    done = subprocess.run([sys.executable, "-m", "synthesizer", "inspect", "--out", str(tmp_path / "pics")],
+                          cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    assert done.stderr.strip() == "synthesizer inspect: needs pyvista: pip install 'ninebyte[inspect]'"
+    assert not (tmp_path / "pics").exists()
 
 
 def test_cli_unwritable_output_is_one_line(tmp_path):
