@@ -24,7 +24,8 @@ from analyzer.pose import CONTROL_LANDMARKS, calibrate_shape, face_frame_points,
 from analyzer.tracker import Detection
 from analyzer.errors import NeutralError
 from protocol.feature_points import landmark
-from protocol.vocabulary import FAPU_DIVISOR
+from protocol.vocabulary import FAPU_POINTS, DegenerateFaceError
+from protocol.vocabulary import fapus_from_points as table_ii
 
 
 @dataclass(frozen=True)
@@ -37,32 +38,12 @@ class NeutralFace:
     description: str
 
 
-def _y(p: np.ndarray, name: str) -> float:
-    return float(p[landmark(name), 1])
-
-
-def _x(p: np.ndarray, name: str) -> float:
-    return float(p[landmark(name), 0])
-
-
 def fapus_from_points(points: np.ndarray) -> dict[str, float]:
-    """Table II from pose-free neutral points (478, 3): IRISD, ES, ENS, MNS, MW (and AU).
-
-    IRISD is the mean of both eyes' lid distances Dy(3.1, 3.3), Dy(3.2, 3.4); ENS uses the
-    pupils' mean height against 9.15.  Distances are absolute (units must be positive).
-    """
-    irisd = (abs(_y(points, "3.1") - _y(points, "3.3")) + abs(_y(points, "3.2") - _y(points, "3.4"))) / 2
-    es = abs(_x(points, "3.5") - _x(points, "3.6"))
-    ens = abs((_y(points, "3.5") + _y(points, "3.6")) / 2 - _y(points, "9.15"))
-    mns = abs(_y(points, "9.15") - _y(points, "2.2"))
-    mw = abs(_x(points, "8.3") - _x(points, "8.4"))
-    units = {"IRISD": irisd, "ES": es, "ENS": ens, "MNS": mns, "MW": mw}
-    for name, value in units.items():
-        if not value > 1e-6:
-            raise NeutralError(f"neutral face gives a degenerate {name} ({value:.3g}): eyes closed or no face?")
-    out = {k: v / FAPU_DIVISOR for k, v in units.items()}
-    out["AU"] = 1e-5
-    return out
+    """Table II (`protocol.vocabulary.fapus_from_points`) from pose-free neutral points (478, 3)."""
+    try:
+        return table_ii({name: points[landmark(name)] for name in FAPU_POINTS})
+    except DegenerateFaceError as exc:
+        raise NeutralError(f"neutral face gives {exc}: eyes closed or no face?") from exc
 
 
 def generic_neutral() -> NeutralFace:

@@ -13,6 +13,7 @@ Conventions used everywhere in ninebyte:
 from __future__ import annotations
 
 import csv
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -36,6 +37,35 @@ FAPUS: dict[str, str] = {
 }
 FAPU_DIVISOR = 1024.0
 ANGULAR_UNIT_RAD = 1e-5
+# The feature points Table II measures.
+FAPU_POINTS: tuple[str, ...] = ("3.1", "3.2", "3.3", "3.4", "3.5", "3.6", "9.15", "2.2", "8.3", "8.4")
+
+
+class DegenerateFaceError(ValueError):
+    """A neutral face whose Table II distance is about zero (eyes closed, no face)."""
+
+
+def fapus_from_points(points: Mapping[str, Sequence[float]]) -> dict[str, float]:
+    """Table II: each FAPU of a neutral, pose-free face, in the points' own unit per FAPU.
+
+    points: feature-point name -> (x, y, z) in the face frame (at least `FAPU_POINTS`).  IRISD is
+    the mean of both eyes' lid distances Dy(3.1, 3.3), Dy(3.2, 3.4); ENS uses the pupils' mean
+    height against 9.15.  Distances are absolute, so a unit is positive whichever way the points
+    are mirrored; one about zero raises `DegenerateFaceError`.  AU is `ANGULAR_UNIT_RAD`.
+    """
+    x = {n: float(points[n][0]) for n in FAPU_POINTS}
+    y = {n: float(points[n][1]) for n in FAPU_POINTS}
+    distances = {
+        "IRISD": (abs(y["3.1"] - y["3.3"]) + abs(y["3.2"] - y["3.4"])) / 2,
+        "ES": abs(x["3.5"] - x["3.6"]),
+        "ENS": abs((y["3.5"] + y["3.6"]) / 2 - y["9.15"]),
+        "MNS": abs(y["9.15"] - y["2.2"]),
+        "MW": abs(x["8.3"] - x["8.4"]),
+    }
+    for name, value in distances.items():
+        if not value > 1e-6:
+            raise DegenerateFaceError(f"a degenerate {name} ({value:.3g})")
+    return {**{k: v / FAPU_DIVISOR for k, v in distances.items()}, "AU": ANGULAR_UNIT_RAD}
 
 # Direction word in the FAP table -> (axis, sign) in the face frame.
 DIRECTIONS: dict[str, tuple[str, int]] = {

@@ -41,7 +41,7 @@ from matplotlib.path import Path as PolygonPath
 from scipy.spatial import cKDTree
 
 from protocol.feature_points import FEATURE_POINTS
-from protocol.vocabulary import FAPU_DIVISOR
+from protocol.vocabulary import FAPU_POINTS, fapus_from_points
 
 from protocol.canonical_face import N_MESH, CanonicalFace, load_canonical_face
 
@@ -376,16 +376,8 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
 
 
 def measure_fapus(vertices: np.ndarray, feature_vertices: dict[str, int]) -> dict[str, float]:
-    """Table II on a neutral face: centimetres per FAPU."""
-    p = {n: vertices[i] for n, i in feature_vertices.items()}
-    return {
-        "IRISD": 0.5 * ((p["3.1"][1] - p["3.3"][1]) + (p["3.2"][1] - p["3.4"][1])) / FAPU_DIVISOR,
-        "ES": (p["3.5"][0] - p["3.6"][0]) / FAPU_DIVISOR,
-        "ENS": (0.5 * (p["3.5"][1] + p["3.6"][1]) - p["9.15"][1]) / FAPU_DIVISOR,
-        "MNS": (p["9.15"][1] - p["2.2"][1]) / FAPU_DIVISOR,
-        "MW": (p["8.3"][0] - p["8.4"][0]) / FAPU_DIVISOR,
-        "AU": 1e-5,
-    }
+    """Table II (`protocol.vocabulary.fapus_from_points`) on the model's neutral face: centimetres per FAPU."""
+    return fapus_from_points({name: vertices[feature_vertices[name]] for name in FAPU_POINTS})
 
 
 @functools.lru_cache(maxsize=1)

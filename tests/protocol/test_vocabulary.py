@@ -8,7 +8,8 @@ import pytest
 
 from protocol.facs import ACTION_UNITS, AU_FAPS, MEASURED_KEYS, MEASURES, TABLE_V
 from protocol.feature_points import FEATURE_POINTS, POSE_CONTROL_POINTS
-from protocol.vocabulary import EXPRESSION_FAPS, EXPRESSIONS, FAPS, FAPUS
+from protocol.vocabulary import (ANGULAR_UNIT_RAD, EXPRESSION_FAPS, EXPRESSIONS, FAPS, FAPU_DIVISOR, FAPUS,
+                                 DegenerateFaceError, fapus_from_points)
 
 
 def test_wire_order_of_expressions_is_fixed():
@@ -100,3 +101,22 @@ def test_corners_and_midline(canonical):
         assert abs(_p(canonical, mid)[0]) < 0.3
     # the nose tip is the most forward point of the face
     assert _p(canonical, "9.3")[2] == pytest.approx(canonical[:468, 2].max(), abs=0.5)
+
+
+def _toy_face() -> dict[str, tuple[float, float, float]]:
+    """A face of known Table II distances: IRISD 1, ES 6, ENS 4, MNS 2, MW 5 (x toward the face's left)."""
+    pts = {"3.1": (3, 1.5, 0), "3.3": (3, 0.5, 0), "3.2": (-3, 1.5, 0), "3.4": (-3, 0.5, 0),
+           "3.5": (3, 1, 0), "3.6": (-3, 1, 0), "9.15": (0, -3, 0), "2.2": (0, -5, 0),
+           "8.3": (2.5, -5, 0), "8.4": (-2.5, -5, 0)}
+    return pts
+
+
+def test_table_ii_units_are_neutral_distances_over_1024():
+    units = fapus_from_points(_toy_face())
+    expected = {"IRISD": 1, "ES": 6, "ENS": 4, "MNS": 2, "MW": 5}
+    assert units == {**{k: v / FAPU_DIVISOR for k, v in expected.items()}, "AU": ANGULAR_UNIT_RAD}
+    mirrored = {n: (-x, y, z) for n, (x, y, z) in _toy_face().items()}
+    assert fapus_from_points(mirrored) == units  # absolute distances: positive either way
+    closed = dict(_toy_face(), **{"3.1": (3, 0.5, 0), "3.2": (-3, 0.5, 0)})
+    with pytest.raises(DegenerateFaceError, match="IRISD"):
+        fapus_from_points(closed)
