@@ -228,7 +228,8 @@ class ReplyDecoder(_BufferedDecoder):
     def _parse_one(self):
         if self.state is _State.REPLY_DONE:
             if self.buffered:
-                raise RemoteProtocolError(self.offset, f"{self.buffered} bytes after the reply")
+                # No count of the bytes: how many have arrived depends on the chunking, the verdict must not.
+                raise RemoteProtocolError(self.offset, "bytes after the reply (the synthesizer sends nothing else)")
             return None
         parsed = parse_reply(self._buf, self._pos, stream_offset=self.offset)
         if parsed is None:

@@ -243,6 +243,16 @@ def test_reply_decoder_errors_and_truncation():
     assert events == [] and error.kind == "bad_magic"
 
 
+@settings(max_examples=100, deadline=None)
+@given(st.sampled_from([Accept(), Reject(RejectCode.BUSY, "full")]), st.binary(min_size=1, max_size=8),
+       st.lists(st.integers(0, 20), max_size=4))
+def test_every_split_of_a_reply_with_bytes_after_it_gives_the_same_verdict(reply, after, cuts):
+    data = reply.encode() + after
+    reference = run(ReplyDecoder(), [data])
+    assert reference[1] is not None and "after the reply" in reference[1].reason
+    assert run(ReplyDecoder(), split(data, cuts)) == reference
+
+
 @settings(max_examples=200, deadline=None)
 @given(st.binary(max_size=64), st.integers(1, 8))
 def test_fuzz_reply_decoder(data, chunk_size):
