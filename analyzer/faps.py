@@ -24,8 +24,8 @@ from analyzer.fapu import NeutralFace
 from analyzer.pose import Pose
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
+from protocol.vocabulary import AXIS_INDEX
 
-_AXIS = {"x": 0, "y": 1, "z": 2}
 _MIDLINE_CM = 0.3  # canonical |x| below this: on the midline, visible from both sides
 
 
@@ -45,7 +45,7 @@ class FapExtractor:
         ms = [MEASURES[k] for k in keys]
         self._point = np.array([landmark(m.point) for m in ms], dtype=np.intp)
         self._ref = np.array([landmark(m.reference) for m in ms], dtype=np.intp)
-        self._axis = np.array([_AXIS[m.axis] for m in ms], dtype=np.intp)
+        self._axis = np.array([AXIS_INDEX[m.axis] for m in ms], dtype=np.intp)
         self._sign = np.array([m.sign for m in ms], dtype=np.float64)
         self._fapu = np.array([neutral.fapus[m.fapu] for m in ms], dtype=np.float64)
         self._neutral = self.raw(neutral.points)

@@ -142,6 +142,9 @@ del _key, _m
 
 MEASURED_KEYS: tuple[str, ...] = tuple(k for k, m in MEASURES.items() if m.measured)
 
+# The FAPs the measures move (24 of them), ascending: what the synthesizer reconstructs.
+USED_FAPS: tuple[int, ...] = tuple(sorted({m.fap for m in MEASURES.values()}))
+
 # Table III: the FAP quantities that code each AU.  AU25/26/27 all move FAP 3 and 5_;
 # they differ by how far (slight, middle, large), which the model's CPTs express.
 AU_FAPS: dict[int, tuple[str, ...]] = {

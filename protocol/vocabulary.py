@@ -67,6 +67,9 @@ def fapus_from_points(points: Mapping[str, Sequence[float]]) -> dict[str, float]
             raise DegenerateFaceError(f"a degenerate {name} ({value:.3g})")
     return {**{k: v / FAPU_DIVISOR for k, v in distances.items()}, "AU": ANGULAR_UNIT_RAD}
 
+# Axis letter of the face frame -> coordinate index of an (..., 3) array.
+AXIS_INDEX: dict[str, int] = {"x": 0, "y": 1, "z": 2}
+
 # Direction word in the FAP table -> (axis, sign) in the face frame.
 DIRECTIONS: dict[str, tuple[str, int]] = {
     "up": ("y", +1), "down": ("y", -1),

@@ -30,16 +30,12 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from protocol.facs import MEASURES
-from protocol.vocabulary import FAPS
+from protocol.facs import USED_FAPS
+from protocol.vocabulary import AXIS_INDEX, FAPS
 
 from .face_model import (FaceModel, LEFT_EYE_LOWER, LEFT_EYE_UPPER, RIGHT_EYE_LOWER, RIGHT_EYE_UPPER, contour_y,
                          lip_line_y, smoothstep)
 
-# The FAPs the expression model reconstructs (24 of them), in ascending order.
-USED_FAPS: tuple[int, ...] = tuple(sorted({m.fap for m in MEASURES.values()}))
-
-_AXIS = {"x": 0, "y": 1, "z": 2}
 SQUEEZE_KNEES = (80.0, 160.0)  # ES: where the brow-squeeze table bends (see `FaceRig.trajectory`)
 CORNER_KNEE = 400.0  # MNS: where the mouth-corner-raise table bends
 
@@ -112,7 +108,7 @@ def fap_direction(fap: int) -> np.ndarray:
     """Unit vector of a FAP's positive direction in the face frame."""
     axis, sign = FAPS[fap].axis_sign  # type: ignore[misc]
     d = np.zeros(3)
-    d[_AXIS[axis]] = sign
+    d[AXIS_INDEX[axis]] = sign
     return d
 
 

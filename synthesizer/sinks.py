@@ -19,10 +19,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from protocol.facs import MEASURES
+from protocol.facs import MEASURES, USED_FAPS
 from protocol.vocabulary import EXPRESSIONS
-
-from .deformation import USED_FAPS
 
 log = logging.getLogger(__name__)
 

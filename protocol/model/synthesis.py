@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from protocol.facs import MEASURES
+from protocol.facs import MEASURES, USED_FAPS
 from protocol.model.model import ExpressionModel
 
 _INTENSITY = np.array([0.0, 0.5, 1.0])  # E[level] / 2
@@ -40,7 +40,7 @@ class FapSynthesizer:
         self.f_max = model.f_max  # (6, n_fap)
         self.span = self.apex - self.neutral
         # Signed MPEG-4 FAPs: value = amp(k) - amp(k_) where an opposite variant exists.
-        self.fap_numbers = tuple(sorted({m.fap for m in MEASURES.values()}))
+        self.fap_numbers = USED_FAPS
         self._combine = np.zeros((len(self.measure_keys), len(self.fap_numbers)))
         for j, k in enumerate(self.measure_keys):
             m = MEASURES[k]

@@ -10,11 +10,10 @@ from analyzer.pose import estimate_pose, to_up_frame
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.pose_convention import rotation_matrix
-from protocol.vocabulary import FAPU_DIVISOR
+from protocol.vocabulary import AXIS_INDEX, FAPU_DIVISOR
 
 NEUTRAL = generic_neutral()
 SHAPE = load_canonical_face().vertices
-_AXIS = {"x": 0, "y": 1, "z": 2}
 
 
 def frontal_pose():
@@ -43,7 +42,7 @@ def test_each_measure_sign_and_size(key):
     m = MEASURES[key]
     fapu = NEUTRAL.fapus[m.fapu]
     points = NEUTRAL.points.copy()
-    points[landmark(m.point), _AXIS[m.axis]] += m.sign * 100 * fapu
+    points[landmark(m.point), AXIS_INDEX[m.axis]] += m.sign * 100 * fapu
     values = FapExtractor(NEUTRAL).measure(points, frontal_pose())
     assert values[key] == pytest.approx(100.0)
     opposite = key[:-1] if key.endswith("_") else key + "_"
