@@ -34,15 +34,6 @@ log = logging.getLogger(__name__)
 RETRYABLE_REJECTS = frozenset({RejectCode.BUSY})
 
 
-def parse_endpoint(text: str) -> tuple[str, int]:
-    """"HOST:PORT" (or ":PORT" for localhost, "[::1]:PORT" for IPv6) -> (host, port)."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"expected HOST:PORT, got {text!r}")
-    host = host.strip("[]") or "127.0.0.1"
-    return host, int(port)
-
-
 @dataclass
 class ClientStats:
     sent: int = 0

@@ -275,7 +275,8 @@ class Analyzer:
         self.stop_event.set()
 
     def run(self) -> dict:
-        from analyzer.client import StreamClient, parse_endpoint
+        from analyzer.client import StreamClient
+        from protocol.address import parse_host_port
         from analyzer.outputs import CsvSink, StageStats, write_stats_json
         from protocol.header import SessionHeader
         from protocol.recording import RecordingWriter
@@ -286,7 +287,7 @@ class Analyzer:
         endpoint = None
         if cfg.connect:
             try:
-                endpoint = parse_endpoint(cfg.connect)
+                endpoint = parse_host_port(cfg.connect)
             except ValueError as exc:
                 raise ConfigError(f"--connect: {exc}") from None
         source = open_source(cfg.source, realtime=cfg.realtime, fps=cfg.fps, width=cfg.width, height=cfg.height)

@@ -12,6 +12,8 @@ import signal
 import sys
 from pathlib import Path
 
+from protocol.address import parse_host_port
+
 log = logging.getLogger("synthesizer")
 
 # Environment defaults for `serve` (a flag always wins): how docker-compose.yml configures it.
@@ -36,16 +38,10 @@ def _size(text: str) -> tuple[int, int]:
 
 
 def _listen(text: str) -> tuple[str, int]:
-    host, sep, port = text.rpartition(":")
-    if not sep:
-        host, port = "127.0.0.1", text
     try:
-        p = int(port)
-        if not 0 <= p <= 65535:
-            raise ValueError
+        return parse_host_port(text, any_port=True)
     except ValueError:
         raise argparse.ArgumentTypeError(f"--listen must be HOST:PORT, got {text!r}") from None
-    return host or "127.0.0.1", p
 
 
 def _seconds(text: str) -> float:

@@ -4,19 +4,11 @@ import threading
 
 import pytest
 
-from analyzer.client import StreamClient, parse_endpoint
+from analyzer.client import StreamClient
 from analyzer.pipeline import Analyzer, AnalyzerConfig
 from protocol.frame import FRAME_SIZE, encode_frame
 from protocol.header import Accept, RejectCode, SessionHeader
 from analyzer_helpers import asset, wait_for
-
-
-def test_parse_endpoint():
-    assert parse_endpoint("127.0.0.1:9000") == ("127.0.0.1", 9000)
-    assert parse_endpoint(":9000") == ("127.0.0.1", 9000)
-    assert parse_endpoint("[::1]:9000") == ("::1", 9000)
-    with pytest.raises(ValueError):
-        parse_endpoint("localhost")
 
 
 def test_loopback_streams_every_frame(frame_server, model_and_fingerprint):
