@@ -9,10 +9,10 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
 import sys
 
 from analyzer.errors import AnalyzerError
+from protocol.environment import env_default
 
 # Environment variables that give flags their defaults (the flag wins).
 ENVIRONMENT = {
@@ -27,11 +27,6 @@ ENVIRONMENT = {
 }
 
 
-def _env(name: str, default=None):
-    value = os.environ.get(name)
-    return value if value not in (None, "") else default
-
-
 def build_parser() -> argparse.ArgumentParser:
     env_help = "\n".join(f"  {k:<22} default for --{v.replace('_', '-')}" if v != "source" else f"  {k:<22} default SOURCE"
                          for k, v in ENVIRONMENT.items())
@@ -42,18 +37,18 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="environment variables:\n" + env_help,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("source", nargs="?", default=_env("NINEBYTE_SOURCE"),
+    p.add_argument("source", nargs="?", default=env_default("NINEBYTE_SOURCE"),
                    help="/dev/videoN or a camera index, a video file, an image, or a folder of images")
     out = p.add_argument_group("outputs")
-    out.add_argument("--connect", metavar="HOST:PORT", default=_env("NINEBYTE_CONNECT"),
+    out.add_argument("--connect", metavar="HOST:PORT", default=env_default("NINEBYTE_CONNECT"),
                      help="stream the session to a synthesizer (reconnects with backoff)")
     out.add_argument("--wait-connect", type=float, default=None, metavar="SECONDS",
                      help="with --connect: wait up to SECONDS for the synthesizer before the first frame "
                           "(default: 5 for files and stills, 0 for live sources)")
-    out.add_argument("--record", metavar="FILE", default=_env("NINEBYTE_RECORD"),
+    out.add_argument("--record", metavar="FILE", default=env_default("NINEBYTE_RECORD"),
                      help="write the same bytes to a recording (.nb), flushed per frame")
-    out.add_argument("--csv", metavar="FILE", default=_env("NINEBYTE_CSV"), help="one row per frame")
-    out.add_argument("--stats-json", metavar="FILE", default=_env("NINEBYTE_STATS_JSON"),
+    out.add_argument("--csv", metavar="FILE", default=env_default("NINEBYTE_CSV"), help="one row per frame")
+    out.add_argument("--stats-json", metavar="FILE", default=env_default("NINEBYTE_STATS_JSON"),
                      help="frames, frames_with_face, fps, stage_ms as JSON")
     src = p.add_argument_group("source")
     src.add_argument("--realtime", action="store_true", help="pace a file at its frame rate (drop when behind)")
@@ -64,21 +59,21 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--stills", action="store_true",
                      help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
     neu = p.add_argument_group("neutral face (FAPUs and FAP zero points)")
-    neu.add_argument("--neutral", metavar="IMAGE_OR_VIDEO|generic", default=_env("NINEBYTE_NEUTRAL"),
+    neu.add_argument("--neutral", metavar="IMAGE_OR_VIDEO|generic", default=env_default("NINEBYTE_NEUTRAL"),
                      help="default: the first --neutral-frames faces of the source (stills and a lone image: generic)")
     neu.add_argument("--neutral-frames", type=int, default=5, metavar="N", help="neutral = median of N faces (default 5)")
     neu.add_argument("--neutral-from-labels", metavar="TSV",
                      help="stills: pair each photo with its performer's neutral photos (columns path, performer, posed_label)")
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
     misc = p.add_argument_group("misc")
-    misc.add_argument("--session-name", default=_env("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
+    misc.add_argument("--session-name", default=env_default("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
     misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="procrustes",
                       help="pose control points: the landmarker's 33 most rigid landmarks, weighted (default; 1.9 deg pitch error on video_dev vs 5.0) or the paper's 7 (eye corners, nose)")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")
     misc.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
-    misc.add_argument("--log-level", default=_env("NINEBYTE_LOG_LEVEL", "INFO"),
+    misc.add_argument("--log-level", default=env_default("NINEBYTE_LOG_LEVEL", "INFO"),
                       choices=["DEBUG", "INFO", "WARNING", "ERROR"])
     return p
 

@@ -18,7 +18,6 @@ import argparse
 import csv
 import json
 import logging
-import os
 import shutil
 import signal
 import socket
@@ -32,6 +31,7 @@ import numpy as np
 
 from analyzer.sources import read_video_frames
 from lab.assets import AssetError, asset_path
+from protocol.environment import env_default
 from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
 from protocol.vocabulary import EXPRESSIONS
@@ -234,7 +234,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lab.demo", description=__doc__.splitlines()[0])
-    parser.add_argument("--source", default=os.environ.get("NINEBYTE_DEMO_SOURCE"),
+    parser.add_argument("--source", default=env_default("NINEBYTE_DEMO_SOURCE"),
                         help="video file or /dev/videoN (default: the pinned sample clip)")
     parser.add_argument("--out", default="out", type=Path, help="output folder (default: out)")
     parser.add_argument("--max-frames", type=int, default=None)

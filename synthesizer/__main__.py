@@ -7,12 +7,12 @@ import asyncio
 import json
 import logging
 import math
-import os
 import signal
 import sys
 from pathlib import Path
 
 from protocol.address import parse_host_port
+from protocol.environment import env_default
 
 log = logging.getLogger("synthesizer")
 
@@ -21,10 +21,6 @@ ENVIRONMENT = {
     "NINEBYTE_LISTEN": "--listen", "NINEBYTE_OUT": "--out", "NINEBYTE_PREVIEW": "--preview",
     "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout",
 }
-
-
-def _env(name: str, default=None):
-    return os.environ.get(name) or default
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -126,7 +122,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("--size", type=_size, default=_env("NINEBYTE_SIZE", "640x480"), help="output WxH (default 640x480)")
+        p.add_argument("--size", type=_size, default=env_default("NINEBYTE_SIZE", "640x480"), help="output WxH (default 640x480)")
         p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default="fxaa")
         p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
         p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
@@ -135,15 +131,15 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="environment variables (defaults for the flags): "
                               + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
     # argparse passes string defaults through `type`, so the environment's text is checked like a flag's.
-    s.add_argument("--listen", type=_listen, default=_env("NINEBYTE_LISTEN", "127.0.0.1:9999"),
+    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN", "127.0.0.1:9999"),
                    help="HOST:PORT (default 127.0.0.1:9999)")
-    s.add_argument("--out", type=Path, required=_env("NINEBYTE_OUT") is None, default=_env("NINEBYTE_OUT"),
+    s.add_argument("--out", type=Path, required=env_default("NINEBYTE_OUT") is None, default=env_default("NINEBYTE_OUT"),
                    help="output folder")
-    s.add_argument("--idle-timeout", type=_seconds, default=_env("NINEBYTE_IDLE_TIMEOUT", 10.0),
+    s.add_argument("--idle-timeout", type=_seconds, default=env_default("NINEBYTE_IDLE_TIMEOUT", 10.0),
                    help="seconds without bytes before a session ends")
     s.add_argument("--handshake-timeout", type=_seconds, default=5.0, help="seconds to send the session header")
     s.add_argument("--max-sessions", type=_at_least_one, default=16, help="sessions rendered at once (default 16)")
-    s.add_argument("--preview", type=_port, default=_env("NINEBYTE_PREVIEW"), metavar="PORT",
+    s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")
