@@ -8,8 +8,8 @@ A pipeline of small stages, one module each:
 * (`protocol.canonical_face`: the tracker's generic 3D face, read from the .task bundle.)
 * `pose`: weak-perspective pose and pose removal (Eqs. 2-5); `fapu` / `neutral`: the neutral
   face and its FAPUs (Table II); `faps`: the Table III measures in FAPU, missing when unreliable.
-* `pipeline`: `analyze_frames`, `analyze_stills` (iterators of `FrameResult`) and `Analyzer`
-  (the daemon loop); `client`: the TCP client; `outputs`: CSV, statistics.
+* `pipeline`: `analyze_frames`, `analyze_stills` (iterators of `FrameResult`); `daemon`:
+  `Analyzer` (the daemon loop); `client`: the TCP client; `outputs`: sinks (CSV, recording), statistics.
 * `cli` (``python -m analyzer``).
 
 Its bench (``python -m lab.bench.analyzer``) and pose evaluation (``python -m lab.evaluate_pose``)

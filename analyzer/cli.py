@@ -1,8 +1,9 @@
 """Command line of the analyzer daemon: ``python -m analyzer SOURCE [outputs]``.
 
 Errors the user can fix (bad source, bad flag, missing neutral) print one line to stderr
-and exit non-zero; no traceback.  The summary line goes to stdout at the end (also after
-SIGINT/SIGTERM, which stop the loop cleanly and close the recording).
+and exit non-zero; no traceback (the exit statuses are listed in `analyzer.errors`).  The
+summary line goes to stdout at the end (also after SIGINT/SIGTERM, which stop the loop
+cleanly and close the recording, and when a --connect session was refused).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import argparse
 import logging
 import sys
 
-from analyzer.errors import AnalyzerError
+from analyzer.errors import AnalyzerError, StreamError
 from protocol.environment import env_default
 
 # Environment variables that give flags their defaults (the flag wins).
@@ -88,7 +89,7 @@ def main(argv: list[str] | None = None) -> int:
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     if not args.source:
         parser.error("no SOURCE given (argument or NINEBYTE_SOURCE)")
-    from analyzer.pipeline import Analyzer, AnalyzerConfig
+    from analyzer.daemon import Analyzer, AnalyzerConfig
 
     config = AnalyzerConfig(
         source=args.source, connect=args.connect, record=args.record, csv=args.csv, stats_json=args.stats_json,
@@ -111,6 +112,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"analyzer: error: {exc}", file=sys.stderr)
         return 1
     print(analyzer.summary)
+    if analyzer.stream_failure is not None:
+        print(f"analyzer: error: {analyzer.stream_failure}", file=sys.stderr)
+        return StreamError.exit_code
     return 0  # also after SIGINT/SIGTERM: the shutdown was clean and the outputs are complete
 
 

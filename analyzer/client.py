@@ -11,6 +11,10 @@ slower than the video (drops are counted).  The thread owns the socket:
                  keeps analysing and recording.
     peer absent / gone -> retry with exponential backoff (capped), then a fresh header.
 
+Each attempt ends in an `Outcome`, and the retry policy reads only that.  After `close`,
+`failure()` says why the session was not streamed (refused for good, or nothing streamed
+at all), which the CLI turns into its exit status.
+
 Frames produced while no synthesizer listens are not replayed on reconnect: a session
 resumes live, with a fresh header (they are counted as ``dropped_offline``).
 """
@@ -18,6 +22,7 @@ resumes live, with a fresh header (they are counted as ``dropped_offline``).
 from __future__ import annotations
 
 import collections
+import enum
 import logging
 import select
 import socket
@@ -32,6 +37,25 @@ from protocol.header import Accept, Reject, RejectCode
 log = logging.getLogger(__name__)
 
 RETRYABLE_REJECTS = frozenset({RejectCode.BUSY})
+
+
+class Outcome(enum.Enum):
+    """How one connection attempt ended; `StreamClient._run` decides the next step from it alone."""
+
+    UNREACHABLE = "unreachable"  # no connection (refused, timed out, no route)
+    LOST = "lost"  # connected, then failed before or without an Accept (closed, error, timeout)
+    BUSY = "busy"  # a Reject worth retrying (the server is full)
+    REFUSED = "refused"  # a Reject that no retry of this header can change: streaming stops for good
+    ENDED = "ended"  # accepted and streamed, then the peer went away: it was there, retry soon
+    CLOSED = "closed"  # we closed it (drained at the end of the run)
+
+    @property
+    def retry(self) -> bool:
+        return self not in (Outcome.REFUSED, Outcome.CLOSED)
+
+    @property
+    def backoff_resets(self) -> bool:
+        return self is Outcome.ENDED
 
 
 @dataclass
@@ -60,6 +84,7 @@ class StreamClient:
         self.stats = ClientStats()
         self.fatal: str | None = None  # why streaming stopped for good
         self.streaming = threading.Event()  # set while a session is accepted
+        self._settled = threading.Event()  # set once accepted, or refused for good
         self._queue: collections.deque = collections.deque(maxlen=queue_size)
         self._cond = threading.Condition()
         self._stop = threading.Event()
@@ -71,6 +96,11 @@ class StreamClient:
     def start(self) -> "StreamClient":
         self._thread.start()
         return self
+
+    def wait_streaming(self, timeout_s: float) -> bool:
+        """Wait until a session is accepted (True), refused for good or timed out (False)."""
+        self._settled.wait(timeout_s)
+        return self.streaming.is_set()
 
     def submit(self, frame: bytes, captured: float | None = None) -> None:
         """Queue one 9-byte frame; never blocks (drops the oldest when full)."""
@@ -98,78 +128,104 @@ class StreamClient:
             self._cond.notify()
         self._thread.join(timeout=drain_timeout_s + 1.0)
 
+    def failure(self) -> str | None:
+        """Why the session was not streamed, once closed: a refusal for good, or nothing
+        streamed at all (every answer BUSY, or no synthesizer reached); None when it was."""
+        if self.fatal is not None:
+            return self.fatal
+        if self.stats.connections:
+            return None
+        peer = f"{self.host}:{self.port}"
+        if self.stats.rejects:
+            return f"nothing was streamed: the synthesizer at {peer} answered {self.stats.rejects[-1]}"
+        return f"nothing was streamed: no synthesizer accepted a connection at {peer}"
+
     # ---- network thread ---------------------------------------------------------------
     def _run(self) -> None:
         backoff = self.backoff_initial_s
         while not self._stop.is_set():
-            self.stats.attempts += 1
-            try:
-                sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
-            except OSError as exc:
-                self._log.debug("connect failed: %s", exc)
-                if self._stop.wait(backoff):
-                    break
-                backoff = min(backoff * 2, self.backoff_max_s)
-                continue
-            try:
-                sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                outcome = self._session(sock)
-            except (OSError, ProtocolError) as exc:
-                outcome = "lost"
-                self._log.warning("synthesizer connection lost: %s", exc)
-            finally:
-                self.streaming.clear()
-                sock.close()
-            if outcome == "fatal":
+            outcome = self._attempt()
+            if not outcome.retry:
                 return
-            if outcome == "accepted-then-lost":
+            if outcome.backoff_resets:
                 backoff = self.backoff_initial_s  # it was there: retry soon
-            elif self._stop.wait(backoff):
-                break
-            else:
-                backoff = min(backoff * 2, self.backoff_max_s)
+                continue
+            if self._stop.wait(backoff):
+                return
+            backoff = min(backoff * 2, self.backoff_max_s)
 
-    def _session(self, sock: socket.socket) -> str:
+    def _attempt(self) -> Outcome:
+        """One connection: connect, handshake, stream; how it ended."""
+        self.stats.attempts += 1
+        try:
+            sock = self._connect()
+        except OSError as exc:
+            self._log.debug("connect failed: %s", exc)
+            return Outcome.UNREACHABLE
+        try:
+            return self._session(sock)
+        except (OSError, ProtocolError) as exc:
+            self._log.warning("synthesizer connection lost: %s", exc)
+            return Outcome.LOST
+        finally:
+            self.streaming.clear()
+            sock.close()
+
+    def _connect(self) -> socket.socket:
+        """The one place a socket to the synthesizer is made (TLS would wrap it here)."""
+        sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        return sock
+
+    def _session(self, sock: socket.socket) -> Outcome:
+        """Send the header, read the reply; stream on an Accept."""
         sock.settimeout(self.reply_timeout_s)
         sock.sendall(self.header)
         reply = self._read_reply(sock)
-        if isinstance(reply, Reject):
-            reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
-            self.stats.rejects.append(reason)
-            if reply.code in RETRYABLE_REJECTS:
-                self._log.warning("synthesizer busy (%s); will retry", reply.reason)
-                return "rejected"
-            self.fatal = f"synthesizer rejected the session: {reason}"
-            self._log.error("%s; streaming stops (analysis and recording go on)", self.fatal)
-            return "fatal"
         if reply is None:
             self._log.warning("synthesizer closed the connection before replying")
-            return "lost"
+            return Outcome.LOST
+        if isinstance(reply, Reject):
+            return self._rejected(reply)
         self.stats.connections += 1
         self._log.info("session accepted by %s:%d", self.host, self.port)
         with self._cond:
             self._queue.clear()  # nothing stale: the session starts live
         self.streaming.set()
+        self._settled.set()
         sock.settimeout(None)
-        sock.setblocking(True)
+        return self._stream(sock)
+
+    def _rejected(self, reply: Reject) -> Outcome:
+        reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
+        self.stats.rejects.append(reason)
+        if reply.code in RETRYABLE_REJECTS:
+            self._log.warning("synthesizer busy (%s); will retry", reply.reason)
+            return Outcome.BUSY
+        self.fatal = f"synthesizer rejected the session: {reason}"
+        self._log.error("%s; streaming stops (analysis and recording go on)", self.fatal)
+        self._settled.set()
+        return Outcome.REFUSED
+
+    def _stream(self, sock: socket.socket) -> Outcome:
+        """Send queued frames in batches until we close or the peer goes away."""
         while not self._stop.is_set():
             with self._cond:
-                while not self._queue and not self._stop.is_set():
-                    if self._drain:
-                        break
+                while not self._queue and not self._stop.is_set() and not self._drain:
                     self._cond.wait(timeout=0.2)
                     if not self._queue and _peer_closed(sock):
-                        return "accepted-then-lost"
+                        return Outcome.ENDED
                 batch = list(self._queue)
                 self._queue.clear()
-                if not batch and self._drain:
-                    return "closed"
-            if batch:
-                sock.sendall(b"".join(f for f, _ in batch))
-                now = time.perf_counter()
-                self.stats.sent += len(batch)
-                self.stats.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
-        return "closed"
+            if not batch:
+                if self._drain:
+                    return Outcome.CLOSED
+                continue
+            sock.sendall(b"".join(f for f, _ in batch))
+            now = time.perf_counter()
+            self.stats.sent += len(batch)
+            self.stats.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
+        return Outcome.CLOSED
 
     def _read_reply(self, sock: socket.socket) -> Accept | Reject | None:
         decoder = ReplyDecoder()

@@ -1,6 +1,16 @@
 """The analyzer's typed errors: each says in one line what is wrong and with what.
 
-The CLI prints ``str(error)`` and exits non-zero; it never shows a traceback for these.
+The CLI prints ``str(error)`` and exits with the error's ``exit_code``; it never shows a
+traceback for these.  Exit status of ``python -m analyzer``:
+
+0  done: every frame analysed, every output complete (also after SIGINT/SIGTERM)
+1  an operating-system error (a full disk, an output folder that cannot be written)
+2  a bad flag or environment variable (`ConfigError`), a recording that exists under --no-overwrite
+3  the source cannot be opened or read (`SourceError`)
+4  no neutral face where one was asked for (`NeutralError`)
+5  --connect: the session was not streamed (`StreamError`): the synthesizer refused it for
+   good, or no frame reached one (every answer BUSY, or none listening); the analysis, the
+   recording and the CSV are complete all the same
 """
 
 from __future__ import annotations
@@ -28,3 +38,9 @@ class ConfigError(AnalyzerError):
     """A flag or environment variable has a value that cannot work."""
 
     exit_code = 2
+
+
+class StreamError(AnalyzerError):
+    """The session was not streamed: refused by the synthesizer, or no synthesizer reached."""
+
+    exit_code = 5

@@ -1,7 +1,11 @@
-"""Where each frame's result goes: the CSV table, the recording, the stage statistics.
+"""Where each frame's result goes: the wire sinks, the CSV table, the stage statistics.
 
-All of these are thin: they take a `FrameResult` and write it.  The network client is in
-`analyzer.client`.
+All of these are thin: they take a `FrameResult` (or its 9 bytes) and write it.  `Outputs`
+holds two kinds of sink, so another output is one more object, not a change to the loop:
+
+* wire sinks get each frame's 9 bytes: ``submit(frame_bytes, captured)`` and ``close()``
+  (`analyzer.client.StreamClient`, `RecordingSink`; a publisher to a broker would be one);
+* row sinks get the whole result: ``write(result)`` and ``close()`` (`CsvSink`, `ProgressBar`).
 
 CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``frame``
 (index in the source; a live source's drops leave gaps), ``timestamp_s`` (media time),
@@ -17,6 +21,7 @@ from __future__ import annotations
 import csv
 import json
 import statistics
+import time
 from collections.abc import Iterable
 from pathlib import Path
 
@@ -63,22 +68,89 @@ class CsvSink:
             self._file.close()
 
 
+class RecordingSink:
+    """A wire sink writing the session to a recording (`protocol.recording`), flushed per frame."""
+
+    def __init__(self, path: str | Path, header, overwrite: bool = True):
+        from protocol.recording import RecordingWriter
+
+        self._writer = RecordingWriter(path, header, overwrite=overwrite)
+
+    def submit(self, frame_bytes: bytes, captured: float | None = None) -> None:
+        self._writer.write_frame(frame_bytes)
+
+    def close(self) -> None:
+        self._writer.close()
+
+
+class ProgressBar:
+    """A row sink that moves a tqdm bar one frame per result."""
+
+    def __init__(self, total: int | None, label: str):
+        from tqdm import tqdm
+
+        self._bar = tqdm(total=total, unit="frame", desc=label, leave=False)
+
+    def write(self, r) -> None:
+        self._bar.update(1)
+
+    def close(self) -> None:
+        self._bar.close()
+
+
+class Outputs:
+    """Every sink of a run.  `write` hands a result to the wire sinks first (their time is the
+    "send" stage and ends the latency), then to the row sinks; `close` closes all of them."""
+
+    def __init__(self) -> None:
+        self.wire: list = []
+        self.rows: list = []
+
+    def write(self, r) -> float:
+        """Hand `r` on; returns time.perf_counter() when its bytes had reached every wire sink."""
+        if r.frame_bytes is not None:
+            for sink in self.wire:
+                sink.submit(r.frame_bytes, r.captured)
+        done = time.perf_counter()
+        for sink in self.rows:
+            sink.write(r)
+        return done
+
+    def close(self) -> None:
+        """Close every sink (wire first, so the network drains while files close); a failing
+        close does not skip the others, and the first failure is raised at the end."""
+        failure = None
+        for sink in self.wire + self.rows:
+            try:
+                sink.close()
+            except Exception as exc:  # noqa: BLE001 -- re-raised below, after the rest closed
+                failure = failure or exc
+        self.wire, self.rows = [], []
+        if failure is not None:
+            raise failure
+
+
 class StageStats:
-    """Per-stage milliseconds and the processing rate (start-up excluded)."""
+    """Per-stage milliseconds, the processing rate (start-up excluded) and the capture drops."""
 
     def __init__(self) -> None:
         self.ms: dict[str, list[float]] = {s: [] for s in STAGES}
         self.frames = 0
         self.frames_with_face = 0
+        self.dropped_capture = 0  # frames the live capture threw away (`FrameResult.dropped_before`)
         self.first_captured: float | None = None
         self.last_done: float | None = None
-        self.latencies_ms: list[float] = []  # capture -> frame bytes ready (encoded)
+        self.latencies_ms: list[float] = []  # capture -> frame bytes handed to the wire sinks
 
-    def add(self, r, done: float) -> None:
+    def add(self, r, done: float, output_ms: float = 0.0) -> None:
+        """Count one result; ``output_ms``: time the outputs took (added to its "send" stage)."""
         self.frames += 1
         self.frames_with_face += int(r.success)
+        self.dropped_capture += r.dropped_before
         for stage, value in r.timings.items():
-            self.ms[stage].append(value)
+            self.ms[stage].append(value + output_ms if stage == "send" else value)
+        if "send" not in r.timings:
+            self.ms["send"].append(output_ms)
         if self.first_captured is None or r.captured < self.first_captured:
             self.first_captured = r.captured
         self.last_done = done

@@ -23,7 +23,7 @@ import re
 import threading
 import time
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import cv2
@@ -45,6 +45,9 @@ class Frame:
     timestamp_s: media time (file: index / fps; live: seconds since the source opened).
     captured: time.perf_counter() when the frame left the decoder (latency is measured from it).
     name: file name for image sources, else "".
+    decode_ms: time spent decoding this frame (the "decode" stage).
+    dropped_before: frames the newest-frame capture threw away since the previous frame it
+      handed on (always 0 for files read as fast as possible).
     """
 
     image: np.ndarray
@@ -52,7 +55,8 @@ class Frame:
     timestamp_s: float
     captured: float
     name: str = ""
-    decode_ms: float = 0.0  # time spent decoding this frame (the "decode" stage)
+    decode_ms: float = 0.0
+    dropped_before: int = 0
 
 
 class Source:
@@ -66,7 +70,6 @@ class Source:
         self.fps = fps
         self.size = size  # (width, height) of the first frame
         self.frame_count = frame_count  # None when unknown (live)
-        self.dropped = 0  # frames thrown away because the consumer was behind
 
     def frames(self) -> Iterator[Frame]:
         raise NotImplementedError
@@ -316,13 +319,18 @@ class Prefetcher(_Worker):
 
 
 class LatestFrameGrabber(_Worker):
-    """Read a live source in a thread and keep only the newest frame (drop, never queue)."""
+    """Read a live source in a thread and keep only the newest frame (drop, never queue).
+
+    Each frame handed on says how many were dropped before it (`Frame.dropped_before`), so
+    the count travels forward with the frames; `dropped` is this grabber's running total.
+    """
 
     def __init__(self, frames: Iterator[Frame]):
         super().__init__(frames, "capture")
         self._cond = threading.Condition()
         self._latest: Frame | None = None
         self._ended = False
+        self._unreported = 0  # drops since the last frame handed on
         self.dropped = 0
         self._thread.start()
 
@@ -333,6 +341,7 @@ class LatestFrameGrabber(_Worker):
             else:
                 if self._latest is not None:
                     self.dropped += 1
+                    self._unreported += 1
                 self._latest = item
             self._cond.notify()
 
@@ -342,11 +351,12 @@ class LatestFrameGrabber(_Worker):
                 while self._latest is None and not self._ended:
                     self._cond.wait()
                 item, self._latest = self._latest, None
+                drops, self._unreported = self._unreported, 0
             if item is None:  # ended and nothing left
                 if self.error is not None:
                     raise self.error
                 return
-            yield item
+            yield replace(item, dropped_before=item.dropped_before + drops) if drops else item
 
 
 def threaded_frames(source: Source, depth: int = 4):

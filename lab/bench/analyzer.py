@@ -28,7 +28,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from analyzer.pipeline import Analyzer, AnalyzerConfig, load_expression_filter
+from analyzer.daemon import Analyzer, AnalyzerConfig
+from analyzer.pipeline import load_expression_filter
 from analyzer.sources import read_video_frames
 from lab.shared_data import SHARED_DATA
 

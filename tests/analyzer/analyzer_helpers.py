@@ -46,12 +46,14 @@ class FrameServer:
     """A tiny synthesizer: checks the header with protocol.header.check_header, replies, counts frames.
 
     ``close_after`` closes a session (and stops listening) once it has that many frames,
-    to exercise the analyzer's reconnect.
+    to exercise the analyzer's reconnect; ``reject`` (a `protocol.header.Reject`) answers
+    every header with it instead (a full server: BUSY).
     """
 
-    def __init__(self, fingerprint: bytes, port: int = 0, close_after: int | None = None):
+    def __init__(self, fingerprint: bytes, port: int = 0, close_after: int | None = None, reject=None):
         self.fingerprint = fingerprint
         self.close_after = close_after
+        self.reject = reject
         self.sessions: list[Session] = []
         self._conns: list[socket.socket] = []
         self._stop = threading.Event()
@@ -101,7 +103,7 @@ class FrameServer:
                 while (event := decoder.next_event()) is not NEED_DATA:
                     if isinstance(event, HeaderReceived):
                         session.header = event.header
-                        session.reply = check_header(event.raw, self.fingerprint)
+                        session.reply = self.reject or check_header(event.raw, self.fingerprint)
                         conn.sendall(session.reply.encode())
                         if not isinstance(session.reply, Accept):
                             return

@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from analyzer_helpers import asset
+from analyzer_helpers import FrameServer, asset
 from lab.shared_data import SHARED_DATA
 from protocol.asset_dir import PROJECT_ROOT
 
@@ -55,6 +55,31 @@ def test_bad_connect_value():
 def test_fps_the_header_cannot_carry(tmp_path):
     proc = run_cli(str(asset("single_face.mp4")), "--fps", "-5", "--max-frames", "1")
     assert_one_line_error(proc, "fps", "-5")
+
+
+@pytest.mark.parametrize("flag, value", [("--fps", "0"), ("--max-frames", "-3"), ("--neutral-frames", "0"),
+                                         ("--neutral-frames", "-1")])
+def test_values_that_cannot_work_are_refused(flag, value):
+    # --no-model: no session header to refuse a bad --fps on its own (it used to run and exit 0)
+    proc = run_cli(str(asset("single_face.mp4")), flag, value, "--no-model")
+    assert_one_line_error(proc, flag, value)
+    assert proc.returncode == 2 and proc.stdout == ""
+
+
+def test_a_refused_session_exits_non_zero_after_a_complete_recording(tmp_path):
+    from protocol.recording import read_recording
+
+    rec = tmp_path / "r.nb"
+    server = FrameServer(b"\x01" * 32)  # another model's fingerprint: every header is MODEL_MISMATCH
+    try:
+        proc = run_cli(str(asset("single_face.mp4")), "--connect", f"127.0.0.1:{server.port}", "--max-frames", "5",
+                       "--record", str(rec), "--quiet")
+    finally:
+        server.close()
+    assert_one_line_error(proc, "MODEL_MISMATCH")
+    assert proc.returncode == 5
+    assert "frames=5" in proc.stdout and "sent=0" in proc.stdout  # the analysis itself went to the end
+    assert len(read_recording(rec).frames) == 5
 
 
 def test_environment_supplies_the_source(tmp_path):

@@ -5,9 +5,9 @@ import threading
 import pytest
 
 from analyzer.client import StreamClient
-from analyzer.pipeline import Analyzer, AnalyzerConfig
+from analyzer.daemon import Analyzer, AnalyzerConfig
 from protocol.frame import FRAME_SIZE, encode_frame
-from protocol.header import Accept, RejectCode, SessionHeader
+from protocol.header import Accept, Reject, RejectCode, SessionHeader
 from analyzer_helpers import asset, wait_for
 
 
@@ -15,7 +15,9 @@ def test_loopback_streams_every_frame(frame_server, model_and_fingerprint):
     server = frame_server()
     cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{server.port}",
                          max_frames=30, quiet=True, session_name="loop", wait_connect_s=10)
-    stats = Analyzer(cfg).run()
+    analyzer = Analyzer(cfg)
+    stats = analyzer.run()
+    assert analyzer.stream_failure is None
     assert wait_for(lambda: server.sessions and server.sessions[0].ended or
                     (server.sessions and len(server.sessions[0].frames) == stats["network"]["sent"]))
     session = server.sessions[0]
@@ -29,6 +31,31 @@ def test_loopback_streams_every_frame(frame_server, model_and_fingerprint):
     assert net["dropped_offline"] == 0  # --wait-connect: the session was up before the first frame
     assert net["sent"] + net["dropped"] == stats["frames"] == 30
     assert net["dropped"] == 0  # a local peer keeps up with 30 frames
+
+
+@pytest.mark.parametrize("peer", ["busy", "nobody"])
+def test_a_session_that_reached_no_synthesizer_says_why(frame_server, peer):
+    if peer == "busy":
+        port = frame_server(reject=Reject(RejectCode.BUSY, "server full")).port
+    else:
+        port = _unused_port()
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{port}", max_frames=5,
+                         quiet=True, wait_connect_s=0.5, backoff_max_s=0.05)
+    analyzer = Analyzer(cfg)
+    stats = analyzer.run()
+    assert stats["frames"] == 5 and stats["network"]["sent"] == 0  # analysed all the same
+    assert analyzer.stream_failure.startswith("nothing was streamed")
+    assert ("BUSY: server full" if peer == "busy" else "no synthesizer") in analyzer.stream_failure
+
+
+def _unused_port() -> int:
+    import socket
+
+    probe = socket.socket()
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()  # a port nobody listens on (yet)
+    return port
 
 
 def _header(fingerprint):
@@ -65,12 +92,7 @@ def test_client_reconnects_after_the_peer_restarts(frame_server, model_and_finge
 
 
 def test_client_keeps_trying_while_nobody_listens(frame_server, model_and_fingerprint):
-    import socket
-
-    probe = socket.socket()
-    probe.bind(("127.0.0.1", 0))
-    port = probe.getsockname()[1]
-    probe.close()  # a port nobody listens on (yet)
+    port = _unused_port()
     client = StreamClient("127.0.0.1", port, _header(model_and_fingerprint[1]),
                           backoff_initial_s=0.02, backoff_max_s=0.1).start()
     try:

@@ -6,8 +6,9 @@ import json
 import numpy as np
 import pytest
 
+from analyzer.daemon import Analyzer, AnalyzerConfig
 from analyzer.outputs import FAP_COLUMNS, PROBABILITY_COLUMNS, csv_columns
-from analyzer.pipeline import Analyzer, AnalyzerConfig, analyze_frames, load_expression_filter
+from analyzer.pipeline import analyze_frames, load_expression_filter
 from protocol.frame import ANGLE_STEP_DEG
 from protocol.recording import read_recording
 from analyzer_helpers import asset

@@ -52,12 +52,14 @@ def _slow_producer(n, period):
 
 def test_latest_frame_grabber_keeps_only_the_newest():
     grabber = LatestFrameGrabber(_slow_producer(40, 0.002))
-    seen = []
+    seen, gaps = [], []
     for f in grabber:
+        gaps.append(f.index - (seen[-1] if seen else -1) - 1)
         seen.append(f.index)
+        assert f.dropped_before == gaps[-1]  # each frame carries the drops since the last one
         time.sleep(0.02)  # a consumer ten times slower than the camera
     assert seen[-1] == 39  # the last frame is never lost
-    assert len(seen) < 40 and grabber.dropped == 40 - len(seen)
+    assert len(seen) < 40 and grabber.dropped == 40 - len(seen) == sum(gaps)
     assert seen == sorted(seen)
 
 
