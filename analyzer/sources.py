@@ -22,6 +22,7 @@ import queue
 import re
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -34,6 +35,11 @@ from analyzer.errors import SourceError
 log = logging.getLogger(__name__)
 
 IMAGE_EXTENSIONS = frozenset({".jpg", ".jpeg", ".png", ".bmp", ".webp", ".tif", ".tiff", ".ppm", ".pgm"})
+
+# Stills over this many pixels are refused from their header, before any decoding: decoded,
+# a 30000x30000 PNG alone takes 2.7 GB (and, handed on, crashed the landmarker).  100 Mpx is
+# above any camera's usual output; the tracker downscales what it is given beyond 4K anyway.
+MAX_IMAGE_PIXELS = 100_000_000
 
 
 @dataclass(frozen=True)
@@ -91,10 +97,34 @@ def _natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
+def check_image_size(path: Path) -> None:
+    """A SourceError for a still over `MAX_IMAGE_PIXELS`, judged from its header alone.
+
+    Pillow's ``Image.open`` reads the header and no pixel data.  A file Pillow cannot read
+    is left to OpenCV to decode or refuse (the tracker still downscales what is too big).
+    """
+    from PIL import Image
+
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                width, height = im.size
+    except Image.DecompressionBombError:  # over Pillow's own limit, itself above ours
+        width = height = None
+    except (OSError, ValueError, SyntaxError):  # not a format Pillow knows, or a broken header
+        return
+    if width is None or width * height > MAX_IMAGE_PIXELS:
+        size = "" if width is None else f"{width}x{height}, "
+        raise SourceError(f"{path}: image too large ({size}over {MAX_IMAGE_PIXELS // 1_000_000} megapixels); "
+                          "refused before decoding, downscale it first")
+
+
 def read_image(path: Path) -> np.ndarray:
-    """BGR uint8 image, or a SourceError naming the file."""
+    """BGR uint8 image, or a SourceError naming the file (missing, undecodable, too large)."""
     if not path.is_file():
         raise SourceError(f"{path}: no such image file")
+    check_image_size(path)
     data = np.fromfile(str(path), dtype=np.uint8)
     image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
     if image is None:
@@ -130,8 +160,20 @@ class ImageSource(Source):
                 raise SourceError(f"{path}: folder holds no images ({', '.join(sorted(IMAGE_EXTENSIONS))})")
         else:
             self.paths = [path]
-        first = read_image(self.paths[0])
+        first = self._first_readable(path)
         super().__init__(str(path), fps, (first.shape[1], first.shape[0]), len(self.paths))
+
+    def _first_readable(self, path: Path) -> np.ndarray:
+        """The first image that decodes: a folder is refused only when none does."""
+        errors = []
+        for p in self.paths:
+            try:
+                return read_image(p)
+            except SourceError as exc:
+                if len(self.paths) == 1:
+                    raise
+                errors.append(exc)
+        raise SourceError(f"{path}: none of its {len(errors)} images can be read (first: {errors[0]})")
 
     def frames(self) -> Iterator[Frame]:
         for i, p in enumerate(self.paths):

@@ -22,6 +22,11 @@ import numpy as np
 
 log = logging.getLogger(__name__)
 
+# Frames over this many pixels are downscaled before the landmarker (which needs nothing near
+# it: it works on 128x128 and 256x256 crops, and crashed on a frame over 2**31 bytes).  4K UHD
+# passes untouched; the landmarks are reported in the original frame's pixels either way.
+MAX_TRACK_PIXELS = 3840 * 2160
+
 
 @dataclass(frozen=True)
 class Detection:
@@ -44,6 +49,15 @@ class Detection:
         """(478,) bool: landmarks inside the image (landmarks outside are guesses)."""
         xy = self.normalized[:, :2]
         return np.all((xy >= -margin) & (xy <= 1.0 + margin), axis=1)
+
+
+def _within_track_size(bgr: np.ndarray) -> np.ndarray:
+    """The image, downscaled (area-averaged) to at most `MAX_TRACK_PIXELS` when over it."""
+    h, w = bgr.shape[:2]
+    if w * h <= MAX_TRACK_PIXELS:
+        return bgr
+    scale = (MAX_TRACK_PIXELS / (w * h)) ** 0.5
+    return cv2.resize(bgr, (max(1, int(w * scale)), max(1, int(h * scale))), interpolation=cv2.INTER_AREA)
 
 
 @contextlib.contextmanager
@@ -112,7 +126,8 @@ class FaceTracker:
 
     def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
         """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        h, w = bgr.shape[:2]
+        rgb = cv2.cvtColor(_within_track_size(bgr), cv2.COLOR_BGR2RGB)
         image = self._mp_image(image_format=self._srgb, data=rgb)
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
@@ -125,7 +140,6 @@ class FaceTracker:
         self._first = False
         if not result.face_landmarks:
             return None
-        h, w = bgr.shape[:2]
         norm = np.array([(p.x, p.y, p.z) for p in result.face_landmarks[0]], dtype=np.float64)
         px = norm * np.array([w, h, w], dtype=np.float64)
         shapes = None

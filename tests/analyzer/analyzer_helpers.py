@@ -7,8 +7,10 @@ import mode, which puts this folder on sys.path.
 from __future__ import annotations
 
 import socket
+import struct
 import threading
 import time
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +24,34 @@ def asset(name: str) -> Path:
         return asset_path(name)
     except AssetError as exc:
         pytest.skip(str(exc))
+
+
+def write_black_png(path: Path, width: int, height: int, rows_per_block: int = 64) -> Path:
+    """A valid all-black RGB PNG of any size, written in a fraction of a second.
+
+    After a full flush deflate starts afresh, so one compressed block of black rows can be
+    repeated; the Adler-32 of n zero bytes is (n mod 65521) << 16 | 1.
+    """
+    row = bytes(1 + 3 * width)  # filter byte 0, then black pixels
+    block = row * rows_per_block
+    c = zlib.compressobj(9)
+    first = c.compress(block) + c.flush(zlib.Z_FULL_FLUSH)
+    again = c.compress(block) + c.flush(zlib.Z_FULL_FLUSH)
+    assert first[2:] == again  # zlib header, then identical blocks
+    full, rest = divmod(height, rows_per_block)
+    tail = b""
+    if rest:
+        t = zlib.compressobj(9)
+        tail = (t.compress(row * rest) + t.flush(zlib.Z_FULL_FLUSH))[2:]
+    adler = ((len(row) * height) % 65521) << 16 | 1
+    data = first[:2] + again * full + tail + b"\x03\x00" + struct.pack(">I", adler)  # empty final block
+
+    def chunk(kind: bytes, payload: bytes) -> bytes:
+        return struct.pack(">I", len(payload)) + kind + payload + struct.pack(">I", zlib.crc32(kind + payload))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)  # 8-bit RGB
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", data) + chunk(b"IEND", b""))
+    return path
 
 
 def wait_for(predicate, timeout: float = 10.0, interval: float = 0.01) -> bool:

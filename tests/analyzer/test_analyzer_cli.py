@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from analyzer_helpers import FrameServer, asset
+from analyzer_helpers import FrameServer, asset, write_black_png
 from lab.shared_data import SHARED_DATA
 from protocol.asset_dir import PROJECT_ROOT
 
@@ -64,6 +64,14 @@ def test_values_that_cannot_work_are_refused(flag, value):
     proc = run_cli(str(asset("single_face.mp4")), flag, value, "--no-model")
     assert_one_line_error(proc, flag, value)
     assert proc.returncode == 2 and proc.stdout == ""
+
+
+def test_huge_image_is_refused_from_its_header(tmp_path):
+    """A valid 30000x30000 PNG (2.6 MB on disk, 2.7 GB decoded) crashed the landmarker."""
+    huge = write_black_png(tmp_path / "huge.png", 30000, 30000)
+    proc = run_cli(str(huge), timeout=60)
+    assert_one_line_error(proc, "huge.png", "too large")
+    assert proc.returncode == 3
 
 
 def test_a_refused_session_exits_non_zero_after_a_complete_recording(tmp_path):

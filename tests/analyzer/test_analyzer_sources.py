@@ -9,7 +9,7 @@ import pytest
 
 from analyzer.errors import SourceError
 from analyzer.sources import Frame, ImageSource, LatestFrameGrabber, Prefetcher, VideoFileSource, open_source
-from analyzer_helpers import asset, wait_for
+from analyzer_helpers import asset, wait_for, write_black_png
 
 
 def test_folder_in_natural_name_order(tmp_path):
@@ -33,6 +33,30 @@ def test_errors_are_typed(tmp_path):
     (tmp_path / "bad.jpg").write_text("no")
     with pytest.raises(SourceError, match="not an image"):
         ImageSource(tmp_path / "bad.jpg")
+
+
+def test_a_huge_still_in_a_folder_is_skipped_undecoded(tmp_path, caplog):
+    write_black_png(tmp_path / "a_huge.png", 12000, 10000)  # 120 Mpx: refused from its header
+    cv2.imwrite(str(tmp_path / "b.png"), np.full((8, 8, 3), 7, np.uint8))
+    src = open_source(str(tmp_path))
+    assert src.size == (8, 8)  # the folder opens on its first readable image
+    assert [f.name for f in src.frames()] == ["b.png"]
+    assert "a_huge.png: image too large (12000x10000, over 100 megapixels)" in caplog.text
+
+
+def test_a_frame_over_4k_is_downscaled_for_the_landmarker_but_reported_in_its_own_pixels():
+    from analyzer.tracker import MAX_TRACK_PIXELS, FaceTracker
+
+    face = cv2.imread(str(asset("single_face.jpg")))
+    big = cv2.resize(face, None, fx=6, fy=6)  # 11.6 Mpx: over 4K UHD
+    assert big.shape[0] * big.shape[1] > MAX_TRACK_PIXELS
+    with FaceTracker(video=False, blendshapes=False, transform=False) as tracker:
+        small, large = tracker.track(face), tracker.track(big)
+    assert small is not None and large is not None
+    assert large.size == (big.shape[1], big.shape[0])
+    scale = np.median(np.linalg.norm(large.pixels[:, :2] - large.pixels[:, :2].mean(0), axis=1)
+                      / np.linalg.norm(small.pixels[:, :2] - small.pixels[:, :2].mean(0), axis=1))
+    assert scale == pytest.approx(6.0, rel=0.03)
 
 
 def test_video_file_reports_its_properties():
