@@ -2,8 +2,8 @@
 
 A pipeline of small stages, one module each:
 
-* `sources`: camera (V4L2), video file, image, folder of images; decode thread; newest-frame
-  capture for live sources.
+* `sources`: camera (V4L2), video file, image, folder of images; `capture`: the decode-ahead
+  thread for files, newest-frame capture for live sources.
 * `tracker`: MediaPipe FaceLandmarker (478 landmarks, blendshapes, head matrix).
 * (`protocol.canonical_face`: the tracker's generic 3D face, read from the .task bundle.)
 * `pose`: weak-perspective pose and pose removal (Eqs. 2-5); `fapu` / `neutral`: the neutral

@@ -26,7 +26,8 @@ from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
 from analyzer.pose import CONTROL_LANDMARKS, Pose, face_frame_points
-from analyzer.sources import Frame, Source, open_source, threaded_frames
+from analyzer.capture import threaded_frames
+from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
 from protocol.frame import encode_frame
 

@@ -5,26 +5,20 @@ timestamp and the monotonic time the frame was captured.  `open_source(spec)` pi
 kind from the spec.  Every open checks that a first frame can actually be decoded, so a
 text file named .mp4 fails at open with a `SourceError`, not later.
 
-Timing:
-* Live sources (cameras) run in real time and never queue: `LatestFrameGrabber` reads
-  in its own thread and keeps only the newest frame (MediaPipe's flow-limiter idea), so a
-  slow consumer drops frames instead of falling behind.  Dropped frames are counted.
-* Files run as fast as the consumer takes them; `Prefetcher` decodes ahead in a thread
-  (bounded, lossless) so decoding overlaps tracking.  ``realtime=True`` paces a file at
-  its frame rate and then behaves like a live source (drops when behind).
+Files run as fast as the consumer takes them; ``realtime=True`` paces a file at its frame
+rate and then behaves like a live source.  The threads that hand frames over (decode ahead
+for files, newest frame only for live sources) are in `analyzer.capture`.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import queue
 import re
-import threading
 import time
 import warnings
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -298,111 +292,3 @@ def open_source(spec: str | int, *, realtime: bool = False, fps: float | None = 
     if path.is_dir() or path.suffix.lower() in IMAGE_EXTENSIONS:
         return ImageSource(path, fps or 30.0)
     return VideoFileSource(path, realtime=realtime, fps=fps)
-
-
-_END = object()
-
-
-class _Worker:
-    """A daemon thread that iterates a source's frames and hands them over; errors travel too."""
-
-    def __init__(self, frames: Iterator[Frame], name: str):
-        self._frames = frames
-        self._stop = threading.Event()
-        self.error: BaseException | None = None
-        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-
-    def _run(self) -> None:
-        try:
-            for frame in self._frames:
-                if self._stop.is_set():
-                    break
-                self.put(frame)
-        except BaseException as exc:  # handed to the consumer, re-raised there
-            self.error = exc
-        finally:
-            self.put(_END)
-
-    def put(self, item) -> None:
-        raise NotImplementedError
-
-    def stop(self) -> None:
-        self._stop.set()
-
-    def close(self) -> None:
-        self.stop()
-        self._thread.join(timeout=2.0)
-
-
-class Prefetcher(_Worker):
-    """Decode ahead in a thread, lossless, at most `depth` frames buffered."""
-
-    def __init__(self, frames: Iterator[Frame], depth: int = 4):
-        super().__init__(frames, "decode")
-        self._q: queue.Queue = queue.Queue(maxsize=depth)
-        self._thread.start()
-
-    def put(self, item) -> None:
-        while not self._stop.is_set():
-            try:
-                self._q.put(item, timeout=0.1)
-                return
-            except queue.Full:
-                continue
-
-    def __iter__(self) -> Iterator[Frame]:
-        while True:
-            item = self._q.get()
-            if item is _END:
-                if self.error is not None:
-                    raise self.error
-                return
-            yield item
-
-
-class LatestFrameGrabber(_Worker):
-    """Read a live source in a thread and keep only the newest frame (drop, never queue).
-
-    Each frame handed on says how many were dropped before it (`Frame.dropped_before`), so
-    the count travels forward with the frames; `dropped` is this grabber's running total.
-    """
-
-    def __init__(self, frames: Iterator[Frame]):
-        super().__init__(frames, "capture")
-        self._cond = threading.Condition()
-        self._latest: Frame | None = None
-        self._ended = False
-        self._unreported = 0  # drops since the last frame handed on
-        self.dropped = 0
-        self._thread.start()
-
-    def put(self, item) -> None:
-        with self._cond:
-            if item is _END:
-                self._ended = True
-            else:
-                if self._latest is not None:
-                    self.dropped += 1
-                    self._unreported += 1
-                self._latest = item
-            self._cond.notify()
-
-    def __iter__(self) -> Iterator[Frame]:
-        while True:
-            with self._cond:
-                while self._latest is None and not self._ended:
-                    self._cond.wait()
-                item, self._latest = self._latest, None
-                drops, self._unreported = self._unreported, 0
-            if item is None:  # ended and nothing left
-                if self.error is not None:
-                    raise self.error
-                return
-            yield replace(item, dropped_before=item.dropped_before + drops) if drops else item
-
-
-def threaded_frames(source: Source, depth: int = 4):
-    """The source's frames through the right thread: newest-only for live, prefetch for files."""
-    if source.live:
-        return LatestFrameGrabber(source.frames())
-    return Prefetcher(source.frames(), depth)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from analyzer.errors import SourceError
-from analyzer.sources import Frame, ImageSource, LatestFrameGrabber, Prefetcher, VideoFileSource, open_source
+from analyzer.capture import LatestFrameGrabber, Prefetcher
+from analyzer.sources import Frame, ImageSource, VideoFileSource, open_source
 from analyzer_helpers import asset, wait_for, write_black_png
 
 
