@@ -29,12 +29,13 @@ from pathlib import Path
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.neutral import GENERIC, resolve_neutral
-from analyzer.outputs import CsvSink, Outputs, ProgressBar, RecordingSink, StageStats, median, write_stats_json
+from analyzer.outputs import CsvSink, Outputs, ProgressBar, RecordingSink, StageStats, median
 from analyzer.pipeline import FrameMeasurer, analyze_frames, analyze_stills, load_expression_filter
 from analyzer.pose import control_set
 from analyzer.sources import Source, open_source
 from protocol.address import parse_host_port
 from protocol.errors import LocalProtocolError
+from protocol.stats_json import write_stats_json
 
 log = logging.getLogger(__name__)
 

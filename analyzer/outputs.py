@@ -19,7 +19,6 @@ Empty cells, never zeros, for what was not measured.
 from __future__ import annotations
 
 import csv
-import json
 import statistics
 import time
 from collections.abc import Iterable
@@ -187,10 +186,6 @@ class StageStats:
             if not isinstance(v, (dict, list)):
                 line += f" {k}={v}"
         return line
-
-
-def write_stats_json(path: str | Path, stats: dict) -> None:
-    Path(path).write_text(json.dumps(stats, indent=2) + "\n")
 
 
 def median(values: Iterable[float]) -> float | None:

@@ -34,6 +34,7 @@ from lab.assets import AssetError, asset_path
 from protocol.environment import env_default
 from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
+from protocol.stats_json import write_stats_json
 from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger("ninebyte.demo")
@@ -228,7 +229,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
         "synthesizer_fps": s.get("fps"),
         "kbit_per_s": FRAME_SIZE * 8 * fps / 1000,
     }
-    (out_dir / "demo_summary.json").write_text(json.dumps(summary, indent=2))
+    write_stats_json(out_dir / "demo_summary.json", summary)
     return summary
 
 

@@ -1,11 +1,12 @@
 """ninebyte protocol: what the analyzer and the synthesizer agree on.
 
 Pure code: no network, no learning.  The only I/O is file I/O: the recording adapter
-(`recording`), and reading the package's own tables and model files and the fetched
-landmarker bundle (`asset_dir`, `canonical_face`).  It holds the MPEG-4 vocabulary
+(`recording`), the statistics file (`stats_json`), and reading the package's own tables and
+model files and the fetched landmarker bundle (`asset_dir`, `canonical_face`).  It holds the MPEG-4 vocabulary
 (`vocabulary`, `facs`, `feature_points`), the 9-byte frame (`frame`), the session header
 (`header`), a stream decoder that takes bytes and yields events (`decoder`), typed errors
-(`errors`), the head-pose convention (`pose_convention`), and the coupled expression model's
-inference (`model`).  Both ends import these; nothing here is ever copied.  How the model is
+(`errors`), the head-pose convention (`pose_convention`), the coupled expression model's
+inference (`model`), and the command-line conventions both programs share (`address`: HOST:PORT;
+`environment`: NINEBYTE_* defaults).  Both ends import these; nothing here is ever copied.  How the model is
 learned, the asset fetcher, the demo and the experiments are in `lab`.
 """

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import json
 import logging
 import math
 import signal
@@ -13,6 +12,7 @@ from pathlib import Path
 
 from protocol.address import parse_host_port
 from protocol.environment import env_default
+from protocol.stats_json import write_stats_json
 
 log = logging.getLogger("synthesizer")
 
@@ -73,8 +73,7 @@ def _port(text: str) -> int:
 
 def _write_stats(path: str | None, stats: dict) -> None:
     if path:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(json.dumps(stats, indent=2) + "\n")
+        write_stats_json(path, stats)
 
 
 def _print_summary(kind: str, stats: dict) -> None:

@@ -13,12 +13,12 @@ Timings are wall-clock medians of a few repeats; other work on the machine shows
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import time
 
 import numpy as np
 
+from protocol.stats_json import write_stats_json
 from synthesizer.pipeline import FaceAnimator, FrameRenderer
 
 
@@ -139,8 +139,7 @@ def main(argv: list[str] | None = None) -> int:
           f"(target >= {30 * args.sessions}); each {min(flat):.1f}..{max(flat):.1f}")
     print(f"{args.sessions} sessions 320x240 paced at 30 fps: each keeps {min(paced):.1f}..{max(paced):.1f} fps")
     if args.json:
-        with open(args.json, "w") as f:
-            json.dump(out, f, indent=2)
+        write_stats_json(args.json, out)
     return 0
 
 
