@@ -79,7 +79,7 @@ from .vocabulary import EXPRESSIONS
 
 __all__ = [
     "FRAME_SIZE", "PROBABILITY_TOTAL", "PROBABILITY_STEP", "ANGLE_STEP_DEG", "MAX_ANGLE_DEG",
-    "Frame", "encode_frame", "decode_frame", "quantize_probabilities", "quantize_angle",
+    "Frame", "encode_frame", "decode_frame", "quantize_probabilities", "quantize_angle", "describe_layout",
 ]
 
 FRAME_SIZE = 9
@@ -224,3 +224,14 @@ def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, strea
         roll=angles[2] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
         residual=Residual(residual[0], chunk[FRAME_SIZE:]) if residual else None,
     )
+
+
+def describe_layout() -> dict:
+    """The frame layout as plain numbers (JSON-able), for a decoder written in another language
+    (the browser viewer): ``decode_frame`` is exactly this, angle = steps * max_deg / max_steps."""
+    return {
+        "size": FRAME_SIZE,
+        "probabilities": {"offset": 0, "count": _N, "type": "uint8", "total": PROBABILITY_TOTAL},
+        "angles": {"offset": _N, "names": list(_ANGLE_NAMES), "type": "int8", "max_deg": MAX_ANGLE_DEG,
+                   "max_steps": _MAX_ANGLE_UNITS, "invalid": -128},
+    }

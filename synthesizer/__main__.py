@@ -19,7 +19,7 @@ log = logging.getLogger("synthesizer")
 # Environment defaults for `serve` (a flag always wins): how docker-compose.yml configures it.
 ENVIRONMENT = {
     "NINEBYTE_LISTEN": "--listen", "NINEBYTE_OUT": "--out", "NINEBYTE_PREVIEW": "--preview",
-    "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout",
+    "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout", "NINEBYTE_WEB": "--web",
 }
 
 
@@ -33,11 +33,17 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
 
 
-def _listen(text: str) -> tuple[str, int]:
-    try:
-        return parse_host_port(text, any_port=True)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--listen must be HOST:PORT, got {text!r}") from None
+def _host_port(flag: str):
+    """A HOST:PORT to listen on (`protocol.address.parse_host_port`), refused naming its flag."""
+    def parse(text: str) -> tuple[str, int]:
+        try:
+            return parse_host_port(text, any_port=True)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{flag} must be HOST:PORT, got {text!r}") from None
+    return parse
+
+
+_listen = _host_port("--listen")
 
 
 def _seconds(text: str) -> float:
@@ -87,19 +93,26 @@ async def _serve(args) -> int:
     server = SynthesizerServer(args.out, host, port, width=args.size[0], height=args.size[1],
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
-                               preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers)
+                               preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers,
+                               web=args.web)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         print(f"cannot create the output folder {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    from .web.files import WebAssetsMissing
     try:
         await server.start()
     except OSError as exc:
         print(f"cannot listen on {host}:{port}: {exc.strerror or exc}", file=sys.stderr)
+        await server.close()
+        return 2
+    except WebAssetsMissing as exc:
+        print(f"synthesizer serve --web: {exc}", file=sys.stderr)
         return 2
     print(f"synthesizer listening on {host}:{server.port}, writing to {args.out}"
-          + (f"; preview at http://{host}:{server.preview_port}/" if server.preview_port else ""), flush=True)
+          + (f"; preview at http://{host}:{server.preview_port}/" if server.preview_port else "")
+          + (f"; browser viewer at http://{args.web[0]}:{server.web_port}/" if server.web_port else ""), flush=True)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -140,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-sessions", type=_at_least_one, default=16, help="sessions rendered at once (default 16)")
     s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
+    s.add_argument("--web", type=_host_port("--web"), default=_env("NINEBYTE_WEB"), metavar="HOST:PORT",
+                   help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")
     common(s)
@@ -153,6 +168,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     i = sub.add_parser("inspect", help="pictures of the face model for people to look at")
     i.add_argument("--out", type=Path, required=True, help="output folder")
+
+    g = sub.add_parser("export-gltf", help="the avatar as binary glTF 2.0 (one morph target per FAP table piece)")
+    g.add_argument("out", type=Path, help="the .glb to write")
 
     return parser
 
@@ -206,7 +224,20 @@ def _run(args) -> int:
         for path in write_pictures(args.out):
             print(f"wrote {path}")
         return 0
+    if args.command == "export-gltf":
+        return _export_gltf(args.out)
     return 2
+
+
+def _export_gltf(out: Path) -> int:
+    from .gltf_export import default_glb
+    data = default_glb()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    part = out.with_name(out.name + ".part")
+    part.write_bytes(data)
+    part.replace(out)  # never a half-written file under the real name
+    print(f"wrote {out} ({len(data)} bytes)")
+    return 0
 
 
 if __name__ == "__main__":

@@ -360,6 +360,16 @@ class FaceRig:
         """(n, 3) float64 vertices of the face with these FAP values (FAPU), frontal pose."""
         return (self._neutral_flat + self.B @ self.piece_vector(fap_values)).reshape(self.n, 3)
 
+    def columns(self) -> list[tuple[int, float, float]]:
+        """(FAP number, lo, hi) of each column of B: ``piece_vector`` holds, per column,
+        clip(value, lo, hi) - clip(0, lo, hi) (lo may be -inf, hi +inf: the end pieces run on)."""
+        return [(self.faps[j], float(lo), float(hi)) for j, lo, hi in zip(self._col_fap, self._lo, self._hi)]
+
+    @property
+    def jaw_pivot(self) -> np.ndarray:
+        """(3,) the point the jaw table's arcs turn about (the hinge), face frame, cm."""
+        return self._jaw_rotation(np.zeros(1))[0]
+
 
 def rotate_head(vertices: np.ndarray, rotation: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """Rotate the whole head (eyes and mouth cavity included) about its centre: (n, 3) -> (n, 3)."""

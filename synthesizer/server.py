@@ -22,6 +22,7 @@ import threading
 import time
 from pathlib import Path
 
+from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
 from .preview import PreviewServer
 from .results import SessionResult, aggregate_stats
@@ -39,7 +40,7 @@ class SynthesizerServer:
                  handshake_timeout: float = 5.0, frames_dir: Path | str | None = None, max_sessions: int = 16,
                  preview_port: int | None = None, preview_host: str | None = None,
                  fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
-                 workers: str = "process"):
+                 workers: str = "process", web: tuple[str, int] | None = None):
         self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
                                     Path(frames_dir) if frames_dir is not None else None, workers=workers)
         self.host, self.port = host, port
@@ -49,6 +50,8 @@ class SynthesizerServer:
         self.preview_hub = PreviewHub() if preview_port is not None else None
         self.preview = PreviewServer(self.preview_hub, preview_host or host, preview_port) \
             if self.preview_hub is not None else None
+        self.events = SessionEvents()  # live sessions' header, frames and end, for the viewers
+        self.web = self._web_viewer(web) if web is not None else None
         self.results: list[SessionResult] = []
         self._tasks: set[asyncio.Task] = set()
         self._server: asyncio.base_events.Server | None = None
@@ -61,9 +64,24 @@ class SynthesizerServer:
     def preview_port(self) -> int | None:
         return self.preview.port if self.preview else None
 
+    @property
+    def web_port(self) -> int | None:
+        return self.web.port if self.web else None
+
+    def _web_viewer(self, web: tuple[str, int]):
+        """The browser viewer, fed by `events`; its avatar is built from this server's own face and model."""
+        from .gltf_export import build_glb
+        from .web.server import WebViewer
+        a = self.animator
+        viewer = WebViewer(build_glb(a.face, a.rig, a.synthesizer, self.fingerprint), *web)
+        self.events.add(viewer)
+        return viewer
+
     async def start(self) -> None:
         self._stopping = asyncio.Event()
         self.config.out_dir.mkdir(parents=True, exist_ok=True)
+        if self.web is not None:  # first: a viewer that cannot start (its files missing) stops us before we listen
+            await self.web.start()
         self._server = await asyncio.start_server(self._handle, self.host, self.port)
         self.port = self._server.sockets[0].getsockname()[1]
         if self.preview is not None:
@@ -79,7 +97,7 @@ class SynthesizerServer:
         try:
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.animator,
                               self.preview_hub, has_room=lambda: not busy, on_result=self.results.append,
-                              stopping=self._stopping)
+                              stopping=self._stopping, events=self.events)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not
@@ -109,6 +127,8 @@ class SynthesizerServer:
             await self._server.wait_closed()
         if self.preview is not None:
             await self.preview.close()
+        if self.web is not None:
+            await self.web.close()
         log.info("synthesizer closed after %d session(s)", len(self.results))
 
     async def wait_idle(self, timeout: float) -> bool:

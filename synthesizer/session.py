@@ -31,6 +31,7 @@ from protocol.decoder import NEED_DATA, FrameReceived, StreamDecoder, StreamEnde
 from protocol.errors import RemoteProtocolError
 from protocol.header import Reject, SessionHeader
 
+from .events import SessionEvents, SessionInfo
 from .handshake import HandshakeFailed, answer, describe, judge_header, read_header
 from .pipeline import FaceAnimator, StageTimer
 from .render_worker import RenderWorker
@@ -82,8 +83,10 @@ class LiveSession:
 
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                  fingerprint: bytes, counter: int, animator: FaceAnimator, preview: PreviewHub | None = None,
-                 has_room: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None):
+                 has_room: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
+                 events: SessionEvents | None = None):
         self.reader, self.writer, self.config = reader, writer, config
+        self.events = events or SessionEvents()  # who watches: opened, each frame's bytes, closed
         self.fingerprint, self.counter, self.animator, self.preview = fingerprint, counter, animator, preview
         self.has_room = has_room
         self.stopping = stopping or asyncio.Event()
@@ -161,6 +164,8 @@ class LiveSession:
                 self.log.exception("%s: cleaning up after the failed open", sid)
             return False
         self.lifecycle.advance(State.STREAMING)
+        # a watcher never sees the session's token (as a recording never holds it)
+        self.events.opened(SessionInfo(sid, header.without_token(), header.without_token().encode(), self.peer))
         return True
 
     # ---- streaming --------------------------------------------------------------------
@@ -207,6 +212,7 @@ class LiveSession:
                 return False
 
     async def _submit(self, event: FrameReceived) -> None:
+        self.events.frame(self.result.session_id, event.index, event.raw)
         self.pending.append(self.worker.submit(event.index, event.frame))
         while len(self.pending) >= self.config.window:  # backpressure: stop reading the socket
             fut = self.pending.popleft()
@@ -276,6 +282,7 @@ class LiveSession:
         r = self.result
         r.ok, r.reason = self.lifecycle.ending.ok, str(self.lifecycle.ending)
         r.timer.merge(self.decode_timer)
+        self.events.closed(r.session_id, r.reason)
         (self.log.info if r.ok else self.log.warning)("session %s ended after %d frames: %s",
                                                       r.session_id, r.frames, r.reason)
         return cancelled
@@ -300,13 +307,18 @@ class LiveSession:
 async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                       fingerprint: bytes, counter: int, animator: FaceAnimator, preview: PreviewHub | None = None,
                       has_room: Callable[[], bool] = lambda: True, on_result=None,
-                      stopping: asyncio.Event | None = None) -> SessionResult | None:
+                      stopping: asyncio.Event | None = None,
+                      events: SessionEvents | None = None) -> SessionResult | None:
     """Serve one connection to its end; returns what happened (None if it was never accepted).
+
+    ``events`` hears the session open (once its outputs are open), every frame's wire bytes as
+    they are decoded, and its end (`synthesizer.events`).
 
     When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
     renders what has already arrived (a pause of ``DRAIN_WAIT``, or ``DRAIN_LIMIT`` after the
     stop, ends it), then closes its outputs.
     """
-    session = LiveSession(reader, writer, config, fingerprint, counter, animator, preview, has_room, stopping)
+    session = LiveSession(reader, writer, config, fingerprint, counter, animator, preview, has_room, stopping,
+                          events)
     return await session.run(on_result)
 

@@ -80,6 +80,24 @@ class FapSynthesizer:
         """(n, n_faps) signed FAP values, columns in `fap_numbers` order."""
         return self.amplitudes_many(p_theta) @ self._combine
 
+    # ---- for receivers in other languages --------------------------------------------
+    def describe(self) -> dict:
+        """This map as plain numbers (JSON-able), for a receiver that cannot run this code (the
+        browser viewer): ``amplitudes_many`` and ``fap_values_many`` computed from these, in this
+        order, give the same values (see the module docstring)."""
+        return {
+            "expressions": list(self.model.expressions),
+            "measures": list(self.measure_keys),
+            "apex": self.apex.tolist(),  # (6, n_measures): p_a, rows in `expressions` order
+            "neutral": self.neutral.tolist(),  # (n_measures,): p_n
+            "f_max": np.asarray(self.f_max, float).tolist(),  # (6, n_measures), FAPU
+            "min_span": MIN_SPAN,
+            "rounding": _ROUNDING,
+            "fap_numbers": list(self.fap_numbers),
+            # value of FAP fap_numbers[i] = sum over measures j of amplitude_j * combine[j][i]
+            "combine": self._combine.tolist(),
+        }
+
 
 def _check(p, ndim: int) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)

@@ -1,0 +1,199 @@
+// The viewer page: watches one live session (the newest, or the one picked from the list), rebuilds
+// its face from the wire bytes (avatar.js) and draws it with WebGL (three.js), Blinn-Phong shaded as
+// the synthesizer's own renderer shades it (shading.js).
+// window.ninebyte = {session, frames, fps, bytes, ...} is for tests and monitoring.
+
+import * as THREE from 'three';
+import { loadAvatar } from './avatar.js';
+import { FrameDecoder, WireError, parseHeader } from './wire.js';
+import { WebSocketTransport } from './transport.js';
+import { faceMaterial, BACKGROUND } from './shading.js';
+
+const state = {
+  session: null, frames: 0, fps: 0, bytes: 0, drawn: 0, dropped: 0, ready: false, error: null,
+  last: null, fapValues: null, sessions: [],
+};
+window.ninebyte = state;
+
+const $ = (id) => document.getElementById(id);
+const status = (text) => { $('status').textContent = text; };
+
+/** Multisampling unless the GL is software (a headless browser, no GPU): there it doubles a frame's
+ *  cost. ?antialias=1 or =0 overrides. */
+function wantAntialias() {
+  const asked = new URLSearchParams(location.search).get('antialias');
+  if (asked !== null) return asked !== '0';
+  const gl = document.createElement('canvas').getContext('webgl2');
+  const info = gl?.getExtension('WEBGL_debug_renderer_info');
+  const renderer = gl ? String(gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER)) : '';
+  gl?.getExtension('WEBGL_lose_context')?.loseContext();
+  return !/swiftshader|llvmpipe|software/i.test(renderer);
+}
+
+function setupScene(avatar, canvas) {
+  const renderer = new THREE.WebGLRenderer({ canvas, antialias: wantAntialias() });
+  renderer.outputColorSpace = THREE.LinearSRGBColorSpace; // colours as the synthesizer's renderer writes them
+  const scene = new THREE.Scene();
+  scene.background = new THREE.Color().setRGB(...BACKGROUND, THREE.LinearSRGBColorSpace);
+  const material = faceMaterial();
+  avatar.meshes.forEach((mesh) => { mesh.material = material; });
+  scene.add(avatar.scene);
+  const cam = avatar.description.camera;
+  const camera = new THREE.PerspectiveCamera(cam.fov_y_deg, canvas.width / canvas.height, 0.01, 2.0);
+  camera.position.set(...cam.eye);
+  camera.lookAt(...cam.target);
+  return { renderer, scene, camera };
+}
+
+function setupBars(names) {
+  const bars = names.map((name) => {
+    const row = document.createElement('div');
+    row.className = 'bar';
+    row.innerHTML = `<span>${name}</span><span class="track"><span class="fill"></span></span><span class="value">0%</span>`;
+    $('bars').append(row);
+    return { fill: row.querySelector('.fill'), value: row.querySelector('.value') };
+  });
+  return (p) => p.forEach((v, i) => {
+    bars[i].fill.style.width = `${(100 * v).toFixed(1)}%`;
+    bars[i].value.textContent = `${Math.round(100 * v)}%`;
+  });
+}
+
+class Session {
+  /** The watched session: its header, decoder and the newest frame not yet drawn. */
+  constructor(id, header, decoder) {
+    Object.assign(this, { id, header, decoder, pending: null, lastIndex: -1 });
+  }
+}
+
+async function main() {
+  let avatar;
+  try {
+    avatar = await loadAvatar('/avatar.glb');
+  } catch (error) {
+    state.error = `cannot load the avatar: ${error.message}`;
+    status(state.error);
+    return;
+  }
+  const { description } = avatar;
+  const view = setupScene(avatar, $('face'));
+  const showBars = setupBars(description.synthesis.expressions);
+  let session = null;
+  let follow = true;
+  $('follow').addEventListener('change', (e) => { follow = e.target.checked; if (follow) pickNewest(); });
+
+  const transport = new WebSocketTransport(`ws://${location.host}/ws`, {
+    onStatus: status,
+    onSessions(list) {
+      state.sessions = list;
+      renderList(list);
+      if (follow || !list.some((s) => s.id === state.session)) pickNewest();
+    },
+    onHeader(id, bytes) {
+      try {
+        const header = parseHeader(bytes, description.header);
+        if (header.fingerprint !== description.model_fingerprint) {
+          throw new WireError(`the session's model ${header.fingerprint.slice(0, 12)}... is not this avatar's `
+            + `${description.model_fingerprint.slice(0, 12)}...: its frames would be rebuilt wrongly`);
+        }
+        session = new Session(id, header, new FrameDecoder(description.frame));
+        Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null });
+        $('caption').textContent = `${header.sessionName ?? id} · ${header.fps} fps`;
+      } catch (error) {
+        session = null;
+        state.error = error.message;
+        $('caption').textContent = error.message;
+      }
+    },
+    onFrames(first, bytes) {
+      if (!session) return;
+      const size = session.decoder.size;
+      try {
+        for (let k = 0; k * size < bytes.length; k++) {
+          const index = first + k;
+          const frame = session.decoder.decode(bytes, k * size);
+          if (session.lastIndex >= 0 && index > session.lastIndex + 1) state.dropped += index - session.lastIndex - 1;
+          session.lastIndex = index;
+          session.pending = { index, ...frame };
+          state.frames += 1;
+        }
+      } catch (error) {
+        state.error = `frame ${first}: ${error.message}`;
+      }
+      state.bytes = transport.bytes;
+    },
+    onEnded(id, reason) {
+      if (session && session.id === id) {
+        $('caption').textContent = `${id} ended: ${reason}`;
+        session = null;
+        state.session = null;
+      }
+    },
+    onError(message) { state.error = message; status(message); },
+  });
+
+  function watch(id) {
+    if (id === state.session) return;
+    state.session = id;
+    session = null;
+    Object.assign(state, { frames: 0, bytes: 0, dropped: 0, drawn: 0 });
+    transport.watch(id);
+    renderList(state.sessions);
+  }
+
+  function pickNewest() {
+    const list = state.sessions;
+    watch(list.length ? list[list.length - 1].id : null);
+  }
+
+  function renderList(list) {
+    $('sessions').replaceChildren(...list.map((s) => {
+      const li = document.createElement('li');
+      const button = document.createElement('button');
+      button.textContent = `${s.name ?? s.id} (${s.fps} fps)`;
+      button.dataset.session = s.id;
+      if (s.id === state.session) button.className = 'watching';
+      button.addEventListener('click', () => { follow = false; $('follow').checked = false; watch(s.id); });
+      li.append(button);
+      return li;
+    }));
+    if (!list.length) $('caption').textContent = 'no live session';
+  }
+
+  const drawTimes = [];
+  function draw(now) {
+    if (session && session.pending) {
+      const frame = session.pending;
+      session.pending = null;
+      state.fapValues = avatar.show(frame);
+      state.last = frame;
+      showBars(frame.probabilities);
+      $('pose').textContent = `yaw ${frame.yaw.toFixed(1)}°  pitch ${frame.pitch.toFixed(1)}°  roll ${frame.roll.toFixed(1)}°`;
+      view.renderer.render(view.scene, view.camera);
+      state.drawn += 1;
+      drawTimes.push(now);
+    }
+    while (drawTimes.length && drawTimes[0] < now - 1000) drawTimes.shift();
+    state.fps = drawTimes.length;
+    $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
+  }
+  view.renderer.render(view.scene, view.camera); // the neutral face until a session comes
+  view.renderer.setAnimationLoop(draw);
+
+  // For tests: the posed vertices of the drawn frame, and the pixels of a fresh draw of it.
+  state.posedVertices = () => {
+    const parts = avatar.posedVertices();
+    return Object.fromEntries(Object.entries(parts).map(([k, v]) => [k, Array.from(v)]));
+  };
+  state.readPixels = () => {
+    view.renderer.render(view.scene, view.camera);
+    const gl = view.renderer.getContext();
+    const pixels = new Uint8Array(gl.drawingBufferWidth * gl.drawingBufferHeight * 4);
+    gl.readPixels(0, 0, gl.drawingBufferWidth, gl.drawingBufferHeight, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+    return { width: gl.drawingBufferWidth, height: gl.drawingBufferHeight, pixels: Array.from(pixels) };
+  };
+  state.ready = true;
+  status('ready');
+}
+
+main();
