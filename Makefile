@@ -9,11 +9,14 @@ MEDIAPIPE := $(shell sed -n 's/^\# no-deps: //p' requirements.lock)
 # The venv is rebuilt when the lock changes (the stamp's name carries the lock's hash).
 LOCK_HASH := $(shell sha256sum requirements.lock | cut -c1-12)
 STAMP  := $(VENV)/.installed-$(LOCK_HASH)
+# The browser viewer's npm packages (three.js; the glTF validator for the tests), from their lockfile.
+WEB    := synthesizer/web
+WEB_STAMP := $(WEB)/node_modules/.installed-$(shell sha256sum $(WEB)/package-lock.json | cut -c1-12)
 DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium
 
-.PHONY: setup system-deps venv runtime-venv assets test demo live bench experiments clean
+.PHONY: setup system-deps venv runtime-venv assets web-deps test demo live bench experiments clean
 
-setup: system-deps venv assets
+setup: system-deps venv assets web-deps
 
 # Debian packages for headless GL (EGL on Mesa llvmpipe), mediapipe (GLES) and browser tests.
 system-deps:
@@ -44,6 +47,15 @@ runtime-venv:
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -c requirements.lock -e .
 	$(PY) -m pip install -q --no-deps $(MEDIAPIPE)
+
+# npm ci checks every package against the lockfile's sha512 integrity; no npm: the viewer is left out, said once.
+web-deps:
+	@if command -v npm >/dev/null 2>&1; then $(MAKE) --no-print-directory $(WEB_STAMP); \
+	else echo "npm not found: serve --web and its browser tests need node and npm (apt-get install nodejs npm)"; fi
+
+$(WEB_STAMP): $(WEB)/package-lock.json
+	cd $(WEB) && npm ci --ignore-scripts --no-audit --no-fund --loglevel=error
+	touch $@
 
 assets: venv
 	$(PY) -m lab.assets fetch

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import logging
 import math
 import signal
@@ -232,10 +233,16 @@ def _run(args) -> int:
 def _export_gltf(out: Path) -> int:
     from .gltf_export import default_glb
     data = default_glb()
-    out.parent.mkdir(parents=True, exist_ok=True)
     part = out.with_name(out.name + ".part")
-    part.write_bytes(data)
-    part.replace(out)  # never a half-written file under the real name
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        part.write_bytes(data)
+        part.replace(out)  # never a half-written file under the real name
+    except OSError as exc:
+        with contextlib.suppress(OSError):
+            part.unlink()
+        print(f"synthesizer export-gltf: cannot write {out}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
     print(f"wrote {out} ({len(data)} bytes)")
     return 0
 

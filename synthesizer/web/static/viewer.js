@@ -185,12 +185,21 @@ async function main() {
     const parts = avatar.posedVertices();
     return Object.fromEntries(Object.entries(parts).map(([k, v]) => [k, Array.from(v)]));
   };
+  // {width, height, face: share of pixels that are not the background, sum: a checksum of the image}
   state.readPixels = () => {
     view.renderer.render(view.scene, view.camera);
     const gl = view.renderer.getContext();
-    const pixels = new Uint8Array(gl.drawingBufferWidth * gl.drawingBufferHeight * 4);
-    gl.readPixels(0, 0, gl.drawingBufferWidth, gl.drawingBufferHeight, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
-    return { width: gl.drawingBufferWidth, height: gl.drawingBufferHeight, pixels: Array.from(pixels) };
+    const { drawingBufferWidth: width, drawingBufferHeight: height } = gl;
+    const pixels = new Uint8Array(width * height * 4);
+    gl.readPixels(0, 0, width, height, gl.RGBA, gl.UNSIGNED_BYTE, pixels);
+    const bg = BACKGROUND.map((c) => Math.round(255 * c));
+    let face = 0;
+    let sum = 0;
+    for (let i = 0; i < pixels.length; i += 4) {
+      if (Math.abs(pixels[i] - bg[0]) + Math.abs(pixels[i + 1] - bg[1]) + Math.abs(pixels[i + 2] - bg[2]) > 12) face++;
+      sum = (sum * 31 + pixels[i] + 7 * pixels[i + 1] + 13 * pixels[i + 2]) % 1000000007;
+    }
+    return { width, height, face: face / (width * height), sum };
   };
   state.ready = true;
   status('ready');
