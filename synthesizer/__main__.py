@@ -154,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--max-sessions", type=_at_least_one, default=16, help="sessions rendered at once (default 16)")
     s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
-    s.add_argument("--web", type=_host_port("--web"), default=_env("NINEBYTE_WEB"), metavar="HOST:PORT",
+    s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")
