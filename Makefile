@@ -14,7 +14,7 @@ WEB    := synthesizer/web
 WEB_STAMP := $(WEB)/node_modules/.installed-$(shell sha256sum $(WEB)/package-lock.json | cut -c1-12)
 DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium
 
-.PHONY: setup system-deps venv runtime-venv assets web-deps test demo live bench experiments clean
+.PHONY: setup system-deps venv runtime-venv assets web-deps test demo live bench experiments reliability clean
 
 setup: system-deps venv assets web-deps
 
@@ -76,6 +76,10 @@ bench: setup
 
 experiments: setup
 	$(PY) -m lab.evaluation --out out/experiments
+
+# issue 12: fuzzing, a hostile flood, slow clients, hard stops, bad inputs (about ten minutes)
+reliability: setup
+	$(PY) -m lab.evaluation.reliability --out out/reliability
 
 clean:
 	rm -rf out .pytest_cache

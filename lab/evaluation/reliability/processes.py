@@ -1,0 +1,213 @@
+"""The system under test, as a user runs it: a ``python -m synthesizer serve`` process on
+loopback, measured from outside (/proc), and the clients that talk to it over real sockets."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from protocol.asset_dir import PROJECT_ROOT
+from protocol.frame import encode_frame
+from protocol.header import SessionHeader, decode_reply
+
+SIZE = "160x120"  # small frames: the probes measure the server, not the renderer
+
+
+def fingerprint() -> bytes:
+    from synthesizer.pipeline import default_fingerprint
+    return default_fingerprint()
+
+
+@dataclass
+class Server:
+    """A running ``synthesizer serve``; it leads its own process group (as a service would)."""
+
+    proc: subprocess.Popen
+    port: int
+    out: Path
+    frames: Path
+    log: Path
+
+    @classmethod
+    def start(cls, out: Path, *flags: str, sessions: Path | None = None, png_frames: bool = True,
+              timeout: float = 120.0, preexec=None) -> "Server":
+        """Start one in ``out`` (sessions in ``sessions``, default out/sessions; with
+        ``png_frames`` a PNG per rendered frame under out/frames, which `frame_times` reads)."""
+        out.mkdir(parents=True, exist_ok=True)
+        frames, log = out / "frames", out / "server.log"
+        cmd = [sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
+               "--out", str(sessions or out / "sessions"), "--size", SIZE,
+               *(["--frames", str(frames)] if png_frames else []), *flags]
+        env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
+
+        def setup() -> None:
+            os.setsid()  # its own process group, as a service manager starts it
+            if preexec is not None:
+                preexec()
+
+        proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, env=env, stdout=subprocess.PIPE, text=True,
+                                stderr=open(log, "w"), preexec_fn=setup)
+        line = _readline(proc, timeout)
+        match = re.search(r"listening on [^ ]*:(\d+)", line or "")
+        if not match:
+            proc.kill()
+            raise RuntimeError(f"the server did not start: {line!r}; see {log}")
+        threading.Thread(target=proc.stdout.read, daemon=True).start()  # never let its stdout fill up
+        return cls(proc, int(match.group(1)), out, frames, log)
+
+    def group(self) -> list[int]:
+        """Every live process of the server's group (the server and its render processes)."""
+        return processes_in_group(self.proc.pid)
+
+    def memory_mib(self) -> float:
+        """Proportional set size of the whole group, MiB (shared pages counted once overall)."""
+        return sum(_pss_kib(pid) for pid in self.group()) / 1024
+
+    def open_fds(self) -> int:
+        return sum(_fd_count(pid) for pid in self.group())
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 60.0) -> int | None:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        kill_group(self.proc.pid)
+        return self.proc.returncode
+
+
+def _readline(proc: subprocess.Popen, timeout: float) -> str | None:
+    box: list[str] = []
+    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(timeout)
+    return box[0] if box else None
+
+
+def processes_in_group(pgid: int) -> list[int]:
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+            except OSError:
+                continue
+            fields = stat.rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid and fields[0] != "Z":
+                pids.append(int(entry))
+    return pids
+
+
+def kill_group(pgid: int) -> None:
+    """Whatever is left of a group (the probes never leave processes behind)."""
+    try:
+        os.killpg(pgid, signal.SIGKILL)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+def _pss_kib(pid: int) -> int:
+    try:
+        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+            if line.startswith("Pss:"):
+                return int(line.split()[1])
+    except OSError:
+        pass
+    return 0
+
+
+def _fd_count(pid: int) -> int:
+    try:
+        return len(os.listdir(f"/proc/{pid}/fd"))
+    except OSError:
+        return 0
+
+
+# ---------------------------------------------------------------------------- clients
+
+def frame_bytes(i: int) -> bytes:
+    t = (i % 60) / 59
+    return encode_frame([t, 0, 0, 0, 0, 1 - t], yaw=(i % 40) - 20, pitch=0.0, roll=0.0)
+
+
+def open_session(port: int, fp: bytes, name: str, fps: float = 30.0, timeout: float = 10.0):
+    """Connect and send a header: (socket, reply) — reply None if the server closed first."""
+    sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
+    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+    sock.sendall(SessionHeader(fps, fp, session_name=name).encode())
+    data = b""
+    while len(data) < 7 or len(data) < 7 + int.from_bytes(data[5:7], "little"):
+        chunk = sock.recv(2048)
+        if not chunk:
+            return sock, None
+        data += chunk
+    return sock, decode_reply(data)
+
+
+def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: threading.Event | None = None) -> int:
+    """Send ``frames`` frames at ``fps`` (on a schedule, not sleep-after-send); frames sent."""
+    t0 = time.perf_counter()
+    for i in range(frames):
+        if stop is not None and stop.is_set():
+            return i
+        delay = t0 + i / fps - time.perf_counter()
+        if delay > 0:
+            time.sleep(delay)
+        try:
+            sock.sendall(frame_bytes(i))
+        except OSError:
+            return i
+    return frames
+
+
+def frame_times(frames_dir: Path, session_name: str) -> list[float]:
+    """When each frame of a session was written (its PNG's mtime, s), in frame order."""
+    folders = [d for d in frames_dir.glob(f"*-{session_name}") if d.is_dir()]
+    if not folders:
+        return []
+    return [p.stat().st_mtime_ns / 1e9 for p in sorted(folders[0].glob("*.png"))]
+
+
+def largest_gap_ms(times: list[float]) -> float | None:
+    if len(times) < 2:
+        return None
+    return max(b - a for a, b in zip(times, times[1:])) * 1000
+
+
+def playable_frames(path: Path) -> int:
+    """Frames a player can decode from a video file, up to the first undecodable one (0 if the
+    file does not open: no index, empty, missing)."""
+    import av
+    count = 0
+    try:
+        with av.open(str(path)) as container:
+            for _ in container.decode(video=0):
+                count += 1
+    except (av.error.FFmpegError, OSError, ValueError, IndexError):
+        pass
+    return count
+
+
+def session_files(sessions: Path) -> tuple[Path | None, Path | None]:
+    """The (video, FAP CSV) of the one session in a sessions folder (None where absent)."""
+    videos = [p for p in sorted(sessions.glob("*")) if p.suffix in (".mp4", ".mkv", ".webm", ".mov")]
+    csvs = sorted(sessions.glob("*.faps.csv"))
+    return (videos[0] if videos else None), (csvs[0] if csvs else None)
+
+
+def csv_rows(path: Path | None) -> int:
+    """Data rows of a FAP CSV (frames rendered and written), 0 if absent."""
+    if path is None or not path.is_file():
+        return 0
+    with open(path, "rb") as f:
+        return max(0, sum(1 for line in f if line.endswith(b"\n")) - 1)

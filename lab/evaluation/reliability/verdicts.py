@@ -1,0 +1,118 @@
+"""Each probe's numbers as report rows: (figure, target, measured, PASS/FAIL)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from .bad_inputs import Outcome
+from .fuzz import FuzzResult
+
+GAP_TARGET_MS = 60.0  # issue 12, item 6: largest frame gap of a paced session during a burst
+LEAK_SLACK_MIB = 25.0  # memory after the flood may exceed before by this much (allocator noise)
+PLAYABLE_SLACK = 30  # "playable up to about the last frame": at most 1 s at 30 fps missing
+HANDSHAKE_LOCKOUT_TARGET_S = 1.0  # pending handshakes take no session slot: accepted at once
+STALL_LOCKOUT_TARGET_S = 10.0  # stalled sessions end after a few seconds
+
+
+@dataclass(frozen=True)
+class Row:
+    probe: str
+    figure: str
+    target: str
+    measured: str
+    ok: bool
+
+    def cells(self) -> list[str]:
+        return [self.probe, self.figure, self.target, self.measured, "PASS" if self.ok else "**FAIL**"]
+
+
+def fuzz_rows(r: FuzzResult, wanted_cases: int) -> list[Row]:
+    return [
+        Row("fuzz", "streams decoded (random, mutated, truncated; whole, in random chunks, every 10th byte by byte)",
+            f">= {wanted_cases:,}", f"{r.cases:,} ({r.bytes_fed / 1e6:.1f} MB, {r.seconds:.0f} s)", r.cases >= wanted_cases),
+        Row("fuzz", "crashes (an exception other than RemoteProtocolError)", "0", str(r.crashes), r.crashes == 0),
+        Row("fuzz", "hangs (more events than bytes)", "0", str(r.hangs), r.hangs == 0),
+        Row("fuzz", "chunking disagreements (verdict or events differ between splits)", "0", str(r.disagreements),
+            r.disagreements == 0),
+    ]
+
+
+def server_fuzz_rows(r: dict) -> list[Row]:
+    crashes = r["tracebacks_logged"] + r["handler_crashes_logged"]
+    return [
+        Row("fuzz", "fuzz streams sent to a real server, one connection each", "server up, no crash logged, "
+            "serves on", f"{r['cases']} in {r['seconds']:.0f} s: {'up' if r['server_alive'] else 'DOWN'}, "
+            f"{crashes} crashes logged, next session {'accepted' if r['accepted_after'] else 'NOT accepted'}",
+            r["server_alive"] and crashes == 0 and r["accepted_after"]),
+    ]
+
+
+def flood_rows(f: dict) -> list[Row]:
+    if "error" in f:
+        return [Row("flood", "paced session", "accepted", f["error"], False)]
+    gap = f["largest_gap_during_flood_ms"]
+    b, a = f["before"], f["after"]
+    return [
+        Row("flood", "hostile connections (6 kinds)", "1,000 in about 1 s",
+            f"{f['connections']:,} in {f['flood_seconds']:.1f} s ({f['client_failures']} failed to connect)",
+            f["connections"] >= 1000 and f["flood_seconds"] <= 3.0),
+        Row("flood", "server alive, a new session accepted afterwards", "yes",
+            f"{'alive' if f['server_alive'] else 'DEAD'}, {'accepted' if f['accepted_after'] else 'not accepted'}",
+            f["server_alive"] and f["accepted_after"]),
+        Row("flood", "server memory (PSS of its process group), MiB: idle / before / peak / after / idle after",
+            f"after <= before + {LEAK_SLACK_MIB:.0f}",
+            " / ".join(f"{f[k]['mib']:.0f}" for k in ("idle", "before", "peak", "after", "idle_after")),
+            a["mib"] <= b["mib"] + LEAK_SLACK_MIB),
+        Row("flood", "open file descriptors of the group: idle / before / peak / after / idle after",
+            "after <= before", " / ".join(str(f[k]["fds"]) for k in ("idle", "before", "peak", "after", "idle_after")),
+            a["fds"] <= b["fds"]),
+        Row("flood", "paced 30-fps session: largest gap between rendered frames during the flood",
+            f"<= {GAP_TARGET_MS:.0f} ms", "n/a" if gap is None else f"{gap:.0f} ms (whole session {f['largest_gap_ms']:.0f} ms)",
+            gap is not None and gap <= GAP_TARGET_MS),
+        Row("flood", "paced session: frames rendered / sent", "all",
+            f"{f['paced_frames_rendered']} / {f['paced_frames_sent']}", f["paced_frames_rendered"] == f["paced_frames_sent"]),
+    ]
+
+
+def lockout_rows(results: list[dict]) -> list[Row]:
+    rows = []
+    for r in results:
+        target = HANDSHAKE_LOCKOUT_TARGET_S if r["kind"] == "handshake" else STALL_LOCKOUT_TARGET_S
+        what = "a header a byte a second" if r["kind"] == "handshake" else "a header, then a frame every 3 s"
+        seconds = r["accepted_after_s"]
+        rows.append(Row("slow clients", f"{r['drippers']} clients sending {what} (reconnecting): time until a real "
+                        "session is accepted", f"<= {target:.0f} s",
+                        f"not within {r['give_up_s']:.0f} s" if seconds is None else f"{seconds:.1f} s",
+                        seconds is not None and seconds <= target))
+    return rows
+
+
+def hard_stop_rows(results: list[dict]) -> list[Row]:
+    rows = []
+    for r in results:
+        if "error" in r:
+            rows.append(Row("hard stop", r["mode"], "session accepted", r["error"], False))
+            continue
+        rendered, playable = r["frames_rendered"], r["frames_playable"]
+        ok = rendered > 0 and playable >= rendered - PLAYABLE_SLACK
+        measured = f"{playable} of {rendered} rendered frames playable"
+        if "left_running" in r:
+            measured += f"; {r['left_running']} of {r['render_processes_before']} child processes left running"
+            ok = ok and r["left_running"] == 0
+        if "answers_after" in r:
+            measured += f"; {r['how']}; server {'answers' if r['answers_after'] else 'does NOT answer'} new sessions"
+            ok = ok and r["answers_after"]
+        rows.append(Row("hard stop", r["mode"], f"playable >= rendered - {PLAYABLE_SLACK}"
+                        + ("; nothing left running" if "left_running" in r else "; still serving"), measured, ok))
+    return rows
+
+
+def bad_input_rows(outcomes: list[Outcome]) -> list[Row]:
+    clean = sum(o.clean for o in outcomes)
+    rows = [Row("bad input", "cases tried / with one clean line and a non-zero exit", "all clean",
+                f"{len(outcomes)} / {clean}", clean == len(outcomes))]
+    for o in outcomes:
+        if not o.clean:
+            rows.append(Row("bad input", o.case.name, "one clean line, exit > 0", o.verdict
+                            + (f": {o.error_lines[0][:90]}" if o.error_lines else ""), False))
+    return rows

@@ -1,0 +1,106 @@
+"""The reliability probes' own parts: the fuzzer finds a chunking-dependent decoder, the bad-input
+classifier, the crafted huge PNG, frames counted playable, and rows that fail when they should."""
+
+from __future__ import annotations
+
+import cv2
+import pytest
+
+from lab.evaluation.reliability import fuzz
+from lab.evaluation.reliability.bad_inputs import Case, Outcome, error_lines, huge_png
+from lab.evaluation.reliability.processes import largest_gap_ms, playable_frames
+from lab.evaluation.reliability.verdicts import flood_rows, hard_stop_rows
+from protocol.asset_dir import asset_path
+from protocol.decoder import StreamDecoder
+from protocol.errors import RemoteProtocolError
+
+
+def test_fuzzing_the_real_decoders_finds_nothing():
+    result = fuzz.run_fuzz(150, seed=3)
+    assert result.cases == 150 and result.bytes_fed > 0
+    assert (result.crashes, result.hangs, result.disagreements) == (0, 0, 0)
+    assert 0 < result.rejected < 150  # both verdicts occur: the cases are neither all valid nor all garbage
+
+
+class _ChunkingDependentDecoder(StreamDecoder):
+    """Refuses a stream whose first chunk is short: a verdict that depends on how bytes arrive."""
+
+    def receive_data(self, data):
+        if self.offset == 0 and not self.buffered and 0 < len(data) < 8:
+            self._short_first = True
+        super().receive_data(data)
+
+    def _parse_one(self):
+        if getattr(self, "_short_first", False):
+            raise RemoteProtocolError(0, "short first chunk")
+        return super()._parse_one()
+
+
+class _CrashingDecoder(StreamDecoder):
+    def _parse_one(self):
+        if self.buffered > 50:
+            raise IndexError("a bug")
+        return super()._parse_one()
+
+
+def test_the_fuzzer_reports_a_chunking_dependent_decoder_and_a_crashing_one(monkeypatch):
+    monkeypatch.setattr(fuzz, "StreamDecoder", _ChunkingDependentDecoder)
+    assert fuzz.run_fuzz(100, seed=3).disagreements > 0
+    monkeypatch.setattr(fuzz, "StreamDecoder", _CrashingDecoder)
+    result = fuzz.run_fuzz(100, seed=3)
+    assert result.crashes > 0 and "IndexError" in result.examples[0]
+
+
+def test_error_lines_skip_log_lines_and_argparse_usage():
+    stderr = ("2026-12-15 00:50:02,541 WARNING synthesizer.session: something\n"
+              "usage: python -m synthesizer serve [-h] [--listen LISTEN]\n"
+              "                                   [--out OUT]\n"
+              "python -m synthesizer serve: error: argument --max-sessions: must be at least 1\n")
+    assert error_lines(stderr) == ["python -m synthesizer serve: error: argument --max-sessions: must be at least 1"]
+
+
+@pytest.mark.parametrize("code, lines, traceback, verdict", [
+    (2, ["x: error: bad"], False, "clean"),
+    (0, [], False, "exit 0"),
+    (-11, [], False, "killed by signal 11"),
+    (None, [], False, "hung (killed at the time limit)"),
+    (1, ["Traceback ...", "ValueError"], True, "traceback"),
+    (3, ["[mov @ 0x1] moov atom not found", "x: error: no video"], False, "2 error lines"),
+])
+def test_outcome_verdicts(code, lines, traceback, verdict):
+    outcome = Outcome(Case("c", ("x",)), code, lines, traceback, 0.1)
+    assert outcome.verdict == verdict and outcome.clean == (verdict == "clean")
+
+
+def test_the_crafted_huge_png_is_a_valid_png_of_its_size(tmp_path):
+    image = cv2.imread(str(huge_png(tmp_path / "big.png", side=300)), cv2.IMREAD_UNCHANGED)
+    assert image is not None and image.shape == (300, 300)
+
+
+def test_playable_frames_counts_what_a_player_decodes(tmp_path):
+    clip = asset_path("single_face.mp4")
+    whole = playable_frames(clip)
+    assert whole > 10
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(clip.read_bytes()[:len(clip.read_bytes()) // 2])
+    assert playable_frames(cut) < whole  # an MP4 cut short loses frames (here: its index, so all)
+    assert playable_frames(tmp_path / "absent.mp4") == 0
+
+
+def test_largest_gap():
+    assert largest_gap_ms([0.0, 0.033, 0.1, 0.133]) == pytest.approx(67, abs=0.5)
+    assert largest_gap_ms([1.0]) is None
+
+
+def test_rows_fail_when_the_figures_miss_their_targets():
+    kill = {"mode": "kill -9", "frames_rendered": 90, "frames_playable": 0, "left_running": 2,
+            "render_processes_before": 3}
+    assert not hard_stop_rows([kill])[0].ok
+    assert hard_stop_rows([dict(kill, frames_playable=88, left_running=0)])[0].ok
+    m = {"mib": 100.0, "fds": 40}
+    flood = {"connections": 1000, "flood_seconds": 1.0, "client_failures": 0, "server_alive": True,
+             "accepted_after": True, "idle": m, "before": m, "peak": m, "after": m, "idle_after": m,
+             "largest_gap_during_flood_ms": 170.0, "largest_gap_ms": 170.0, "paced_frames_rendered": 300,
+             "paced_frames_sent": 300}
+    verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
+    assert not verdicts["paced 30-fps session"] and all(v for k, v in verdicts.items() if k != "paced 30-fps session")
