@@ -37,6 +37,8 @@ from protocol.header import Accept, Reject, RejectCode
 log = logging.getLogger(__name__)
 
 RETRYABLE_REJECTS = frozenset({RejectCode.BUSY})
+QUEUE_SIZE = 64  # frames held while the network is behind; the oldest go first
+BACKOFF_MAX_S = 5.0  # the longest wait between reconnection attempts
 
 
 class Outcome(enum.Enum):
@@ -72,8 +74,8 @@ class ClientStats:
 class StreamClient:
     """Streams one analyzer session to ``host:port``; `start`, `submit` per frame, `close`."""
 
-    def __init__(self, host: str, port: int, header: bytes, *, queue_size: int = 64,
-                 backoff_initial_s: float = 0.1, backoff_max_s: float = 5.0,
+    def __init__(self, host: str, port: int, header: bytes, *, queue_size: int = QUEUE_SIZE,
+                 backoff_initial_s: float = 0.1, backoff_max_s: float = BACKOFF_MAX_S,
                  connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0):
         self.host, self.port = host, port
         self.header = header

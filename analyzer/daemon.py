@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.neutral import GENERIC, resolve_neutral
@@ -64,8 +65,8 @@ class AnalyzerConfig:
     pose_points: str = "procrustes"  # the 33 most rigid landmarks (default: less pitch bias) or "paper" (Sec. IV-C's 7 points)
     quiet: bool = False
     overwrite: bool = True
-    queue_size: int = 64
-    backoff_max_s: float = 5.0
+    queue_size: int = QUEUE_SIZE
+    backoff_max_s: float = BACKOFF_MAX_S
     # Wait this long for the synthesizer before the first frame. None: 5 s for files and
     # stills (so a session holds every frame), 0 for live sources (never hold a camera back).
     wait_connect_s: float | None = None

@@ -36,6 +36,7 @@ from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
 from protocol.stats_json import write_stats_json
 from protocol.vocabulary import EXPRESSIONS
+from synthesizer import defaults
 
 log = logging.getLogger("ninebyte.demo")
 
@@ -163,7 +164,7 @@ def _stats(path: Path) -> dict:
         return {}
 
 
-def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, size: str = "640x480") -> dict:
+def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, size: str = defaults.SIZE) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     if source is None:
         source = str(asset_path("single_face.mp4"))
@@ -239,7 +240,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="video file or /dev/videoN (default: the pinned sample clip)")
     parser.add_argument("--out", default="out", type=Path, help="output folder (default: out)")
     parser.add_argument("--max-frames", type=int, default=None)
-    parser.add_argument("--size", default="640x480", help="avatar render size WxH")
+    parser.add_argument("--size", default=defaults.SIZE, help=f"avatar render size WxH (default {defaults.SIZE})")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.source and args.source.startswith("/dev/video") and not Path(args.source).exists():

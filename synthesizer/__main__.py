@@ -15,6 +15,8 @@ from protocol.address import parse_host_port
 from protocol.environment import env_default
 from protocol.stats_json import write_stats_json
 
+from . import defaults
+
 log = logging.getLogger("synthesizer")
 
 # Environment defaults for `serve` (a flag always wins): how docker-compose.yml configures it.
@@ -31,7 +33,7 @@ def _size(text: str) -> tuple[int, int]:
             raise ValueError
         return w, h
     except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like 640x480, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"size must look like {defaults.SIZE}, got {text!r}") from None
 
 
 def _host_port(flag: str):
@@ -135,8 +137,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def common(p):
-        p.add_argument("--size", type=_size, default=env_default("NINEBYTE_SIZE", "640x480"), help="output WxH (default 640x480)")
-        p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default="fxaa")
+        p.add_argument("--size", type=_size, default=env_default("NINEBYTE_SIZE", defaults.SIZE),
+                       help=f"output WxH (default {defaults.SIZE})")
+        p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default=defaults.ANTIALIAS)
         p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
         p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
 
@@ -144,14 +147,16 @@ def build_parser() -> argparse.ArgumentParser:
                        epilog="environment variables (defaults for the flags): "
                               + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
     # argparse passes string defaults through `type`, so the environment's text is checked like a flag's.
-    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN", "127.0.0.1:9999"),
-                   help="HOST:PORT (default 127.0.0.1:9999)")
+    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN", f"{defaults.HOST}:{defaults.PORT}"),
+                   help=f"HOST:PORT (default {defaults.HOST}:{defaults.PORT})")
     s.add_argument("--out", type=Path, required=env_default("NINEBYTE_OUT") is None, default=env_default("NINEBYTE_OUT"),
                    help="output folder")
-    s.add_argument("--idle-timeout", type=_seconds, default=env_default("NINEBYTE_IDLE_TIMEOUT", 10.0),
+    s.add_argument("--idle-timeout", type=_seconds, default=env_default("NINEBYTE_IDLE_TIMEOUT", defaults.IDLE_TIMEOUT_S),
                    help="seconds without bytes before a session ends")
-    s.add_argument("--handshake-timeout", type=_seconds, default=5.0, help="seconds to send the session header")
-    s.add_argument("--max-sessions", type=_at_least_one, default=16, help="sessions rendered at once (default 16)")
+    s.add_argument("--handshake-timeout", type=_seconds, default=defaults.HANDSHAKE_TIMEOUT_S,
+                   help="seconds to send the session header")
+    s.add_argument("--max-sessions", type=_at_least_one, default=defaults.MAX_SESSIONS,
+                   help=f"sessions rendered at once (default {defaults.MAX_SESSIONS})")
     s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",

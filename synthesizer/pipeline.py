@@ -27,6 +27,7 @@ import numpy as np
 
 from protocol.pose_convention import rotation_matrix
 
+from . import defaults
 from .deformation import FaceRig, rotate_head
 from .face_model import FaceModel, default_face_model
 from .renderer import NormalEstimator, Renderer
@@ -120,8 +121,8 @@ class FrameRenderer:
     gives OpenCV's order (what the video and JPEG sinks want) at no cost.
     """
 
-    def __init__(self, width: int = 640, height: int = 480, *, channel_order: str = "rgb",
-                 antialias: str = "fxaa", animator: FaceAnimator | None = None, timer: StageTimer | None = None):
+    def __init__(self, width: int = defaults.WIDTH, height: int = defaults.HEIGHT, *, channel_order: str = "rgb",
+                 antialias: str = defaults.ANTIALIAS, animator: FaceAnimator | None = None, timer: StageTimer | None = None):
         self.animator = animator or FaceAnimator()
         face = self.animator.face
         self.renderer = Renderer(face.faces, face.colors, face.n_vertices, width, height,

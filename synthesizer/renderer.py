@@ -21,6 +21,8 @@ import moderngl
 import numpy as np
 import scipy.sparse as sp
 
+from . import defaults
+
 VERTEX_SHADER = """
 #version 330
 uniform mat4 mvp;
@@ -191,8 +193,8 @@ class NormalEstimator:
 class Renderer:
     """Draws one mesh (fixed topology and colours, moving vertices) to (h, w, 3) uint8 images."""
 
-    def __init__(self, faces: np.ndarray, colors: np.ndarray, n_vertices: int, width: int = 640,
-                 height: int = 480, antialias: str = "fxaa", samples: int = 4, channel_order: str = "rgb",
+    def __init__(self, faces: np.ndarray, colors: np.ndarray, n_vertices: int, width: int = defaults.WIDTH,
+                 height: int = defaults.HEIGHT, antialias: str = defaults.ANTIALIAS, samples: int = 4, channel_order: str = "rgb",
                  eye: tuple[float, float, float] = (0.0, -0.3, 62.0),
                  target: tuple[float, float, float] = (0.0, -0.3, 1.0), fov_y_deg: float = 22.0):
         if width <= 0 or height <= 0:

@@ -16,6 +16,7 @@ from protocol.decoder import FrameReceived, HeaderReceived, StreamEnded
 from protocol.errors import RemoteProtocolError
 from protocol.recording import iter_recording
 
+from . import defaults
 from .pipeline import FaceAnimator, FrameRenderer
 from .render_worker import draw_frame
 from .results import SessionResult, aggregate_stats
@@ -41,9 +42,9 @@ def _timed(events, result: SessionResult):
         yield event
 
 
-def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = 640, height: int = 480,
-                     realtime: bool = False, frames_dir: Path | str | None = None, csv_path: Path | str | None = None,
-                     antialias: str = "fxaa", animator: FaceAnimator | None = None) -> dict:
+def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = defaults.WIDTH,
+                     height: int = defaults.HEIGHT, realtime: bool = False, frames_dir: Path | str | None = None,
+                     csv_path: Path | str | None = None, antialias: str = defaults.ANTIALIAS, animator: FaceAnimator | None = None) -> dict:
     """Render ``path`` to ``out_mp4``; returns stats (``frames``, ``fps``, ``stage_ms``, plus
     ``truncated_bytes``, ``error`` and ``header_fps``)."""
     path = Path(path)

@@ -22,6 +22,7 @@ import threading
 import time
 from pathlib import Path
 
+from . import defaults
 from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
 from .preview import PreviewServer
@@ -31,13 +32,12 @@ from .sinks import PreviewHub
 
 log = logging.getLogger(__name__)
 
-DEFAULT_PORT = 9999
-
 
 class SynthesizerServer:
-    def __init__(self, out_dir: Path | str, host: str = "127.0.0.1", port: int = DEFAULT_PORT, *,
-                 width: int = 640, height: int = 480, antialias: str = "fxaa", idle_timeout: float = 10.0,
-                 handshake_timeout: float = 5.0, frames_dir: Path | str | None = None, max_sessions: int = 16,
+    def __init__(self, out_dir: Path | str, host: str = defaults.HOST, port: int = defaults.PORT, *,
+                 width: int = defaults.WIDTH, height: int = defaults.HEIGHT, antialias: str = defaults.ANTIALIAS,
+                 idle_timeout: float = defaults.IDLE_TIMEOUT_S, handshake_timeout: float = defaults.HANDSHAKE_TIMEOUT_S,
+                 frames_dir: Path | str | None = None, max_sessions: int = defaults.MAX_SESSIONS,
                  preview_port: int | None = None, preview_host: str | None = None,
                  fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
                  workers: str = "process", web: tuple[str, int] | None = None):

@@ -31,6 +31,7 @@ from protocol.decoder import NEED_DATA, FrameReceived, StreamDecoder, StreamEnde
 from protocol.errors import RemoteProtocolError
 from protocol.header import Reject, SessionHeader
 
+from . import defaults
 from .events import SessionEvents, SessionInfo
 from .handshake import HandshakeFailed, answer, describe, judge_header, read_header
 from .pipeline import FaceAnimator, StageTimer
@@ -45,11 +46,11 @@ log = logging.getLogger(__name__)
 @dataclass
 class SessionConfig:
     out_dir: Path
-    width: int = 640
-    height: int = 480
-    antialias: str = "fxaa"
-    idle_timeout: float = 10.0
-    handshake_timeout: float = 5.0
+    width: int = defaults.WIDTH
+    height: int = defaults.HEIGHT
+    antialias: str = defaults.ANTIALIAS
+    idle_timeout: float = defaults.IDLE_TIMEOUT_S
+    handshake_timeout: float = defaults.HANDSHAKE_TIMEOUT_S
     frames_dir: Path | None = None  # PNGs under frames_dir/<session-id>/
     window: int = 8  # frames in flight between the socket and the renderer
     read_size: int = 1 << 16
