@@ -186,15 +186,18 @@ def largest_gap_ms(times: list[float]) -> float | None:
 
 def playable_frames(path: Path) -> int:
     """Frames a player can decode from a video file, up to the first undecodable one (0 if the
-    file does not open: no index, empty, missing)."""
-    import av
+    file does not open: no index, empty, missing).  OpenCV's FFmpeg reads it, as a player would."""
+    import cv2
+    capture = cv2.VideoCapture(str(path))
     count = 0
     try:
-        with av.open(str(path)) as container:
-            for _ in container.decode(video=0):
-                count += 1
-    except (av.error.FFmpegError, OSError, ValueError, IndexError):
-        pass
+        while capture.isOpened():
+            ok, _ = capture.read()
+            if not ok:
+                break
+            count += 1
+    finally:
+        capture.release()
     return count
 
 
