@@ -25,6 +25,8 @@ ENVIRONMENT = {
     "NINEBYTE_NEUTRAL": "neutral",
     "NINEBYTE_SESSION_NAME": "session_name",
     "NINEBYTE_LOG_LEVEL": "log_level",
+    "NINEBYTE_TOKEN_FILE": "token_file",
+    "NINEBYTE_TLS_CA": "tls_ca",
 }
 
 
@@ -51,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--csv", metavar="FILE", default=env_default("NINEBYTE_CSV"), help="one row per frame")
     out.add_argument("--stats-json", metavar="FILE", default=env_default("NINEBYTE_STATS_JSON"),
                      help="frames, frames_with_face, fps, stage_ms as JSON")
+    sec = p.add_argument_group("security (--connect)")
+    sec.add_argument("--token-file", metavar="FILE", default=env_default("NINEBYTE_TOKEN_FILE"),
+                     help="the synthesizer's shared secret, sent in the session header (never in the recording)")
+    sec.add_argument("--tls", action="store_true", help="connect with TLS, checking the synthesizer's certificate")
+    sec.add_argument("--tls-ca", metavar="FILE", default=env_default("NINEBYTE_TLS_CA"),
+                     help="trust this CA or self-signed certificate for the synthesizer (implies --tls)")
     src = p.add_argument_group("source")
     src.add_argument("--realtime", action="store_true", help="pace a file at its frame rate (drop when behind)")
     src.add_argument("--fps", type=float, help="frame rate override (files: media time; cameras: requested)")
@@ -98,6 +106,7 @@ def main(argv: list[str] | None = None) -> int:
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
         session_name=args.session_name, use_model=not args.no_model, pose_points=args.pose_points, quiet=args.quiet,
         overwrite=not args.no_overwrite, wait_connect_s=args.wait_connect,
+        token_file=args.token_file, tls=args.tls, tls_ca=args.tls_ca,
     )
     analyzer = Analyzer(config)
     try:

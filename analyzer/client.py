@@ -26,6 +26,7 @@ import enum
 import logging
 import select
 import socket
+import ssl
 import threading
 import time
 from dataclasses import dataclass, field
@@ -76,8 +77,10 @@ class StreamClient:
 
     def __init__(self, host: str, port: int, header: bytes, *, queue_size: int = QUEUE_SIZE,
                  backoff_initial_s: float = 0.1, backoff_max_s: float = BACKOFF_MAX_S,
-                 connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0):
+                 connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0,
+                 tls: ssl.SSLContext | None = None):
         self.host, self.port = host, port
+        self.tls = tls  # protocol.tls.client_context(...) for a TLS listener, else plain TCP
         self.header = header
         self.backoff_initial_s = backoff_initial_s
         self.backoff_max_s = backoff_max_s
@@ -161,6 +164,12 @@ class StreamClient:
         self.stats.attempts += 1
         try:
             sock = self._connect()
+        except ssl.SSLCertVerificationError as exc:  # no retry makes an untrusted certificate trusted
+            return self._refused(f"TLS: the synthesizer's certificate is not trusted ({exc.verify_message}); "
+                                 "give --tls-ca FILE with its certificate or CA")
+        except ssl.SSLError as exc:
+            self._log.warning("TLS handshake with %s:%d failed: %s", self.host, self.port, exc.reason or exc)
+            return Outcome.UNREACHABLE
         except OSError as exc:
             self._log.debug("connect failed: %s", exc)
             return Outcome.UNREACHABLE
@@ -174,10 +183,16 @@ class StreamClient:
             sock.close()
 
     def _connect(self) -> socket.socket:
-        """The one place a socket to the synthesizer is made (TLS would wrap it here)."""
+        """The one place a socket to the synthesizer is made (TLS-wrapped, handshake done, when asked)."""
         sock = socket.create_connection((self.host, self.port), timeout=self.connect_timeout_s)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        return sock
+        if self.tls is None:
+            return sock
+        try:
+            return self.tls.wrap_socket(sock, server_hostname=self.host)
+        except BaseException:
+            sock.close()
+            raise
 
     def _session(self, sock: socket.socket) -> Outcome:
         """Send the header, read the reply; stream on an Accept."""
@@ -204,7 +219,11 @@ class StreamClient:
         if reply.code in RETRYABLE_REJECTS:
             self._log.warning("synthesizer busy (%s); will retry", reply.reason)
             return Outcome.BUSY
-        self.fatal = f"synthesizer rejected the session: {reason}"
+        return self._refused(f"synthesizer rejected the session: {reason}")
+
+    def _refused(self, why: str) -> Outcome:
+        """Streaming stops for good (analysis and recording go on)."""
+        self.fatal = why
         self._log.error("%s; streaming stops (analysis and recording go on)", self.fatal)
         self._settled.set()
         return Outcome.REFUSED

@@ -70,6 +70,9 @@ class AnalyzerConfig:
     # Wait this long for the synthesizer before the first frame. None: 5 s for files and
     # stills (so a session holds every frame), 0 for live sources (never hold a camera back).
     wait_connect_s: float | None = None
+    token_file: str | None = None  # the shared secret sent in the session header (never recorded)
+    tls: bool = False  # connect with TLS (implied by tls_ca)
+    tls_ca: str | None = None  # trust this CA / self-signed certificate for the synthesizer's
     progress: bool = True
     extra: dict = field(default_factory=dict)
 
@@ -125,6 +128,8 @@ class Analyzer:
         self.stats_dict: dict | None = None
         self.summary = ""
         self.stream_failure: str | None = None
+        self._token: str | None = None
+        self._tls = None  # ssl.SSLContext when connecting with TLS
 
     def request_stop(self, *_args) -> None:
         self.stop_event.set()
@@ -133,6 +138,7 @@ class Analyzer:
         cfg = self.config
         cfg.check()
         endpoint = _endpoint(cfg.connect)
+        self._token, self._tls = _credentials(cfg)
         source = open_source(cfg.source, realtime=cfg.realtime, fps=cfg.fps, width=cfg.width, height=cfg.height)
         try:  # whatever fails before the outputs open, the source (a camera, a decoder) is released
             session = self._prepare(source)
@@ -181,10 +187,14 @@ class Analyzer:
         if cfg.record:
             outputs.wire.append(RecordingSink(cfg.record, session.header, overwrite=cfg.overwrite))
         if endpoint:
+            from dataclasses import replace
+
             from analyzer.client import StreamClient
 
-            self.client = StreamClient(*endpoint, session.header.encode(), queue_size=cfg.queue_size,
-                                       backoff_max_s=cfg.backoff_max_s).start()
+            # The token goes on the wire only: the recording above holds the header without it.
+            wire_header = replace(session.header, token=self._token).encode()
+            self.client = StreamClient(*endpoint, wire_header, queue_size=cfg.queue_size,
+                                       backoff_max_s=cfg.backoff_max_s, tls=self._tls).start()
             outputs.wire.append(self.client)
             wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
             if wait > 0 and not self.client.wait_streaming(wait) and self.client.fatal is None:
@@ -231,6 +241,22 @@ def _endpoint(connect: str | None) -> tuple[str, int] | None:
         return parse_host_port(connect)
     except ValueError as exc:
         raise ConfigError(f"--connect: {exc}") from None
+
+
+def _credentials(cfg: AnalyzerConfig):
+    """(token or None, TLS context or None) from --token-file and --tls/--tls-ca; a file that
+    cannot be used is a `ConfigError` now, before anything opens."""
+    from protocol.credentials import CredentialsError, load_token
+
+    try:
+        token = load_token(cfg.token_file) if cfg.token_file else None
+        tls = None
+        if cfg.tls or cfg.tls_ca:
+            from protocol.tls import client_context
+            tls = client_context(cfg.tls_ca)
+    except CredentialsError as exc:
+        raise ConfigError(str(exc)) from None
+    return token, tls
 
 
 def _session_header(cfg: AnalyzerConfig, source: Source, fingerprint: bytes):

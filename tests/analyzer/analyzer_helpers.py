@@ -80,8 +80,9 @@ class FrameServer:
     every header with it instead (a full server: BUSY).
     """
 
-    def __init__(self, fingerprint: bytes, port: int = 0, close_after: int | None = None, reject=None):
+    def __init__(self, fingerprint: bytes, port: int = 0, close_after: int | None = None, reject=None, tls=None):
         self.fingerprint = fingerprint
+        self.tls = tls  # an ssl.SSLContext (server side): every connection is TLS
         self.close_after = close_after
         self.reject = reject
         self.sessions: list[Session] = []
@@ -122,8 +123,11 @@ class FrameServer:
         session = Session()
         self.sessions.append(session)
         decoder = StreamDecoder()
-        conn.settimeout(0.2)
         try:
+            if self.tls is not None:
+                conn.settimeout(5)
+                conn = self.tls.wrap_socket(conn, server_side=True)
+            conn.settimeout(0.2)
             while not self._stop.is_set():
                 try:
                     data = conn.recv(65536)

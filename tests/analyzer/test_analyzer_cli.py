@@ -182,3 +182,9 @@ def test_bad_neutral_fails_before_any_output_is_written(tmp_path):
     proc = run_cli(str(asset("single_face.mp4")), "--neutral", str(asset("no_face.mp4")), "--record", str(rec))
     assert_one_line_error(proc, "no face found in the neutral")
     assert not rec.exists()
+
+
+def test_missing_token_file_is_one_line(tmp_path):
+    proc = run_cli(str(asset("single_face.mp4")), "--connect", "127.0.0.1:9", "--max-frames", "1",
+                   env={"NINEBYTE_TOKEN_FILE": str(tmp_path / "absent.token")})
+    assert_one_line_error(proc, "token file", "absent.token")

@@ -153,3 +153,52 @@ def test_analyzer_resumes_with_a_fresh_header_after_the_synthesizer_restarts(fra
     assert result["network"]["connections"] >= 2
     # The analysis never stopped: every frame of the clip went through the pipeline.
     assert result["frames"] + result["dropped_capture"] == 72
+
+
+def test_token_and_tls_reach_the_synthesizer_and_the_recording_keeps_no_token(frame_server, tls_certificate,
+                                                                               token_file, tmp_path):
+    import ssl
+
+    cert, key = tls_certificate
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    context.load_cert_chain(cert, key)
+    server = frame_server(tls=context)
+    path, token = token_file
+    record = tmp_path / "session.nb"
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"localhost:{server.port}", max_frames=10,
+                         quiet=True, wait_connect_s=10, token_file=str(path), tls_ca=str(cert), record=str(record))
+    analyzer = Analyzer(cfg)
+    stats = analyzer.run()
+    assert analyzer.stream_failure is None
+    assert wait_for(lambda: server.sessions and len(server.sessions[0].frames) == stats["network"]["sent"] > 0)
+    assert server.sessions[0].header.token == token  # carried in the header, over TLS
+    recording = record.read_bytes()
+    assert token.encode() not in recording and len(recording) > 10 * FRAME_SIZE
+
+
+def test_an_untrusted_certificate_stops_streaming_with_the_fix_named(frame_server, tls_certificate):
+    import ssl
+
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    context.load_cert_chain(*tls_certificate)
+    server = frame_server(tls=context)
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{server.port}", max_frames=3,
+                         quiet=True, wait_connect_s=5, tls=True)  # the system's trust store: self-signed is refused
+    analyzer = Analyzer(cfg)
+    stats = analyzer.run()
+    assert stats["frames"] == 3 and stats["network"]["sent"] == 0  # analysed all the same
+    assert "certificate is not trusted" in analyzer.stream_failure and "--tls-ca" in analyzer.stream_failure
+    assert not any(s.header for s in server.sessions)  # no header (no token) left the analyzer
+
+
+def test_an_unusable_token_file_fails_before_anything_opens(tmp_path):
+    from analyzer.errors import ConfigError
+
+    short = tmp_path / "short.token"
+    short.write_text("abc\n")
+    record = tmp_path / "never.nb"
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect="127.0.0.1:9", token_file=str(short),
+                         record=str(record), quiet=True)
+    with pytest.raises(ConfigError, match="at least 16 characters"):
+        Analyzer(cfg).run()
+    assert not record.exists()
