@@ -31,6 +31,7 @@ import numpy as np
 
 from analyzer.sources import read_video_frames
 from lab.assets import AssetError, asset_path
+from lab.palette import EXPRESSION_COLOURS, bgr
 from protocol.environment import env_default
 from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
@@ -39,13 +40,6 @@ from protocol.vocabulary import EXPRESSIONS
 from synthesizer import defaults
 
 log = logging.getLogger("ninebyte.demo")
-
-# One colour per expression (BGR), shared by the bars and the plots.
-COLOURS_BGR = {
-    "happiness": (0, 200, 255), "sadness": (200, 120, 40), "anger": (40, 40, 220),
-    "disgust": (60, 160, 60), "fear": (160, 60, 160), "surprise": (200, 200, 40),
-}
-
 
 class DemoError(RuntimeError):
     """Something the user can fix: a missing source, a process that failed."""
@@ -79,7 +73,7 @@ def draw_bars(width: int, probabilities, height: int = 110) -> np.ndarray:
         y0, y1 = int(i * row + 2), int((i + 1) * row - 2)
         cv2.putText(panel, name, (4, y1 - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.4, (40, 40, 40), 1, cv2.LINE_AA)
         x1 = label_w + int((width - label_w - 40) * float(p))
-        cv2.rectangle(panel, (label_w, y0), (max(label_w + 1, x1), y1), COLOURS_BGR[name], -1)
+        cv2.rectangle(panel, (label_w, y0), (max(label_w + 1, x1), y1), bgr(name), -1)
         cv2.putText(panel, f"{p:.2f}", (width - 36, y1 - 3), cv2.FONT_HERSHEY_SIMPLEX, 0.38, (40, 40, 40), 1,
                     cv2.LINE_AA)
     return panel
@@ -120,8 +114,7 @@ def plot_probabilities(probabilities: np.ndarray, fps: float, out_path: Path, ti
     t = np.arange(len(probabilities)) / fps
     fig, ax = plt.subplots(figsize=(9, 3.6), dpi=110)
     for j, name in enumerate(EXPRESSIONS):
-        b, g, r = COLOURS_BGR[name]
-        ax.plot(t, probabilities[:, j], label=name, color=(r / 255, g / 255, b / 255), lw=1.8)
+        ax.plot(t, probabilities[:, j], label=name, color=EXPRESSION_COLOURS[name], lw=1.8)
     ax.axhline(1 / 6, color="0.6", ls=":", lw=1, label="neutral (1/6)")
     ax.set(xlabel="time (s)", ylabel="P(expression | FAPs so far)", ylim=(0, 1.02), title=title)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)

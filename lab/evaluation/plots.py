@@ -11,10 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from lab.palette import EXPRESSION_COLOURS  # noqa: E402
 from protocol.vocabulary import EXPRESSIONS  # noqa: E402
-
-# One colour per expression, the same in every figure.
-COLORS = dict(zip(EXPRESSIONS, ("#e6a700", "#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#17becf")))
 DPI = 110
 
 
@@ -35,7 +33,7 @@ def probabilities(ax, p: np.ndarray, fps: float | None = None, title: str = "", 
                   style: str = "-", label_suffix: str = "", legend: bool = True, alpha: float = 1.0) -> None:
     t, xlabel = _time_axis(len(p), fps)
     for i, e in enumerate(EXPRESSIONS):
-        ax.plot(t, p[:, i], style, color=COLORS[e], label=f"{e}{label_suffix}", lw=1.6, alpha=alpha)
+        ax.plot(t, p[:, i], style, color=EXPRESSION_COLOURS[e], label=f"{e}{label_suffix}", lw=1.6, alpha=alpha)
     for f in shade:
         x0 = f / fps if fps else f - 0.5
         ax.axvspan(x0 - (0.5 / fps if fps else 0), x0 + (0.5 / fps if fps else 1.0), color="0.8", zorder=0)
@@ -121,8 +119,8 @@ def overlay(path: Path, a: np.ndarray, b: np.ndarray, labels: tuple[str, str], f
         ax.axvspan(t[f] - (0.5 / fps if fps else 0.5), t[f] + (0.5 / fps if fps else 0.5), color="0.85", zorder=0)
     for i in idx:
         e = EXPRESSIONS[i]
-        ax.plot(t, a[:, i], "-", color=COLORS[e], lw=1.8, label=f"{e}: {labels[0]}")
-        ax.plot(t, b[:, i], "--", color=COLORS[e], lw=1.6, label=f"{e}: {labels[1]}")
+        ax.plot(t, a[:, i], "-", color=EXPRESSION_COLOURS[e], lw=1.8, label=f"{e}: {labels[0]}")
+        ax.plot(t, b[:, i], "--", color=EXPRESSION_COLOURS[e], lw=1.6, label=f"{e}: {labels[1]}")
     ax.axhline(1 / 6, color="0.5", lw=0.8, ls=":")
     ax.set_ylim(0, 1)
     ax.set_xlabel(xlabel)
@@ -216,7 +214,7 @@ def image_rows(path: Path, rows: Mapping[str, Sequence[tuple[str, np.ndarray]]],
 
 def distribution_bars(path: Path, mean: np.ndarray, std: np.ndarray, title: str) -> Path:
     fig, ax = plt.subplots(figsize=(7, 3.6))
-    ax.bar(range(len(EXPRESSIONS)), mean, yerr=std, color=[COLORS[e] for e in EXPRESSIONS], capsize=3)
+    ax.bar(range(len(EXPRESSIONS)), mean, yerr=std, color=[EXPRESSION_COLOURS[e] for e in EXPRESSIONS], capsize=3)
     ax.axhline(1 / 6, color="k", ls=":", label="uniform (1/6)")
     ax.set_xticks(range(len(EXPRESSIONS)), EXPRESSIONS)
     ax.set_ylabel("mean P(expression) ± sd")
