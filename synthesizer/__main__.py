@@ -97,7 +97,7 @@ async def _serve(args) -> int:
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
                                preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers,
-                               web=args.web)
+                               web=args.web, arkit_csv=args.arkit_csv)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -161,6 +161,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve a live preview page on PORT")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
+    s.add_argument("--arkit-csv", action="store_true",
+                   help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render each session in its own process (default; sessions run in parallel) or thread")
     common(s)
@@ -170,6 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, required=True, help="the MP4 to write")
     r.add_argument("--realtime", action="store_true", help="pace at the recording's frame rate")
     r.add_argument("--csv", type=Path, default=None, help="also write the reconstructed FAPs")
+    r.add_argument("--arkit-csv", type=Path, default=None,
+                   help="also write ARKit blendshape weights per frame, in Live Link Face's CSV layout")
     common(r)
 
     i = sub.add_parser("inspect", help="pictures of the face model for people to look at")
@@ -209,6 +213,7 @@ def _run(args) -> int:
         try:
             stats = render_recording(args.recording, args.out, width=args.size[0], height=args.size[1],
                                      realtime=args.realtime, frames_dir=args.frames, csv_path=args.csv,
+                                     arkit_csv=args.arkit_csv,
                                      antialias=args.antialias)
         except ReplayError as exc:
             print(f"replay failed: {exc}", file=sys.stderr)

@@ -32,7 +32,8 @@ import numpy as np
 import pygltflib as gl
 
 from protocol.frame import describe_layout
-from protocol.header import HEADER_FIXED_SIZE, HEADER_MAGIC, FieldType
+from protocol.header import FLAG_RESIDUAL, HEADER_FIXED_SIZE, HEADER_MAGIC, FieldType
+from protocol.residual import LAYOUTS, MISSING
 from protocol.vocabulary import FAPS
 
 from .deformation import FaceRig
@@ -102,6 +103,9 @@ def receiver_description(model: FaceModel, rig: FaceRig, synthesizer, fingerprin
         "header": {"magic": HEADER_MAGIC.decode("ascii"), "fixed_size": HEADER_FIXED_SIZE,
                    "fields": {t.name.lower(): int(t) for t in FieldType}},
         "frame": describe_layout(),
+        "residual": {"flag": FLAG_RESIDUAL, "missing": MISSING, "layouts": {
+            str(n): [{"name": c.name, "faps": list(c.faps), "unit": c.unit, "zero": c.zero, "step": c.step}
+                     for c in channels] for n, channels in LAYOUTS.items()}},
         "synthesis": synthesizer.describe(),
         "pieces": [p.as_json() for p in pieces(rig)],
         "pose": {"node": "head", "pivot": cm(model.head_centre), "degrees": True,

@@ -44,7 +44,8 @@ def _timed(events, result: SessionResult):
 
 def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = defaults.WIDTH,
                      height: int = defaults.HEIGHT, realtime: bool = False, frames_dir: Path | str | None = None,
-                     csv_path: Path | str | None = None, antialias: str = defaults.ANTIALIAS, animator: FaceAnimator | None = None) -> dict:
+                     csv_path: Path | str | None = None, antialias: str = defaults.ANTIALIAS,
+                     animator: FaceAnimator | None = None, arkit_csv: Path | str | None = None) -> dict:
     """Render ``path`` to ``out_mp4``; returns stats (``frames``, ``fps``, ``stage_ms``, plus
     ``truncated_bytes``, ``error`` and ``header_fps``)."""
     path = Path(path)
@@ -61,8 +62,9 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = defa
                     header_fps = event.header.fps
                     renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias,
                                              animator=animator, timer=result.timer)
+                    arkit = (arkit_csv, renderer.animator.synthesizer) if arkit_csv is not None else None
                     sinks = open_sinks(out_mp4, header_fps, (width, height), csv_path=csv_path,
-                                       frames_dir=frames_dir)
+                                       frames_dir=frames_dir, arkit=arkit)
                     result.mp4 = Path(out_mp4)
                     result.csv = Path(csv_path) if csv_path is not None else None
                     started = time.perf_counter()

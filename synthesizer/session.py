@@ -55,6 +55,7 @@ class SessionConfig:
     window: int = 8  # frames in flight between the socket and the renderer
     read_size: int = 1 << 16
     workers: str = "process"  # "process": a render process per session; "thread": a thread
+    arkit_csv: bool = False  # also OUT/<id>.arkit.csv: ARKit blendshape weights (`synthesizer.arkit`)
 
 
 _NAME = re.compile(r"[^A-Za-z0-9_.-]+")

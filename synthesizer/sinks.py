@@ -1,4 +1,4 @@
-"""Where rendered frames go: an MP4 file, PNG files, the FAP CSV, the live preview.
+"""Where rendered frames go: an MP4 file, PNG files, the FAP CSV, the ARKit CSV, the live preview.
 
 Every sink has ``write(index, frame, rendered)`` (the received `protocol.frame.Frame` and
 the `pipeline.RenderedFrame` drawn from it) and ``close()`` (idempotent;
@@ -100,10 +100,12 @@ class FapCsvSink:
             self._file.close()
 
 
-def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: Path | str | None = None, frames_dir: Path | str | None = None) -> list:
-    """The file sinks of one rendering (live session or replay): the MP4, and the FAP CSV and
-    PNG frames when asked.  A folder or file that cannot be made is a `SinkError` (an output,
-    not an input, failed); whatever was already opened is closed first."""
+def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: Path | str | None = None,
+               frames_dir: Path | str | None = None, arkit: tuple[Path | str, object] | None = None) -> list:
+    """The file sinks of one rendering (live session or replay): the MP4, and the FAP CSV, the PNG
+    frames and the ARKit CSV (``(path, synthesizer)``: its scales come from that expression model)
+    when asked.  A folder or file that cannot be made is a `SinkError` (an output, not an input,
+    failed); whatever was already opened is closed first."""
     sinks: list = []
     try:
         sinks.append(Mp4Sink(mp4, fps, size))
@@ -111,6 +113,9 @@ def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: 
             sinks.append(FapCsvSink(csv_path))
         if frames_dir is not None:
             sinks.append(PngSink(frames_dir))
+        if arkit is not None:
+            from .arkit import ArkitCsvSink, ArkitMapping
+            sinks.append(ArkitCsvSink(arkit[0], fps, ArkitMapping(arkit[1])))
     except BaseException as exc:
         close_sinks(sinks)
         if isinstance(exc, OSError):

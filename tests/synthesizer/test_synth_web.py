@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+import socket
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -13,7 +14,8 @@ import pytest
 
 from protocol.frame import decode_frame, encode_frame
 from protocol.header import SessionHeader
-from synth_helpers import open_session, wait_for
+from protocol.header import Accept
+from synth_helpers import open_session, read_reply, wait_for
 from synthesizer.web import files
 from synthesizer.web.server import _Viewer
 
@@ -153,18 +155,29 @@ FRAMES = [  # dominant expressions at their apex and half way, the head turned e
 ]
 
 
-def python_pose(raw: bytes) -> np.ndarray:
+LAYERED = [encode_frame([0.1, 0.1, 0.1, 0.1, 0.1, 0.5], 5, 5, 5) + bytes([80, 180, 40, 255, 127, 20, 240])]
+
+
+def python_pose(raw: bytes, residual=None):
+    """The frame as the synthesizer's render path decodes and poses it: (frame, posed vertices)."""
     from synthesizer.pipeline import FaceAnimator
     animator = FaceAnimator()
-    f = decode_frame(raw)
-    return animator.pose(animator.fap_values(f.probabilities), f.yaw, f.pitch, f.roll)[0]
+    f = decode_frame(raw, residual=residual)
+    return f, animator.pose(animator.fap_values(f.probabilities), f.yaw, f.pitch, f.roll)[0]
+
+
+def drawn_error(page, expected, animator) -> float:
+    """Largest distance (cm) between the page's drawn vertices and the synthesizer's."""
+    from synthesizer.gltf_export import parts
+    drawn = page.evaluate("() => ninebyte.posedVertices()")
+    return max(float(np.abs(np.asarray(drawn[part.name]).reshape(-1, 3) - expected[part.vertices]).max())
+               for part in parts(animator.face, animator.rig))
 
 
 @needs_three
 @needs_chromium
 def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(web, fingerprint, tmp_path):
     from playwright.sync_api import sync_playwright
-    from synthesizer.gltf_export import parts
     from synthesizer.pipeline import FaceAnimator
     port, wport, stop = web
     animator = FaceAnimator()
@@ -185,11 +198,7 @@ def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(
             for i, raw in enumerate(FRAMES):
                 sock.sendall(raw)
                 page.wait_for_function(f"() => ninebyte.last && ninebyte.last.index === {i}", timeout=30000)
-                drawn = page.evaluate("() => ninebyte.posedVertices()")
-                expected = python_pose(raw)
-                for part in parts(animator.face, animator.rig):
-                    got = np.asarray(drawn[part.name]).reshape(-1, 3)
-                    worst = max(worst, float(np.abs(got - expected[part.vertices]).max()))
+                worst = max(worst, drawn_error(page, python_pose(raw)[1], animator))
                 pixels = page.evaluate("() => ninebyte.readPixels()")
                 assert (pixels["width"], pixels["height"]) == (640, 480) and pixels["face"] > 0.15
                 sums.add(pixels["sum"])
@@ -199,6 +208,18 @@ def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(
             state = page.evaluate("() => ({frames: ninebyte.frames, bytes: ninebyte.bytes, error: ninebyte.error})")
             header = SessionHeader(30.0, fingerprint, session_name="second").encode()
             assert state == {"frames": len(FRAMES), "bytes": len(header) + len(FRAMES) * (4 + 9), "error": None}
+            layered = socket.create_connection(("127.0.0.1", port), timeout=20)  # 9 + 7 bytes a frame
+            sockets.append(layered)
+            layered.sendall(SessionHeader.with_residual(1, 7, fps=30.0, model_fingerprint=fingerprint,
+                                                        session_name="layered").encode())
+            assert isinstance(read_reply(layered), Accept)
+            page.wait_for_function("() => ninebyte.session && ninebyte.session.endsWith('layered')", timeout=30000)
+            layered.sendall(LAYERED[0])
+            page.wait_for_function("() => ninebyte.last && ninebyte.last.index === 0", timeout=30000)
+            frame, expected = python_pose(LAYERED[0], residual=(1, 7))
+            assert drawn_error(page, expected, animator) <= 1e-4 * face_size
+            got = page.evaluate("() => ninebyte.last.residual.values")
+            assert got == pytest.approx(list(frame.residual.values))  # None where not measured
             page.click("#sessions button[data-session$='first']")  # the list picks another session
             page.wait_for_function("() => ninebyte.session.endsWith('first') && ninebyte.frames === 0")
             assert not page.is_checked("#follow")

@@ -96,7 +96,7 @@ async function main() {
           throw new WireError(`the session's model ${header.fingerprint.slice(0, 12)}... is not this avatar's `
             + `${description.model_fingerprint.slice(0, 12)}...: its frames would be rebuilt wrongly`);
         }
-        session = new Session(id, header, new FrameDecoder(description.frame));
+        session = new Session(id, header, new FrameDecoder(description.frame, description.residual, header.residual));
         Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null });
         $('caption').textContent = `${header.sessionName ?? id} · ${header.fps} fps`;
       } catch (error) {
@@ -171,6 +171,7 @@ async function main() {
       $('pose').textContent = `yaw ${frame.yaw.toFixed(1)}°  pitch ${frame.pitch.toFixed(1)}°  roll ${frame.roll.toFixed(1)}°`;
       view.renderer.render(view.scene, view.camera);
       state.drawn += 1;
+      state.drawnAt = Date.now(); // wall clock of the newest draw: latency against the sender's clock
       drawTimes.push(now);
     }
     while (drawTimes.length && drawTimes[0] < now - 1000) drawTimes.shift();

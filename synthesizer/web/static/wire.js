@@ -31,17 +31,27 @@ export function parseHeader(bytes, spec) {
     const value = fields.get(spec.fields[name]);
     return value === undefined ? null : new TextDecoder().decode(value);
   };
+  const layered = fields.get(spec.fields.residual); // [layout, k]: frames are 9 + k bytes
+  if (layered !== undefined && layered.length !== 2) throw new WireError('RESIDUAL field must be 2 bytes');
   return {
     version: bytes[4], flags: bytes[5], fps: view.getUint16(6, true) / 100,
-    fingerprint: hex(bytes.subarray(8, 40)), sessionName: text('session_name'), source: text('source'), fields,
+    fingerprint: hex(bytes.subarray(8, 40)), sessionName: text('session_name'), source: text('source'),
+    residual: layered === undefined ? null : { layout: layered[0], k: layered[1] }, fields,
   };
 }
 
-/** Decodes frames of one layout (protocol.frame.describe_layout) from a byte array. */
+/** Decodes one session's frames: the 9-byte layout (protocol.frame.describe_layout), then the
+ *  residual layer's k bytes when the header negotiated it (protocol/residual.py's channels). */
 export class FrameDecoder {
-  constructor(layout) {
+  constructor(layout, residualSpec, residual) {
     this.layout = layout;
-    this.size = layout.size;
+    this.residual = residual;
+    this.size = layout.size + (residual ? residual.k : 0);
+    if (residual) {
+      this.channels = residualSpec.layouts[String(residual.layout)];
+      if (!this.channels) throw new WireError(`residual layout ${residual.layout} is not known to this avatar`);
+      this.missing = residualSpec.missing;
+    }
   }
 
   /** The frame at bytes[offset .. offset + size] -> {probabilities[6], yaw, pitch, roll} (degrees). */
@@ -62,6 +72,13 @@ export class FrameDecoder {
       if (steps === a.invalid) throw new WireError(`${name} byte is ${a.invalid}`);
       angle[name] = (steps * a.max_deg) / a.max_steps; // multiply first, as protocol/frame.py does
     });
-    return { probabilities, yaw: angle.yaw, pitch: angle.pitch, roll: angle.roll };
+    const frame = { probabilities, yaw: angle.yaw, pitch: angle.pitch, roll: angle.roll, residual: null };
+    if (this.residual) {
+      const codes = bytes.subarray(offset + this.layout.size, offset + this.size);
+      // value = (code - zero) * step, null where the analyzer measured nothing
+      const values = this.channels.map((c, i) => (codes[i] === this.missing ? null : (codes[i] - c.zero) * c.step));
+      frame.residual = { layout: this.residual.layout, codes: Array.from(codes), values };
+    }
+    return frame;
   }
 }
