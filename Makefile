@@ -73,6 +73,7 @@ bench: setup
 	$(PY) -m lab.bench.model
 	$(PY) -m lab.bench.analyzer
 	$(PY) -m lab.bench.synthesizer
+	$(PY) -m lab.bench.web_viewers --tabs 8
 
 experiments: setup
 	$(PY) -m lab.evaluation --out out/experiments

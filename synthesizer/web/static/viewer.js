@@ -10,12 +10,13 @@ import { WebSocketTransport } from './transport.js';
 import { faceMaterial, BACKGROUND } from './shading.js';
 
 const state = {
-  session: null, frames: 0, fps: 0, bytes: 0, drawn: 0, dropped: 0, ready: false, error: null,
+  session: null, frames: 0, fps: 0, bytes: 0, drawn: 0, dropped: 0, ready: false, error: null, showMs: 0,
   last: null, fapValues: null, sessions: [],
 };
 window.ninebyte = state;
 
 const $ = (id) => document.getElementById(id);
+const TEXT_EVERY_MS = 250;
 const status = (text) => { $('status').textContent = text; };
 
 /** Multisampling unless the GL is software (a headless browser, no GPU): there it doubles a frame's
@@ -53,9 +54,13 @@ function setupBars(names) {
     $('bars').append(row);
     return { fill: row.querySelector('.fill'), value: row.querySelector('.value') };
   });
+  const shown = new Array(names.length).fill(-1);
   return (p) => p.forEach((v, i) => {
-    bars[i].fill.style.width = `${(100 * v).toFixed(1)}%`;
-    bars[i].value.textContent = `${Math.round(100 * v)}%`;
+    const percent = Math.round(100 * v);
+    if (percent === shown[i]) return; // the bytes move in steps of 1/255: most frames change few bars
+    shown[i] = percent;
+    bars[i].fill.style.transform = `scaleX(${v})`; // no layout: the compositor scales it
+    bars[i].value.textContent = `${percent}%`;
   });
 }
 
@@ -161,14 +166,16 @@ async function main() {
   }
 
   const drawTimes = [];
+  let textShownAt = -Infinity;
   function draw(now) {
     if (session && session.pending) {
       const frame = session.pending;
       session.pending = null;
+      const t0 = performance.now();
       state.fapValues = avatar.show(frame);
+      state.showMs = 0.9 * state.showMs + 0.1 * (performance.now() - t0); // rebuild cost, CPU (a running mean)
       state.last = frame;
       showBars(frame.probabilities);
-      $('pose').textContent = `yaw ${frame.yaw.toFixed(1)}°  pitch ${frame.pitch.toFixed(1)}°  roll ${frame.roll.toFixed(1)}°`;
       view.renderer.render(view.scene, view.camera);
       state.drawn += 1;
       state.drawnAt = Date.now(); // wall clock of the newest draw: latency against the sender's clock
@@ -176,7 +183,12 @@ async function main() {
     }
     while (drawTimes.length && drawTimes[0] < now - 1000) drawTimes.shift();
     state.fps = drawTimes.length;
-    $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
+    if (now - textShownAt > TEXT_EVERY_MS) { // text a few times a second: a page repaint costs a frame on a software GL
+      textShownAt = now;
+      const f = state.last;
+      $('pose').textContent = f ? `yaw ${f.yaw.toFixed(1)}°  pitch ${f.pitch.toFixed(1)}°  roll ${f.roll.toFixed(1)}°` : '';
+      $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
+    }
   }
   view.renderer.render(view.scene, view.camera); // the neutral face until a session comes
   view.renderer.setAnimationLoop(draw);

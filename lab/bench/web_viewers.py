@@ -1,0 +1,182 @@
+"""``python -m lab.bench.web_viewers``: N browser tabs watching live sessions through ``serve --web``.
+
+A synthesizer (its own MP4 rendering kept small) serves the viewer; a sender streams a
+session at the session's rate (30 fps by default) from a loop of varied frames; Debian's
+chromium (headless, through Playwright) opens N tabs of the page, each watching it.  Over a
+measured window every tab reports (``window.ninebyte``) how many frames it received and
+drew, how many it skipped, and how long after its sending the newest drawn frame was drawn.
+Also the WebSocket bytes per frame (payload, and on the wire with the 2-byte WebSocket
+frame header), and a screenshot of each tab.
+
+Headless chromium draws WebGL in software (SwiftShader) on this machine: what a tab draws
+per second there is the machine's floor, not the page's; the frames received per second is
+what the transport and the page's decoding keep up with.  Prints the load average: other
+work on the machine shows up in every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from protocol.decoder import NEED_DATA, ReplyDecoder
+from protocol.frame import encode_frame
+from protocol.header import Accept, SessionHeader
+from protocol.stats_json import write_stats_json
+
+CHROMIUM = "/usr/bin/chromium"
+# A tab is a visible window for a person; headless chromium would otherwise throttle the ones not in front.
+BROWSER_ARGS = ["--no-sandbox", "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
+                "--disable-backgrounding-occluded-windows"]
+WS_HEADER = 2  # bytes a server-to-page WebSocket frame of < 126 bytes adds (RFC 6455: no mask that way)
+
+
+def clip(n: int = 90) -> list[bytes]:
+    """n frames cycling through the six expressions with the head moving."""
+    out = []
+    for i in range(n):
+        p = np.full(6, 0.02)
+        p[(i // 15) % 6] += 0.9 * np.sin(np.pi * (i % 15) / 15) + 0.05
+        out.append(encode_frame(p, 25 * np.sin(i / 14), 10 * np.sin(i / 9), 8 * np.sin(i / 11)))
+    return out
+
+
+def open_session(port: int, fingerprint: bytes, name: str, fps: float) -> socket.socket:
+    """A TCP session to the synthesizer on 127.0.0.1:port, accepted (else RuntimeError)."""
+    sock = socket.create_connection(("127.0.0.1", port), timeout=20)
+    sock.sendall(SessionHeader(fps, fingerprint, session_name=name).encode())
+    decoder = ReplyDecoder()
+    while (reply := decoder.next_event()) is NEED_DATA:
+        decoder.receive_data(sock.recv(4096))
+    if not isinstance(reply, Accept):
+        raise RuntimeError(f"the synthesizer refused the session: {reply}")
+    return sock
+
+
+class Sender(threading.Thread):
+    """Streams one session at ``fps`` (wall-clock paced), remembering when each frame left."""
+
+    def __init__(self, port: int, fingerprint: bytes, fps: float, name: str):
+        super().__init__(daemon=True)
+        self.sock = open_session(port, fingerprint, name, fps)
+        self.fps, self.frames = fps, clip()
+        self.sent_at: dict[int, float] = {}
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        start = time.monotonic()
+        i = 0
+        while not self.stop.is_set():
+            self.sock.sendall(self.frames[i % len(self.frames)])
+            self.sent_at[i] = time.time() * 1000
+            i += 1
+            self.stop.wait(max(0.0, start + i / self.fps - time.monotonic()))  # the stream's pace
+        self.sock.close()
+
+
+def measure(page_count: int, fps: float, seconds: float, size: str, out: Path) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.server import run_in_thread
+    port, stop = run_in_thread(out / "sessions", port=0, width=96, height=72, idle_timeout=30, workers="thread",
+                               web=("127.0.0.1", 0))
+    sender = Sender(port, default_fingerprint(), fps, "bench")
+    url = f"http://127.0.0.1:{stop.server.web_port}/{'' if size == 'auto' else '?antialias=' + size}"
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
+            pages = [browser.new_page(viewport={"width": 1000, "height": 620}) for _ in range(page_count)]
+            for page in pages:
+                page.goto(url, timeout=60000)
+                page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
+            sender.start()
+            for page in pages:
+                page.wait_for_function("() => window.ninebyte.frames > 0", timeout=60000)
+            time.sleep(2.0)  # settle: every tab has drawn, the sender is at its pace
+            before = [snapshot(page) for page in pages]
+            t0 = time.monotonic()
+            time.sleep(seconds)  # the measured window
+            after = [snapshot(page) for page in pages]
+            span = time.monotonic() - t0
+            tabs = [tab_figures(b, a, span, sender.sent_at) for b, a in zip(before, after)]
+            for i, page in enumerate(pages):
+                page.screenshot(path=str(out / f"tab{i}.png"))
+            browser.close()
+    finally:
+        sender.stop.set()
+        sender.join()
+        stop()
+    return summary(tabs, after, fps, page_count)
+
+
+SNAPSHOT = "() => ({frames: ninebyte.frames, drawn: ninebyte.drawn, dropped: ninebyte.dropped, bytes: ninebyte.bytes,"\
+           " last: ninebyte.last ? ninebyte.last.index : -1, drawnAt: ninebyte.drawnAt, showMs: ninebyte.showMs})"
+
+
+def snapshot(page) -> dict:
+    return page.evaluate(SNAPSHOT)
+
+
+def tab_figures(before: dict, after: dict, span: float, sent_at: dict[int, float]) -> dict:
+    return {
+        "received_fps": (after["frames"] - before["frames"]) / span,
+        "drawn_fps": (after["drawn"] - before["drawn"]) / span,
+        "skipped": after["dropped"] - before["dropped"],
+        "latency_ms": after["drawnAt"] - sent_at.get(after["last"], after["drawnAt"]),
+        "rebuild_ms": after["showMs"],  # synthesis, deformation and normals in the page, per drawn frame
+    }
+
+
+def summary(tabs: list[dict], after: list[dict], fps: float, n: int) -> dict:
+    payload = np.mean([a["bytes"] / max(a["frames"], 1) for a in after])  # the header amortised in
+    return {
+        "tabs": n, "session_fps": fps, "per_tab": tabs,
+        "received_fps_min": min(t["received_fps"] for t in tabs),
+        "drawn_fps_min": min(t["drawn_fps"] for t in tabs),
+        "drawn_fps_mean": float(np.mean([t["drawn_fps"] for t in tabs])),
+        "latency_ms_max": max(t["latency_ms"] for t in tabs),
+        "rebuild_ms_mean": float(np.mean([t["rebuild_ms"] for t in tabs])),
+        "ws_payload_bytes_per_frame": float(payload),
+        "ws_wire_bytes_per_frame": float(payload + WS_HEADER),
+        "load_average": os.getloadavg(),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m lab.bench.web_viewers", description=__doc__.splitlines()[0])
+    parser.add_argument("--tabs", type=int, default=8)
+    parser.add_argument("--fps", type=float, default=30.0)
+    parser.add_argument("--seconds", type=float, default=10.0, help="the measured window")
+    parser.add_argument("--antialias", choices=("auto", "0", "1"), default="auto")
+    parser.add_argument("--out", type=Path, default=Path("out/web_viewers"))
+    parser.add_argument("--stats-json", type=Path, default=None)
+    args = parser.parse_args(argv)
+    from synthesizer.web.files import WebAssetsMissing, check_installed
+    try:
+        check_installed()
+        if not Path(CHROMIUM).exists():
+            raise WebAssetsMissing(f"{CHROMIUM} is not installed (make setup installs Debian's chromium)")
+    except WebAssetsMissing as exc:
+        print(f"web viewers bench skipped: {exc}")  # a machine without a browser: nothing to measure
+        return 0
+    args.out.mkdir(parents=True, exist_ok=True)
+    figures = measure(args.tabs, args.fps, args.seconds, args.antialias, args.out)
+    print(json.dumps({k: v for k, v in figures.items() if k != "per_tab"}, indent=1))
+    for i, t in enumerate(figures["per_tab"]):
+        print(f"  tab {i}: received {t['received_fps']:.1f} fps, drawn {t['drawn_fps']:.1f} fps, "
+              f"skipped {t['skipped']}, newest drawn {t['latency_ms']:.0f} ms after it was sent")
+    if args.stats_json:
+        write_stats_json(args.stats_json, figures)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
