@@ -63,7 +63,8 @@ def test_the_checker_sees_imports(tmp_path):
 
 PROJECT_PACKAGES = {"protocol", "analyzer", "synthesizer", "lab", "tests"}
 # modules that import an optional extra, lazily, for one command
-EXTRA_USERS = {"synthesizer/pictures.py": "inspect", "synthesizer/__main__.py": "inspect"}
+EXTRA_USERS = {"synthesizer/pictures.py": "inspect", "synthesizer/__main__.py": "inspect",
+               "lab/bench/web_viewers.py": "test"}  # drives the browser the tests use (playwright)
 
 
 def _norm(name: str) -> str:
