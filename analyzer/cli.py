@@ -13,6 +13,7 @@ import logging
 import sys
 
 from analyzer.errors import AnalyzerError, StreamError
+from analyzer.pose import DEFAULT_POSE_POINTS, POSE_POINT_SETS
 from protocol.environment import env_default
 
 # Environment variables that give flags their defaults (the flag wins).
@@ -76,8 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
     misc = p.add_argument_group("misc")
     misc.add_argument("--session-name", default=env_default("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
-    misc.add_argument("--pose-points", choices=["paper", "procrustes"], default="procrustes",
-                      help="pose control points: the landmarker's 33 most rigid landmarks, weighted (default; 1.9 deg pitch error on video_dev vs 5.0) or the paper's 7 (eye corners, nose)")
+    misc.add_argument("--pose-points", choices=POSE_POINT_SETS, default=DEFAULT_POSE_POINTS,
+                      help="pose control points: procrustes, the landmarker's 33 most rigid landmarks (1.9 deg pitch "
+                           "error on video_dev vs 5.0), or paper, Sec. IV-C's 7 (eye corners, nose); "
+                           f"default {DEFAULT_POSE_POINTS}")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")

@@ -32,7 +32,7 @@ from analyzer.fapu import NeutralFace
 from analyzer.neutral import GENERIC, resolve_neutral
 from analyzer.outputs import CsvSink, Outputs, ProgressBar, RecordingSink, StageStats, median
 from analyzer.pipeline import FrameMeasurer, analyze_frames, analyze_stills, load_expression_filter
-from analyzer.pose import control_set
+from analyzer.pose import DEFAULT_POSE_POINTS, control_set
 from analyzer.sources import Source, open_source
 from protocol.address import parse_host_port
 from protocol.errors import LocalProtocolError
@@ -62,7 +62,7 @@ class AnalyzerConfig:
     height: int | None = None
     session_name: str | None = None
     use_model: bool = True
-    pose_points: str = "procrustes"  # the 33 most rigid landmarks (default: less pitch bias) or "paper" (Sec. IV-C's 7 points)
+    pose_points: str = DEFAULT_POSE_POINTS  # "procrustes": the 33 most rigid landmarks, or "paper" (Sec. IV-C's 7)
     quiet: bool = False
     overwrite: bool = True
     queue_size: int = QUEUE_SIZE

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from protocol.canonical_face import load_canonical_face
-from analyzer.pose import CONTROL_LANDMARKS, calibrate_shape, face_frame_points, to_up_frame
+from analyzer.pose import calibrate_shape, control_set, face_frame_points, to_up_frame
 from analyzer.tracker import Detection
 from analyzer.errors import NeutralError
 from protocol.feature_points import landmark
@@ -59,15 +59,18 @@ def generic_neutral() -> NeutralFace:
 
 
 def neutral_from_detections(detections: Sequence[Detection], description: str = "",
-                            control: np.ndarray = CONTROL_LANDMARKS, weights: np.ndarray | None = None) -> NeutralFace:
+                            control: np.ndarray | None = None, weights: np.ndarray | None = None) -> NeutralFace:
     """A neutral face from one or more detections of the same (neutral, near-frontal) face.
 
     Each detection calibrates the generic model (x, y from the image, depth kept), and the
     median over detections is the shape model; the neutral points are then the median of
     each detection's pose-free points against that model.  The median resists a blink or
     a tracking glitch in one of the frames.  ``control``/``weights`` must be the set later
-    frames are fitted with: the calibrated model inherits the pose the calibration saw.
+    frames are fitted with: the calibrated model inherits the pose the calibration saw
+    (None: `control_set()`, the analyzer's default set, as `FrameMeasurer` has it).
     """
+    if control is None:
+        control, weights = control_set()
     if not detections:
         raise NeutralError(f"no face found in the neutral {description or 'frames'}")
     generic = load_canonical_face().vertices

@@ -25,7 +25,7 @@ from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
-from analyzer.pose import CONTROL_LANDMARKS, Pose, face_frame_points
+from analyzer.pose import Pose, control_set, face_frame_points
 from analyzer.capture import threaded_frames
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
@@ -84,7 +84,9 @@ class FrameMeasurer:
     """Pose, FAPs, DBN and encoding for one session (the stateful per-frame core)."""
 
     def __init__(self, expression_filter=None, limits: ReliabilityLimits = ReliabilityLimits(),
-                 control: np.ndarray = CONTROL_LANDMARKS, weights: np.ndarray | None = None):
+                 control: np.ndarray | None = None, weights: np.ndarray | None = None):
+        if control is None:  # the analyzer's default set (its weights too)
+            control, weights = control_set()
         self.filter = expression_filter
         self.limits = limits
         self.control = control

@@ -101,10 +101,10 @@ def pose_from_projection(M: np.ndarray) -> tuple[np.ndarray, float]:
     return R, float(s.mean())
 
 
-def estimate_pose(image_pts: np.ndarray, shape_model: np.ndarray,
-                  control: np.ndarray = CONTROL_LANDMARKS,
+def estimate_pose(image_pts: np.ndarray, shape_model: np.ndarray, control: np.ndarray,
                   weights: np.ndarray | None = None) -> Pose:
-    """Pose of one frame from its "up"-frame landmarks (N, 2) and the shape model (N, 3)."""
+    """Pose of one frame from its "up"-frame landmarks (N, 2) and the shape model (N, 3),
+    fitted on the landmarks ``control`` (see `control_set`)."""
     img = image_pts[control]
     mdl = shape_model[control]
     M, u0, x0 = fit_weak_perspective(img, mdl, weights)
@@ -135,8 +135,8 @@ def remove_pose(image_pts: np.ndarray, shape_model: np.ndarray, pose: Pose,
     return out
 
 
-def calibrate_shape(neutral_up_pts: np.ndarray, generic_shape: np.ndarray,
-                    control: np.ndarray = CONTROL_LANDMARKS, weights: np.ndarray | None = None) -> np.ndarray:
+def calibrate_shape(neutral_up_pts: np.ndarray, generic_shape: np.ndarray, control: np.ndarray,
+                    weights: np.ndarray | None = None) -> np.ndarray:
     """The 3D-FSM calibrated on a neutral face (Sec. IV-C).
 
     x, y of every point from the detected neutral face (its pose removed with the generic
@@ -170,8 +170,7 @@ def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
 
 
-def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray,
-                      control: np.ndarray = CONTROL_LANDMARKS,
+def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray, control: np.ndarray,
                       weights: np.ndarray | None = None) -> tuple[Pose, np.ndarray]:
     """One frame's pose and its (N, 3) pose-free points, the input of every FAP measure.
 
@@ -186,9 +185,13 @@ def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray,
 
 
 POSE_POINT_SETS = ("paper", "procrustes")
+# The analyzer's pose control points wherever none are named (``--pose-points``, `FrameMeasurer`,
+# the neutral face): 1.9 deg pitch error against the landmarker's matrix on video_dev vs 5.0 for
+# the paper's seven (`lab.evaluate_pose`).
+DEFAULT_POSE_POINTS = "procrustes"
 
 
-def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
+def control_set(name: str = DEFAULT_POSE_POINTS) -> tuple[np.ndarray, np.ndarray | None]:
     """(landmark indices, weights or None) of a named control-point set.
 
     "paper": the seven rigid points of Sec. IV-C (`POSE_CONTROL_POINTS`), equal weights.
@@ -196,8 +199,7 @@ def control_set(name: str = "paper") -> tuple[np.ndarray, np.ndarray | None]:
     fits, `CanonicalFace.procrustes_weights` > 0), equal weights: with the bundle's
     weights the pitch came out 5-6 degrees further from the landmarker's matrix on
     video_dev and the AFLW sample.  It agrees better with the landmarker's own head
-    transform (see `lab.evaluate_pose`) and is the analyzer's default (``--pose-points``);
-    this function's own default stays the paper's set.
+    transform (see `lab.evaluate_pose`) and is the analyzer's default, `DEFAULT_POSE_POINTS`.
     """
     if name == "paper":
         return CONTROL_LANDMARKS, None

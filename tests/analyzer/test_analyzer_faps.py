@@ -6,7 +6,7 @@ import pytest
 from protocol.canonical_face import load_canonical_face
 from analyzer.fapu import fapus_from_points, generic_neutral
 from analyzer.faps import FapExtractor, ReliabilityLimits
-from analyzer.pose import estimate_pose, to_up_frame
+from analyzer.pose import CONTROL_LANDMARKS, estimate_pose, to_up_frame
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.pose_convention import rotation_matrix
@@ -17,7 +17,7 @@ SHAPE = load_canonical_face().vertices
 
 
 def frontal_pose():
-    return estimate_pose(SHAPE[:, :2] * 10.0, SHAPE)
+    return estimate_pose(SHAPE[:, :2] * 10.0, SHAPE, CONTROL_LANDMARKS)
 
 
 def test_fapus_are_table_ii_distances():
@@ -69,7 +69,7 @@ def test_out_of_frame_points_are_missing_not_zero():
 
 def turned(yaw):
     R = np.array(rotation_matrix(yaw, 0, 0))
-    return estimate_pose(10.0 * (SHAPE @ R.T)[:, :2], SHAPE)
+    return estimate_pose(10.0 * (SHAPE @ R.T)[:, :2], SHAPE, CONTROL_LANDMARKS)
 
 
 def test_far_side_is_missing_beyond_the_side_limit():

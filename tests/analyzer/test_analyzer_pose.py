@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from protocol.canonical_face import N_LANDMARKS, load_canonical_face
-from analyzer.pose import (calibrate_shape, estimate_pose, face_frame_points, pose_from_projection,
+from analyzer.pose import (CONTROL_LANDMARKS, calibrate_shape, estimate_pose, face_frame_points, pose_from_projection,
                            remove_pose, rotation_angle_deg, to_up_frame)
 from protocol.pose_convention import rotation_matrix
 
@@ -35,7 +35,7 @@ ANGLES = [(0, 0, 0), (40, 0, 0), (-40, 0, 0), (0, 40, 0), (0, -40, 0), (0, 0, 40
 @pytest.mark.parametrize("yaw,pitch,roll", ANGLES)
 def test_recovers_angles_and_scale(yaw, pitch, roll):
     img, R = project(SHAPE, yaw, pitch, roll)
-    pose = estimate_pose(img, SHAPE)
+    pose = estimate_pose(img, SHAPE, CONTROL_LANDMARKS)
     assert pose.angles == pytest.approx((yaw, pitch, roll), abs=1e-6)
     assert pose.scale == pytest.approx(11.0)
     assert rotation_angle_deg(pose.rotation, R) < 1e-4  # arccos near 1 loses digits
@@ -46,14 +46,14 @@ def test_noisy_landmarks_stay_within_a_few_degrees(yaw, pitch, roll):
     rng = np.random.default_rng(0)
     img, R = project(SHAPE, yaw, pitch, roll)
     img = img + rng.normal(0, 0.8, img.shape)  # ~0.07 cm of noise on an 11 px/cm face
-    pose = estimate_pose(img, SHAPE)
+    pose = estimate_pose(img, SHAPE, CONTROL_LANDMARKS)
     assert rotation_angle_deg(pose.rotation, R) < 5.0  # 7 control points: pitch is the weak axis
 
 
 @pytest.mark.parametrize("yaw,pitch,roll", ANGLES)
 def test_eq4_removes_the_pose(yaw, pitch, roll):
     img, _ = project(SHAPE, yaw, pitch, roll)
-    pose = estimate_pose(img, SHAPE)
+    pose = estimate_pose(img, SHAPE, CONTROL_LANDMARKS)
     free = remove_pose(img, SHAPE, pose)
     assert np.abs(free - SHAPE).max() < 1e-9
 
@@ -62,7 +62,7 @@ def test_eq4_keeps_an_expression_displacement():
     moved = SHAPE.copy()
     moved[17, 1] -= 0.5  # lower lip 5 mm down (not a control point)
     img, _ = project(moved, 30, -15, 10)
-    pose = estimate_pose(img, SHAPE)  # fitted on the neutral model: control points did not move
+    pose = estimate_pose(img, SHAPE, CONTROL_LANDMARKS)  # fitted on the neutral model: control points did not move
     free = remove_pose(img, SHAPE, pose)
     assert free[17, 1] - SHAPE[17, 1] == pytest.approx(-0.5, abs=1e-9)
     others = np.delete(np.arange(N_LANDMARKS), 17)
@@ -81,7 +81,7 @@ def test_calibration_keeps_depth_and_takes_xy_from_the_image():
     person = SHAPE.copy()
     person[:, 0] *= 1.1  # a wider face than the generic one
     img, _ = project(person, 0, 0, 0)
-    calibrated = calibrate_shape(img * np.array([1, 1]), SHAPE)
+    calibrated = calibrate_shape(img * np.array([1, 1]), SHAPE, CONTROL_LANDMARKS)
     assert np.allclose(calibrated[:, 2], SHAPE[:, 2])
     width = calibrated[263, 0] - calibrated[33, 0]
     assert width == pytest.approx((SHAPE[263, 0] - SHAPE[33, 0]) * 1.1, rel=0.05)
@@ -92,8 +92,23 @@ def test_face_frame_points_use_the_landmarker_depth():
     R = np.array(rotation_matrix(yaw, pitch, roll))
     cam = 11.0 * SHAPE @ R.T  # camera frame: x right, y up, z toward the camera
     pixels = np.column_stack([cam[:, 0] + 320, -(cam[:, 1]) + 240, -cam[:, 2]])  # MediaPipe: v down, z away
-    pose, points = face_frame_points(pixels, SHAPE)
+    pose, points = face_frame_points(pixels, SHAPE, CONTROL_LANDMARKS)
     assert pose.angles == pytest.approx((yaw, pitch, roll), abs=1e-6)
     dz = points[:, 2] - points[2, 2]
     assert dz == pytest.approx(SHAPE[:, 2] - SHAPE[2, 2], abs=1e-9)
     assert to_up_frame(pixels)[:, 1] == pytest.approx(-pixels[:, 1])
+
+
+def test_one_default_pose_point_set():
+    """The CLI, the daemon's config, the library (`FrameMeasurer`, `control_set`) share one default."""
+    from analyzer.cli import build_parser
+    from analyzer.daemon import AnalyzerConfig
+    from analyzer.pipeline import FrameMeasurer
+    from analyzer.pose import DEFAULT_POSE_POINTS, control_set
+
+    assert build_parser().parse_args(["clip.mp4"]).pose_points == DEFAULT_POSE_POINTS
+    assert AnalyzerConfig("clip.mp4").pose_points == DEFAULT_POSE_POINTS
+    default, _ = control_set(DEFAULT_POSE_POINTS)
+    assert np.array_equal(control_set()[0], default)
+    assert np.array_equal(FrameMeasurer().control, default)
+    assert not np.array_equal(default, CONTROL_LANDMARKS)  # the default really is not the paper's seven
