@@ -10,6 +10,7 @@ from pathlib import Path
 
 from lab.evaluation.experiments import Context, data_note, run_all
 from lab.evaluation.report import write_report
+from protocol.asset_dir import PROJECT_ROOT
 
 
 def _git_head() -> str:
@@ -17,7 +18,7 @@ def _git_head() -> str:
 
     try:
         out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, timeout=10,
-                             cwd=Path(__file__).resolve().parents[2])
+                             cwd=PROJECT_ROOT)
         return out.stdout.strip() or "unknown"
     except (OSError, subprocess.SubprocessError):
         return "unknown"

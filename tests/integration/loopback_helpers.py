@@ -14,7 +14,7 @@ from pathlib import Path
 
 import cv2
 
-ROOT = Path(__file__).resolve().parents[2]
+from protocol.asset_dir import PROJECT_ROOT as ROOT
 
 
 def free_port() -> int:

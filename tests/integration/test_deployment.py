@@ -10,15 +10,14 @@ from __future__ import annotations
 
 import json
 import warnings
-from pathlib import Path
 
 import jsonschema
 import pytest
 import yaml
 
 from lab.assets import asset_path
+from protocol.asset_dir import PROJECT_ROOT as ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")

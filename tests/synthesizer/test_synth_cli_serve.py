@@ -8,13 +8,12 @@ import signal
 import subprocess
 import sys
 import threading
-from pathlib import Path
 
 import pytest
 
+from protocol.asset_dir import PROJECT_ROOT
 from synth_helpers import frames, open_session, video_frame_count, wait_for
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_serve_renders_a_session_and_shuts_down_cleanly_on_sigterm(tmp_path, fingerprint):

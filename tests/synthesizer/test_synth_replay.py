@@ -7,12 +7,12 @@ import json
 import os
 import subprocess
 import sys
-from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
 
+from protocol.asset_dir import PROJECT_ROOT
 from protocol.header import SessionHeader
 from protocol.recording import RecordingWriter
 from synthesizer.pipeline import FrameRenderer
@@ -20,7 +20,6 @@ from synthesizer.replay import ReplayError, render_recording
 
 from synth_helpers import frames, video_frame_count
 
-PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
