@@ -23,6 +23,7 @@ log = logging.getLogger("synthesizer")
 ENVIRONMENT = {
     "NINEBYTE_LISTEN": "--listen", "NINEBYTE_OUT": "--out", "NINEBYTE_PREVIEW": "--preview",
     "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout", "NINEBYTE_WEB": "--web",
+    "NINEBYTE_VMC": "--vmc",
 }
 
 
@@ -47,6 +48,14 @@ def _host_port(flag: str):
 
 
 _listen = _host_port("--listen")
+
+
+def _vmc_address(text: str) -> tuple[str, int]:
+    """A VMC receiver's HOST:PORT (a port to send to: 1..65535)."""
+    try:
+        return parse_host_port(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--vmc must be HOST:PORT, got {text!r}") from None
 
 
 def _seconds(text: str) -> float:
@@ -97,7 +106,7 @@ async def _serve(args) -> int:
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
                                preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers,
-                               web=args.web, arkit_csv=args.arkit_csv)
+                               web=args.web, arkit_csv=args.arkit_csv, vmc=args.vmc)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -161,6 +170,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="serve a live preview page on PORT")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
+    s.add_argument("--vmc", type=_vmc_address, default=env_default("NINEBYTE_VMC"), metavar="HOST:PORT",
+                   help="send each live frame's blendshapes and head to a VMC receiver over OSC (VSeeFace: port 39539)")
     s.add_argument("--arkit-csv", action="store_true",
                    help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",

@@ -55,9 +55,9 @@ class SessionRenderer:
         mp4, csv = output_paths(config.out_dir, session_id)
         frames_dir = config.frames_dir / session_id if config.frames_dir is not None else None
         try:
-            arkit = (mp4.with_suffix(".arkit.csv"), self.renderer.animator.synthesizer) if config.arkit_csv else None
             self.sinks = open_sinks(mp4, fps, (config.width, config.height), csv_path=csv, frames_dir=frames_dir,
-                                    arkit=arkit)
+                                    arkit_path=mp4.with_suffix(".arkit.csv") if config.arkit_csv else None,
+                                    vmc=config.vmc, synthesizer=self.renderer.animator.synthesizer)
         except Exception:
             self.close()
             raise

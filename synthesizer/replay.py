@@ -62,9 +62,9 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = defa
                     header_fps = event.header.fps
                     renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias,
                                              animator=animator, timer=result.timer)
-                    arkit = (arkit_csv, renderer.animator.synthesizer) if arkit_csv is not None else None
                     sinks = open_sinks(out_mp4, header_fps, (width, height), csv_path=csv_path,
-                                       frames_dir=frames_dir, arkit=arkit)
+                                       frames_dir=frames_dir, arkit_path=arkit_csv,
+                                       synthesizer=renderer.animator.synthesizer)
                     result.mp4 = Path(out_mp4)
                     result.csv = Path(csv_path) if csv_path is not None else None
                     started = time.perf_counter()

@@ -40,10 +40,11 @@ class SynthesizerServer:
                  frames_dir: Path | str | None = None, max_sessions: int = defaults.MAX_SESSIONS,
                  preview_port: int | None = None, preview_host: str | None = None,
                  fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
-                 workers: str = "process", web: tuple[str, int] | None = None, arkit_csv: bool = False):
+                 workers: str = "process", web: tuple[str, int] | None = None, arkit_csv: bool = False,
+                 vmc: tuple[str, int] | None = None):
         self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
                                     Path(frames_dir) if frames_dir is not None else None, workers=workers,
-                                    arkit_csv=arkit_csv)
+                                    arkit_csv=arkit_csv, vmc=vmc)
         self.host, self.port = host, port
         self.max_sessions = max_sessions
         self.fingerprint = fingerprint if fingerprint is not None else default_fingerprint()

@@ -56,6 +56,7 @@ class SessionConfig:
     read_size: int = 1 << 16
     workers: str = "process"  # "process": a render process per session; "thread": a thread
     arkit_csv: bool = False  # also OUT/<id>.arkit.csv: ARKit blendshape weights (`synthesizer.arkit`)
+    vmc: tuple[str, int] | None = None  # also each frame to this VMC receiver (`synthesizer.vmc`)
 
 
 _NAME = re.compile(r"[^A-Za-z0-9_.-]+")

@@ -101,11 +101,12 @@ class FapCsvSink:
 
 
 def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: Path | str | None = None,
-               frames_dir: Path | str | None = None, arkit: tuple[Path | str, object] | None = None) -> list:
-    """The file sinks of one rendering (live session or replay): the MP4, and the FAP CSV, the PNG
-    frames and the ARKit CSV (``(path, synthesizer)``: its scales come from that expression model)
-    when asked.  A folder or file that cannot be made is a `SinkError` (an output, not an input,
-    failed); whatever was already opened is closed first."""
+               frames_dir: Path | str | None = None, arkit_path: Path | str | None = None,
+               vmc: tuple[str, int] | None = None, synthesizer=None) -> list:
+    """The sinks of one rendering (live session or replay): the MP4, and when asked the FAP CSV,
+    the PNG frames, the ARKit CSV and a VMC sender to (host, port) (the last two take their
+    scales from ``synthesizer``'s expression model).  A folder or file that cannot be made is a
+    `SinkError` (an output, not an input, failed); whatever was already opened is closed first."""
     sinks: list = []
     try:
         sinks.append(Mp4Sink(mp4, fps, size))
@@ -113,9 +114,14 @@ def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: 
             sinks.append(FapCsvSink(csv_path))
         if frames_dir is not None:
             sinks.append(PngSink(frames_dir))
-        if arkit is not None:
+        if arkit_path is not None or vmc is not None:
             from .arkit import ArkitCsvSink, ArkitMapping
-            sinks.append(ArkitCsvSink(arkit[0], fps, ArkitMapping(arkit[1])))
+            mapping = ArkitMapping(synthesizer)
+            if arkit_path is not None:
+                sinks.append(ArkitCsvSink(arkit_path, fps, mapping))
+            if vmc is not None:
+                from .vmc import VmcSink
+                sinks.append(VmcSink(*vmc, mapping))
     except BaseException as exc:
         close_sinks(sinks)
         if isinstance(exc, OSError):
