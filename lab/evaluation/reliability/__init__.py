@@ -7,7 +7,8 @@ its target and PASS/FAIL) and ``reliability.json`` (every number).
 
 Probes, a module each:
 * `fuzz`: random, mutated and truncated streams through the decoders: crashes, hangs, and
-  whether any split of the same bytes changes the verdict (chunking disagreements);
+  whether any split of the same bytes changes the verdict (chunking disagreements); the same
+  kind of streams sent to a real server (`server_fuzz`); random session names (`names`);
 * `flood`: a burst of hostile connections while a paced session renders: server memory and
   file descriptors before/after, the paced session's largest gap between rendered frames;
 * `lockout`: slow clients holding connections: how long until a real session is accepted;

@@ -17,7 +17,9 @@ from pathlib import Path
 from lab.evaluation.__main__ import _git_head
 from lab.evaluation.report import Section, write_report
 
-from .verdicts import bad_input_rows, flood_rows, fuzz_rows, hard_stop_rows, lockout_rows, server_fuzz_rows
+from .verdicts import (
+    bad_input_rows, flood_rows, fuzz_rows, hard_stop_rows, lockout_rows, names_rows, server_fuzz_rows,
+)
 
 PROBES = ("fuzz", "flood", "lockout", "hard_stops", "bad_inputs")
 
@@ -29,8 +31,10 @@ def run_probe(name: str, args, raw: dict) -> list:
         from .server_fuzz import run_server_fuzz
         result = run_fuzz(args.fuzz_cases)
         raw["fuzz"] = asdict(result)
+        from .names import run_names
         raw["server_fuzz"] = run_server_fuzz(work / "server_fuzz", args.server_fuzz_cases)
-        return fuzz_rows(result, args.fuzz_cases) + server_fuzz_rows(raw["server_fuzz"])
+        raw["names"] = run_names()
+        return fuzz_rows(result, args.fuzz_cases) + server_fuzz_rows(raw["server_fuzz"]) + names_rows(raw["names"])
     if name == "flood":
         from .flood import run_flood
         raw["flood"] = run_flood(work / "flood", connections=args.flood_connections)

@@ -47,6 +47,11 @@ def server_fuzz_rows(r: dict) -> list[Row]:
     ]
 
 
+def names_rows(r: dict) -> list[Row]:
+    return [Row("fuzz", "random session names (separators, dot runs, absolute paths, any text): outputs "
+                "outside the output folder", "0", f"{r['escapes']} in {r['cases']:,}", r["escapes"] == 0)]
+
+
 def flood_rows(f: dict) -> list[Row]:
     if "error" in f:
         return [Row("flood", "paced session", "accepted", f["error"], False)]
