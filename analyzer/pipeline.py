@@ -125,7 +125,7 @@ class FrameMeasurer:
         t2 = time.perf_counter()
         probabilities = frame_bytes = None
         if self.filter is not None:
-            probabilities = np.asarray(self.filter.update(faps), dtype=np.float64)
+            probabilities = np.asarray(self.filter.update(faps, frame.timestamp_s), dtype=np.float64)
             t3 = time.perf_counter()
             timings["dbn"] = (t3 - t2) * 1000.0
             # The head holds its last pose while the face is lost (no jump to frontal).

@@ -112,7 +112,7 @@ class Context:
         """The analysis DBN's output on the clip's measured FAPs (recomputed, fresh filter)."""
         key = ("p", clip.name)
         if key not in self._memo:
-            self._memo[key] = filter_probabilities(clip.measures, self.model())
+            self._memo[key] = filter_probabilities(clip.measures, self.model(), clip.fps)
         return self._memo[key]
 
 
@@ -256,8 +256,8 @@ def missing_features(ctx: Context) -> Section:
     mouth = {k for k in MEASURED_KEYS if MEASURES[k].point.startswith(("8.", "2."))}
     rows_mouth = [({k: (None if k in mouth else v) for k, v in m.items()} if (t in blank_all and m) else m)
                   for t, m in enumerate(clip.measures)]
-    p_all = filter_probabilities(rows_all, model)
-    p_mouth = filter_probabilities(rows_mouth, model)
+    p_all = filter_probabilities(rows_all, model, clip.fps)
+    p_mouth = filter_probabilities(rows_mouth, model, clip.fps)
     s.figure(f"Fig. 14: clip {clip.name}, {EXPRESSIONS[d]} with every feature of the grey frames removed "
              "(dashed) against the complete run (solid).",
              plots.overlay(ctx.figures / "fig14_missing_all.png", p_full, p_all, ("all features", "frames blanked"),
@@ -301,7 +301,7 @@ def _nine_byte(ctx: Context, clip: AnalysedClip):
     key = ("9b", clip.name)
     if key not in ctx._memo:
         p = ctx.analysis_probabilities(clip)
-        ctx._memo[key] = nine_byte_fidelity(p, clip.pose_deg, ctx.model())
+        ctx._memo[key] = nine_byte_fidelity(p, clip.pose_deg, ctx.model(), clip.fps)
     return ctx._memo[key]
 
 
@@ -386,7 +386,7 @@ def bitrate_section(ctx: Context) -> Section:
         for name, clip in clips.items():
             r = results[name]
             p = ctx.analysis_probabilities(clip)
-            p_dec = filter_probabilities([measures_from_faps(v) for v in r.decoded], model)
+            p_dec = filter_probabilities([measures_from_faps(v) for v in r.decoded], model, clip.fps)
             f = fidelity(p, p_dec)
             fids[name] = (f.correlation, f.mad)
             errs.append(rms_error(seqs[name], r.decoded))

@@ -54,11 +54,15 @@ def _synthesizer_class():
     return FapSynthesizer
 
 
-def filter_probabilities(rows: Iterable[Mapping[str, float | None] | None], model=None) -> np.ndarray:
-    """(frames, 6): the analysis DBN run from scratch over per-frame measure dicts (None = no face)."""
+def filter_probabilities(rows: Iterable[Mapping[str, float | None] | None], model=None,
+                         fps: float | None = None) -> np.ndarray:
+    """(frames, 6): the analysis DBN run from scratch over per-frame measure dicts (None = no face);
+    ``fps``: the clip's frame rate (frame t at t / fps s, as the analyzer times a file), None:
+    the model's nominal frame interval."""
     model = model if model is not None else load_model()
     dbn = _filter_class()(model)
-    out = [np.asarray(dbn.update(None if r is None else dict(r)), dtype=float) for r in rows]
+    out = [np.asarray(dbn.update(None if r is None else dict(r), None if fps is None else t / fps), dtype=float)
+           for t, r in enumerate(rows)]
     return np.array(out).reshape(-1, len(EXPRESSIONS))
 
 
@@ -130,9 +134,10 @@ def fidelity(original: np.ndarray, other: np.ndarray) -> Fidelity:
     return Fidelity(corr, float(diff.mean()), float(diff.max()))
 
 
-def nine_byte_fidelity(p_analysis: np.ndarray, pose_deg: np.ndarray, model=None) -> tuple[np.ndarray, np.ndarray, int]:
+def nine_byte_fidelity(p_analysis: np.ndarray, pose_deg: np.ndarray, model=None,
+                       fps: float | None = None) -> tuple[np.ndarray, np.ndarray, int]:
     """(probabilities the synthesis end received, the DBN's probabilities on its reconstructed FAPs,
     total bytes sent)."""
     received, total = nine_byte_round_trip(p_analysis, pose_deg)
     rows = [synthesized_measures(p, model) for p in received]
-    return received, filter_probabilities(rows, model), total
+    return received, filter_probabilities(rows, model, fps), total

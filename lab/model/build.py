@@ -2,7 +2,10 @@
 
 Without arguments: the expert prior (`lab.model.prior`). With ``--csv`` (and the
 labelling options of `lab.model.learn`): the expert prior refined by learning from
-that data, written as the default model.
+that data, written as the default model. With ``--sequence-labels`` (ckplus_dev's
+sequences/labels.tsv) the transition and the synthesis gains are then learned from those
+sequences (`lab.model.dynamics`): do pass it, or the model keeps the prior's transition and
+the paper's Eq. 11 calibration.
 """
 
 from __future__ import annotations
@@ -23,20 +26,31 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--label-column", help="label column in the CSV")
     parser.add_argument("--evidence-weight", type=float, help="likelihood tempering, as printed by lab.model.evaluate")
     parser.add_argument("--evidence-note", help="how the evidence weight was chosen (provenance)")
+    parser.add_argument("--sequence-labels", help="labels.tsv of expression sequences (CK+): learn the "
+                                                  "transition and synthesis gains from them (lab.model.dynamics)")
+    parser.add_argument("--sequence-cache", default="out/sequences", help="analyzer CSVs of the sequences")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     if args.csv:
-        from protocol.model import learn
+        from lab.model import learn
         extra = ["--out", args.out] + [a for c in args.csv for a in ("--csv", c)]
         extra += ["--labels", args.labels] if args.labels else []
         extra += ["--label-column", args.label_column] if args.label_column else []
         extra += ["--evidence-weight", str(args.evidence_weight)] if args.evidence_weight is not None else []
         extra += ["--evidence-note", args.evidence_note] if args.evidence_note else []
-        return learn.main(extra)
-    model = expert_model()
-    bif, js = model.save(args.out)
-    print(f"wrote {bif} and {js} (expert prior); fingerprint {model.fingerprint.hex()}")
-    return 0
+        status = learn.main(extra)
+        if status != 0 or not args.sequence_labels:
+            return status
+    else:
+        model = expert_model()
+        bif, js = model.save(args.out)
+        print(f"wrote {bif} and {js} (expert prior); fingerprint {model.fingerprint.hex()}")
+        if not args.sequence_labels:
+            return 0
+    from lab.model import dynamics
+
+    return dynamics.main(["--labels", args.sequence_labels, "--model", args.out, "--out", args.out,
+                          "--cache", args.sequence_cache])
 
 
 if __name__ == "__main__":

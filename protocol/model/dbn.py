@@ -1,12 +1,21 @@
 """The analysis end's DBN filter (Eqs. 6-7): FAP quantities per frame -> P(Theta_t | e_1..t).
 
 The DBN links only the Theta nodes of consecutive slices (Fig. 9, a first-order HMM on
-Theta), so each step is: prior = transition applied to the last posterior; likelihood
-P(e_t | Theta_t) = the static BN's exact likelihood with the hidden AU layer summed out
-(`protocol.model.compiled`); posterior proportional to likelihood ** w x prior, where w is
-the model's evidence weight (`ExpressionModel.evidence_weight`, 1 = the plain BN posterior; a
-tempered likelihood, because the conditionally independent FAP nodes double-count correlated
-measurements - see `lab.model.learn` for how w is chosen).
+Theta), so each step is: prior = the transition (`protocol.model.transition`) over the time
+since the last frame applied to the last posterior; likelihood P(e_t | Theta_t) = the static
+BN's exact likelihood with the hidden AU layer summed out (`protocol.model.compiled`);
+posterior proportional to likelihood ** w x prior.
+
+Two weights w, both in the model file: a video frame uses the transition's
+``evidence_weight`` (consecutive frames measure the same face again, so each counts for
+little; learned from the CK+ sequences, `lab.model.dynamics`), a still (`classify`) the
+model's ``evidence_weight`` (a tempered likelihood, because the conditionally independent
+FAP nodes double-count correlated measurements - see `lab.model.evaluate`).  Where the
+transition has none, a video frame uses the still weight.
+
+Time: `update` takes the frame's timestamp (seconds); the transition decays by the real
+interval since the previous frame, so the filter behaves the same at 25 and 30 fps and
+across a dropped frame.  Without timestamps every step is one frame at the model's fps.
 """
 
 from __future__ import annotations
@@ -16,21 +25,34 @@ from collections.abc import Mapping
 import numpy as np
 
 from protocol.model.model import ExpressionModel
+from protocol.model.transition import Transition
 
 Values = Mapping[str, "float | None"]
+# Intervals longer than this many nominal frames are treated as a gap of that length: a
+# paused stream or a clock jump should relax toward neutral, not break the arithmetic.
+_MAX_GAP_FRAMES = 300.0
 
 
 class ExpressionFilter:
-    """Stateful filter over a stream of frames. Not thread-safe: one per stream."""
+    """Stateful filter over a stream of frames. Not thread-safe: one per stream.
 
-    def __init__(self, model: ExpressionModel, initial: np.ndarray | None = None):
+    ``transition``: the temporal link to use instead of the model's (for learning it)."""
+
+    def __init__(self, model: ExpressionModel, initial: np.ndarray | None = None,
+                 transition: Transition | None = None):
         self.model = model
         self._compiled = model.compiled
-        self._transition = model.transition_matrix()
-        self._weight = model.evidence_weight
+        self._transition = transition = transition or model.transition
+        self._nominal_dt = 1.0 / transition.fps
+        self._still_weight = model.evidence_weight
+        w = transition.evidence_weight
+        self._frame_weight = model.evidence_weight if w is None else w
         n = len(model.expressions)
-        self._initial = np.full(n, 1.0 / n) if initial is None else _distribution(initial, n)
+        self._uniform = np.full(n, 1.0 / n)
+        self._initial = self._uniform.copy() if initial is None else _distribution(initial, n)
         self._posterior = self._initial.copy()
+        self._last_time: float | None = None
+        self._stay_cache: tuple[float, float] = (self._nominal_dt, transition.stay_over(self._nominal_dt))
 
     @property
     def posterior(self) -> np.ndarray:
@@ -39,42 +61,64 @@ class ExpressionFilter:
     def reset(self) -> None:
         """Forget the past: back to the initial (neutral) distribution."""
         self._posterior = self._initial.copy()
+        self._last_time = None
 
-    def update(self, values: Values | None) -> np.ndarray:
+    def update(self, values: Values | None, timestamp_s: float | None = None) -> np.ndarray:
         """One frame. ``values``: FAPU quantities by MEASURES key; absent/None keys are
         unobserved (never imputed as low). ``None`` = no face: prediction only, which
-        relaxes toward uniform (neutral). Returns P(Theta_t | e_1..t), (6,)."""
+        relaxes toward uniform (neutral). ``timestamp_s``: the frame's time, for the interval
+        since the previous frame (None: one nominal frame). Returns P(Theta_t | e_1..t), (6,)."""
         levels = None if values is None else self.model.discretize(values)
-        return self.update_levels(levels)
+        return self.update_levels(levels, timestamp_s)
 
-    def update_levels(self, levels: np.ndarray | None) -> np.ndarray:
+    def update_levels(self, levels: np.ndarray | None, timestamp_s: float | None = None) -> np.ndarray:
         """As `update`, with already discretized levels ((n_fap,) ints, -1 unobserved)."""
-        prior = self._posterior @ self._transition
+        stay = self._stay(timestamp_s)
+        prior = stay * self._posterior + (1.0 - stay) * self._uniform
         if levels is None:
             self._posterior = prior
         else:
-            self._posterior = _bayes(self._tempered(self._compiled.likelihood(levels)), prior)
+            likelihood = _tempered(self._compiled.likelihood(levels), self._frame_weight)
+            self._posterior = _bayes(likelihood, prior)
         return self._posterior.copy()
 
     def classify(self, values: Values) -> np.ndarray:
         """A still: one step from the initial prior, without touching the filter's state."""
-        prior = self._initial @ self._transition
-        return _bayes(self._tempered(self._compiled.likelihood(self.model.discretize(values))), prior)
+        s = self._transition.stay_over(self._nominal_dt)
+        prior = s * self._initial + (1.0 - s) * self._uniform
+        likelihood = self._compiled.likelihood(self.model.discretize(values))
+        return _bayes(_tempered(likelihood, self._still_weight), prior)
 
-    def _tempered(self, likelihood: np.ndarray) -> np.ndarray:
-        if self._weight == 1.0:
-            return likelihood
-        # Scale first: the tempered ratios are what matter, and tiny likelihoods stay representable.
-        top = likelihood.max()
-        return (likelihood / top) ** self._weight if top > 0 else likelihood
+    def _stay(self, timestamp_s: float | None) -> float:
+        if timestamp_s is None or self._last_time is None:
+            dt = self._nominal_dt
+        else:
+            dt = min(max(timestamp_s - self._last_time, 0.0), _MAX_GAP_FRAMES * self._nominal_dt)
+        if timestamp_s is not None:
+            self._last_time = timestamp_s
+        if dt != self._stay_cache[0]:  # the interval is nearly always the same: pow once
+            self._stay_cache = (dt, self._transition.stay_over(dt))
+        return self._stay_cache[1]
 
-    def run(self, values: np.ndarray) -> np.ndarray:
+    def run(self, values: np.ndarray, timestamps_s: np.ndarray | None = None) -> np.ndarray:
         """Filter a whole sequence: ``values`` (n, n_fap) FAPU in `measure_keys` order, NaN =
-        unobserved (an all-NaN row = no face). Returns (n, 6). Starts from the current state."""
+        unobserved (an all-NaN row = no face); ``timestamps_s`` (n,) or None (nominal frames).
+        Returns (n, 6). Starts from the current state."""
         out = np.empty((len(values), len(self.model.expressions)))
-        for i, lv in enumerate(self.model.discretize_array(values)):
-            out[i] = self.update_levels(lv)
+        levels = self.model.discretize_array(values)
+        no_face = np.all(np.isnan(np.asarray(values, dtype=np.float64)), axis=1)
+        for i, lv in enumerate(levels):
+            t = None if timestamps_s is None else float(timestamps_s[i])
+            out[i] = self.update_levels(None if no_face[i] else lv, t)
         return out
+
+
+def _tempered(likelihood: np.ndarray, weight: float) -> np.ndarray:
+    if weight == 1.0:
+        return likelihood
+    # Scale first: the tempered ratios are what matter, and tiny likelihoods stay representable.
+    top = likelihood.max()
+    return (likelihood / top) ** weight if top > 0 else likelihood
 
 
 def _bayes(likelihood: np.ndarray, prior: np.ndarray) -> np.ndarray:

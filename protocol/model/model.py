@@ -6,7 +6,9 @@ A model is two files side by side:
   (pyAgrum ``gum.loadBN``, pgmpy ``BIFReader``);
 * ``expression_model.json`` - what BIF cannot hold: the low/middle/high cut points per FAP
   (in FAPU), f_max per FAP per expression (Eq. 11, FAPU), the DBN transition
-  P(Theta_t | Theta_t-1), and a provenance note per group of numbers.
+  P(Theta_t | Theta_t-1) (`protocol.model.transition`), the synthesis gain per FAP measure
+  (Eq. 11's calibration, `protocol.model.synthesis`; absent: derived from f_max), and a
+  provenance note per group of numbers.
 
 Fingerprint (32 bytes, carried opaquely in the session header) =
 ``sha256(canonical BIF bytes + b"\\n" + canonical JSON bytes)``, where the canonical BIF is
@@ -31,6 +33,7 @@ from protocol.facs import MEASURES
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
+from protocol.model.transition import DEFAULT_FPS, Transition
 from protocol.vocabulary import EXPRESSIONS
 
 FORMAT = "ninebyte-expression-model"
@@ -50,7 +53,9 @@ class ExpressionModel:
 
     def __init__(self, cpts: Mapping[str, np.ndarray], thresholds: Mapping[str, tuple[float, float]],
                  f_max: Mapping[str, Mapping[str, float]], stay: float,
-                 provenance: Mapping[str, str], evidence_weight: float = 1.0):
+                 provenance: Mapping[str, str], evidence_weight: float = 1.0,
+                 transition_fps: float = DEFAULT_FPS, frame_evidence_weight: float | None = None,
+                 synthesis_gain: Mapping[str, float] | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -77,12 +82,23 @@ class ExpressionModel:
             raise ModelError("f_max values must be finite and >= 0")
         self.f_max = fm  # (6, n_fap), FAPU
         self.f_max.setflags(write=False)
-        if not 0.0 <= float(stay) <= 1.0:
-            raise ModelError("transition stay probability must be in [0, 1]")
-        self.stay = float(stay)
+        try:
+            self.transition = Transition(float(stay), float(transition_fps), frame_evidence_weight)
+        except ValueError as exc:
+            raise ModelError(str(exc)) from None
+        self.stay = self.transition.stay
         if not 0.0 < float(evidence_weight) <= 1.0:
             raise ModelError("evidence weight must be in (0, 1]")
         self.evidence_weight = float(evidence_weight)
+        self.synthesis_gain = None
+        if synthesis_gain is not None:
+            if set(synthesis_gain) != set(MEASURE_KEYS):
+                raise ModelError("synthesis gains must give every FAP measure")
+            g = np.array([float(synthesis_gain[k]) for k in MEASURE_KEYS])
+            if not np.all(np.isfinite(g)) or np.any(g < 0):
+                raise ModelError("synthesis gains must be finite and >= 0")
+            self.synthesis_gain = g  # (n_fap,) FAPU per unit of P(X = true) above neutral
+            self.synthesis_gain.setflags(write=False)
         self.provenance = dict(provenance)
 
     # ---- vocabulary -------------------------------------------------------------------
@@ -103,13 +119,7 @@ class ExpressionModel:
             "thresholds": {k: {"fapu": MEASURES[k].fapu, "low_middle": float(t[0]), "middle_high": float(t[1])}
                            for k, t in zip(MEASURE_KEYS, self.thresholds)},
             "f_max": {e: {k: float(v) for k, v in zip(MEASURE_KEYS, row)} for e, row in zip(EXPRESSIONS, self.f_max)},
-            "transition": {
-                "model": "stay_or_relax_to_uniform",
-                "stay": self.stay,
-                "doc": "P(Theta_t=j | Theta_t-1=i) = stay*[i==j] + (1-stay)/6. Uniform Theta is "
-                       "neutral, so with no face (prediction only) the distribution relaxes "
-                       "geometrically toward neutral: distance to uniform shrinks by `stay` per frame.",
-            },
+            "transition": self.transition.json_object(),
             "evidence": {
                 "weight": self.evidence_weight,
                 "doc": "The filter weighs each frame's likelihood as P(e_t | Theta_t) ** weight (likelihood "
@@ -119,7 +129,13 @@ class ExpressionModel:
                        "BN posterior; the arg max of a still does not depend on it.",
             },
             "provenance": dict(sorted(self.provenance.items())),
-        }
+        } | ({} if self.synthesis_gain is None else {"synthesis": {
+            "map": "calibrated_linear",
+            "gain": {k: float(g) for k, g in zip(MEASURE_KEYS, self.synthesis_gain)},
+            "doc": "Eq. 11 with one calibrated ratio per FAP measure: amplitude = gain * (P(X = true | "
+                   "received Theta) - P(X = true | uniform Theta)), signed FAP = amplitude(k) - "
+                   "amplitude(k_); see protocol.model.synthesis.",
+        }})
 
     def canonical_json(self) -> bytes:
         return json.dumps(self.json_object(), sort_keys=True, separators=(",", ":"),
@@ -153,18 +169,32 @@ class ExpressionModel:
         if meta.get("format") != FORMAT or meta.get("version") != VERSION:
             raise ModelError(f"{js}: not a {FORMAT} v{VERSION} file")
         try:
+            transition = Transition.from_json(meta["transition"])
             return cls(cpts={n: cpts[n] for n in NODES},
                        thresholds={k: (v["low_middle"], v["middle_high"]) for k, v in meta["thresholds"].items()},
-                       f_max=meta["f_max"], stay=meta["transition"]["stay"], provenance=meta["provenance"],
-                       evidence_weight=meta.get("evidence", {}).get("weight", 1.0))
+                       f_max=meta["f_max"], stay=transition.stay, provenance=meta["provenance"],
+                       evidence_weight=meta.get("evidence", {}).get("weight", 1.0),
+                       transition_fps=transition.fps, frame_evidence_weight=transition.evidence_weight,
+                       synthesis_gain=meta["synthesis"]["gain"] if "synthesis" in meta else None)
+        except ValueError as exc:
+            raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
             raise ModelError(f"{js}: missing field {exc}") from None
 
     def replace(self, **changes) -> ExpressionModel:
-        """A copy with some of cpts / thresholds / f_max / stay / provenance / evidence_weight replaced."""
+        """A copy with some of cpts / thresholds / f_max / stay / provenance / evidence_weight /
+        transition_fps / frame_evidence_weight / synthesis_gain replaced."""
         args = dict(cpts=self.cpts, thresholds=dict(zip(MEASURE_KEYS, map(tuple, self.thresholds))),
                     f_max={e: dict(zip(MEASURE_KEYS, row)) for e, row in zip(EXPRESSIONS, self.f_max)},
-                    stay=self.stay, provenance=self.provenance, evidence_weight=self.evidence_weight)
+                    stay=self.stay, provenance=self.provenance, evidence_weight=self.evidence_weight,
+                    transition_fps=self.transition.fps, frame_evidence_weight=self.transition.evidence_weight,
+                    synthesis_gain=(None if self.synthesis_gain is None
+                                    else dict(zip(MEASURE_KEYS, self.synthesis_gain.tolist()))))
+        if "cpts" in changes and "synthesis_gain" not in changes:
+            # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
+            # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
+            args["synthesis_gain"] = None
+            args["provenance"] = {k: v for k, v in args["provenance"].items() if k != "synthesis"}
         args.update(changes)
         return ExpressionModel(**args)
 
@@ -173,14 +203,16 @@ class ExpressionModel:
     def compiled(self) -> CompiledModel:
         return CompiledModel(self.cpts)
 
-    def transition_matrix(self) -> np.ndarray:
-        """(6, 6) P(Theta_t = column | Theta_t-1 = row)."""
+    def transition_matrix(self, dt_s: float | None = None) -> np.ndarray:
+        """(6, 6) P(Theta_t = column | Theta_t-1 = row) over dt_s seconds (default: one frame
+        at the transition's fps)."""
         n = len(EXPRESSIONS)
-        return self.stay * np.eye(n) + (1.0 - self.stay) / n
+        s = self.transition.stay_over(1.0 / self.transition.fps if dt_s is None else dt_s)
+        return s * np.eye(n) + (1.0 - s) / n
 
-    def predict(self, p: np.ndarray) -> np.ndarray:
+    def predict(self, p: np.ndarray, dt_s: float | None = None) -> np.ndarray:
         """One transition step of a distribution (the prior of the next frame)."""
-        return p @ self.transition_matrix()
+        return p @ self.transition_matrix(dt_s)
 
     def values_vector(self, values: Mapping[str, float | None]) -> np.ndarray:
         """FAP quantities keyed by MEASURES key -> (n_fap,) floats, NaN = unobserved."""

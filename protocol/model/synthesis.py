@@ -10,12 +10,24 @@ are binary; with our shared 3-level nodes, "level != low" would make a jaw drop 
 middle) and a mouth stretch (AU27, high) equally "true". The expected level keeps that
 difference, is still linear in P(Theta), and lies in [0, 1] like a probability.
 
-Eq. 11: f = (p_c - p_n) / (p_a - p_n) * f_max, with p_n = P(true | uniform Theta = neutral),
-p_a = P(true | Theta = the dominant expression), f_max per FAP per expression (model JSON);
-f = 0 when p_c <= p_n, and 0 when the dominant expression barely moves the FAP
-(p_a - p_n < MIN_SPAN): dividing by a near-zero span would turn the small rise that *other*
-expressions give the FAP into a full f_max (seen: P(fear) = 0.32 dominant on a neutral face,
-fear's FAP-3 span 0.0099, and the jaw dropped wide open); clamped to [0, f_max].
+Eq. 11, f = (p_c - p_n) / (p_a - p_n) * f_max, with one ratio per FAP measure:
+
+    amplitude_j = gain_j * (p_c,j - p_n,j),   p_n = P(X_j = true | uniform Theta = neutral)
+
+and the signed MPEG-4 FAP = amplitude(k) - amplitude(k_) (a unidirectional FAP - the jaw,
+the cheeks - is clipped at 0).  Why not the ratio of the *dominant* expression, as the paper
+reads: the analysis end sends graded probabilities (`protocol.model.transition`), often with
+no clear winner, and switching f_max / (p_a - p_n) with the arg max made the rebuilt FAP
+jump whenever the arg max flipped between two near-equal expressions (and needed a guard
+against dividing by a near-zero span).  One ratio per FAP keeps the amplitude a continuous,
+monotone, linear function of P(Theta): zero exactly at neutral, growing with the rise of the
+FAP's intensity the BN predicts, and a FAP may fall below neutral (brows lowered while
+P(anger) rises) instead of being clipped to 0.
+
+The gains: learned by least squares on (received P(Theta), measured FAP) pairs
+(`lab.model.dynamics.fit_synthesis_gains`, stored in the model JSON); a model without them
+uses the paper's calibration, gain = f_max / (p_a - p_n) of the expression whose apex moves
+the FAP most, so that expression's apex gives exactly its f_max (Table VI).
 """
 
 from __future__ import annotations
@@ -24,10 +36,21 @@ import numpy as np
 
 from protocol.facs import MEASURES, USED_FAPS
 from protocol.model.model import ExpressionModel
+from protocol.vocabulary import FAPS
 
 _INTENSITY = np.array([0.0, 0.5, 1.0])  # E[level] / 2
-MIN_SPAN = 0.02  # p_a - p_n below this: the FAP does not move with the expression (Eq. 11 guard, Table VI)
-_ROUNDING = 1e-12  # p_c - p_n below this is float rounding of "equal"
+MIN_SPAN = 0.02  # p_a - p_n below this: the expression does not move the FAP (Table VI lists it not)
+_ROUNDING = 1e-9  # FAPU: |amplitude| below this is float rounding of "neutral"
+
+
+def default_gains(apex: np.ndarray, neutral: np.ndarray, f_max: np.ndarray) -> np.ndarray:
+    """(n_fap,) f_max / (p_a - p_n) of the expression with the largest span, 0 where no
+    expression moves the FAP by MIN_SPAN (Eq. 11's calibration without learned gains)."""
+    span = apex - neutral
+    top = span.argmax(axis=0)
+    cols = np.arange(span.shape[1])
+    best = span[top, cols]
+    return np.where(best >= MIN_SPAN, f_max[top, cols] / np.where(best >= MIN_SPAN, best, 1.0), 0.0)
 
 
 class FapSynthesizer:
@@ -39,12 +62,17 @@ class FapSynthesizer:
         self.neutral = self.apex.mean(axis=0)  # p_n: uniform Theta
         self.f_max = model.f_max  # (6, n_fap)
         self.span = self.apex - self.neutral
+        self.gain = (model.synthesis_gain if model.synthesis_gain is not None
+                     else default_gains(self.apex, self.neutral, self.f_max))
         # Signed MPEG-4 FAPs: value = amp(k) - amp(k_) where an opposite variant exists.
         self.fap_numbers = USED_FAPS
         self._combine = np.zeros((len(self.measure_keys), len(self.fap_numbers)))
         for j, k in enumerate(self.measure_keys):
             m = MEASURES[k]
             self._combine[j, self.fap_numbers.index(m.fap)] = -1.0 if m.opposite else 1.0
+        self._one_way = np.array([FAPS[n].bidirectional is False for n in self.fap_numbers])
+        # Linear in P(Theta): amplitudes = P @ _amp (sum_theta P(theta) = 1 removes p_n).
+        self._amp = self.span * self.gain  # (6, n_fap)
 
     # ---- one frame --------------------------------------------------------------------
     def probabilities(self, p_theta) -> np.ndarray:
@@ -52,7 +80,7 @@ class FapSynthesizer:
         return _check(p_theta, 1) @ self.apex
 
     def amplitudes(self, p_theta) -> dict[str, float]:
-        """Eq. 11 amplitude (FAPU, >= 0) of every FAP measure, by MEASURES key."""
+        """Eq. 11 amplitude (FAPU; negative: below neutral) of every FAP measure, by MEASURES key."""
         return dict(zip(self.measure_keys, self.amplitudes_many(_check(p_theta, 1)[None])[0].tolist()))
 
     def fap_values(self, p_theta) -> dict[int, float]:
@@ -65,38 +93,36 @@ class FapSynthesizer:
 
     def amplitudes_many(self, p_theta) -> np.ndarray:
         """(n, n_fap) amplitudes in FAPU."""
-        p = _check(p_theta, 2)
-        p_c = p @ self.apex
-        dominant = p.argmax(axis=1)
-        span = self.span[dominant]
-        f_max = self.f_max[dominant]
-        ok = span >= MIN_SPAN
-        rise = p_c - self.neutral
-        rise = np.where(rise > _ROUNDING, rise, 0.0)  # p_c <= p_n (up to float rounding) -> 0
-        ratio = np.where(ok, rise / np.where(ok, span, 1.0), 0.0)
-        return np.clip(ratio, 0.0, 1.0) * f_max
+        return _snap(_check(p_theta, 2) @ self._amp)
 
     def fap_values_many(self, p_theta) -> np.ndarray:
         """(n, n_faps) signed FAP values, columns in `fap_numbers` order."""
-        return self.amplitudes_many(p_theta) @ self._combine
+        values = self.amplitudes_many(p_theta) @ self._combine
+        values[:, self._one_way] = np.maximum(values[:, self._one_way], 0.0)
+        return values
 
     # ---- for receivers in other languages --------------------------------------------
     def describe(self) -> dict:
         """This map as plain numbers (JSON-able), for a receiver that cannot run this code (the
-        browser viewer): ``amplitudes_many`` and ``fap_values_many`` computed from these, in this
-        order, give the same values (see the module docstring)."""
+        browser viewer): for six probabilities p, amplitude_j = sum_t p[t] * amplitude[t][j]
+        (|x| < rounding -> 0), value of FAP fap_numbers[i] = sum_j amplitude_j * combine[j][i],
+        then max(value, 0) where one_way[i] - exactly `amplitudes_many` and `fap_values_many`."""
         return {
             "expressions": list(self.model.expressions),
             "measures": list(self.measure_keys),
             "apex": self.apex.tolist(),  # (6, n_measures): p_a, rows in `expressions` order
             "neutral": self.neutral.tolist(),  # (n_measures,): p_n
-            "f_max": np.asarray(self.f_max, float).tolist(),  # (6, n_measures), FAPU
-            "min_span": MIN_SPAN,
+            "gain": np.asarray(self.gain, float).tolist(),  # (n_measures,) FAPU per unit of p_c - p_n
+            "amplitude": self._amp.tolist(),  # (6, n_measures) = (apex - neutral) * gain
             "rounding": _ROUNDING,
             "fap_numbers": list(self.fap_numbers),
-            # value of FAP fap_numbers[i] = sum over measures j of amplitude_j * combine[j][i]
             "combine": self._combine.tolist(),
+            "one_way": self._one_way.tolist(),  # unidirectional FAPs (jaw, cheeks): clipped at 0
         }
+
+
+def _snap(x: np.ndarray) -> np.ndarray:
+    return np.where(np.abs(x) < _ROUNDING, 0.0, x)
 
 
 def _check(p, ndim: int) -> np.ndarray:

@@ -53,7 +53,9 @@ def test_neutral_apex_neutral_rises_then_falls(model, expression):
     assert abs(p[5] - 1 / 6) < 0.05 and abs(p[-1] - 1 / 6) < 0.05  # neutral before and after
     assert p[peak] > 1.5 * p[12] and p[peak] > 1.5 * p[-1]
     distance = np.abs(p[-60:] - 1 / 6)
-    assert np.all(np.diff(distance) <= 1e-12)  # relaxing back to neutral once neutral again
+    # relaxing back to neutral once neutral again, down to the floor the tables' float32
+    # quantisation leaves between the six likelihoods of an all-low face (BIF rows: multiples of 2**-24)
+    assert np.all((np.diff(distance) <= 1e-12) | (distance[1:] < 1e-7))
 
 
 def test_missing_fap_is_not_low(model):
@@ -87,3 +89,55 @@ def test_reset_and_classify_do_not_leak_state(model):
     np.testing.assert_array_equal(f.classify(apex), c1)
     f.reset()
     np.testing.assert_allclose(f.posterior, np.full(6, 1 / 6))
+
+
+def test_the_decay_is_per_second_not_per_frame(model):
+    """The same face at 25 and 30 fps, then lost: after one second without it both streams are
+    equally close to neutral; a dropped frame decays like the frames it stands for."""
+    apex = dict(zip(MEASURE_KEYS, apex_values(model, "surprise")))
+    ends = []
+    for fps in (25.0, 30.0):
+        f = ExpressionFilter(model)
+        for i in range(int(fps)):
+            f.update(apex, i / fps)
+        start = np.abs(f.posterior - 1 / 6).max()
+        for i in range(int(fps), 2 * int(fps)):
+            p = f.update(None, i / fps)
+        ends.append(np.abs(p - 1 / 6).max() / start)
+    assert ends[0] == pytest.approx(ends[1], rel=1e-9)
+    one, two = ExpressionFilter(model), ExpressionFilter(model)
+    for f in (one, two):
+        f.update(apex, 0.0)
+    one.update(None, 1 / 30)
+    one.update(None, 2 / 30)
+    np.testing.assert_allclose(two.update(None, 2 / 30), one.posterior, atol=1e-15)  # frame 1/30 dropped
+
+
+def test_video_frames_and_stills_use_their_own_evidence_weight(model):
+    """A video frame counts P(e | Theta) ** w_frame (learned from sequences), a still
+    P(e | Theta) ** w_still; a model without a frame weight uses the still weight for both."""
+    apex = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
+    lik = model.compiled.likelihood(model.discretize(apex))
+    for w_frame in (None, 0.05):
+        m = model.replace(frame_evidence_weight=w_frame, stay=0.0)
+        w = m.evidence_weight if w_frame is None else w_frame
+        want = (lik / lik.max()) ** w
+        np.testing.assert_allclose(ExpressionFilter(m).update(apex), want / want.sum(), rtol=1e-12)
+        still = (lik / lik.max()) ** m.evidence_weight
+        np.testing.assert_allclose(ExpressionFilter(m).classify(apex), still / still.sum(), rtol=1e-12)
+
+
+def test_a_model_file_without_the_new_transition_fields_still_loads(model, tmp_path):
+    import json
+
+    from protocol.model import ExpressionModel
+    from protocol.model.model import JSON_NAME
+
+    model.save(tmp_path)
+    meta = json.loads((tmp_path / JSON_NAME).read_text())
+    meta["transition"] = {"model": "stay_or_relax_to_uniform", "stay": 0.9, "doc": "as written before"}
+    meta.pop("synthesis", None)
+    (tmp_path / JSON_NAME).write_text(json.dumps(meta))
+    old = ExpressionModel.load(tmp_path)
+    assert old.transition.fps == 30.0 and old.transition.evidence_weight is None and old.synthesis_gain is None
+    assert old.transition.stay_over(2 / 30) == pytest.approx(0.81)

@@ -21,7 +21,7 @@ def test_bif_round_trip_read_by_pyagrum(model, tmp_path):
 
 
 def test_filter_step_equals_pyagrum_with_missing_evidence(model, tmp_path, rng):
-    model = model.replace(evidence_weight=1.0)  # the plain BN posterior (tempering: the test below)
+    model = model.replace(evidence_weight=1.0, frame_evidence_weight=1.0)  # the plain BN posterior (tempering: below)
     bn = load_bn(model, tmp_path)
     theta = rng.integers(0, 6, 12)
     levels = sample_levels(model, theta, rng).astype(int)
@@ -72,8 +72,8 @@ def test_virtual_evidence_on_theta_gives_the_same_map(model, tmp_path, rng):
 
 
 def test_tempered_filter_step_equals_pyagrum_likelihood_raised(model, tmp_path, rng):
-    """With evidence weight w the step is prior x P(e | Theta) ** w, P(e | Theta) from pyAgrum."""
-    tempered = model.replace(evidence_weight=0.35)
+    """With the frames' evidence weight w the step is prior x P(e | Theta) ** w, P(e | Theta) from pyAgrum."""
+    tempered = model.replace(frame_evidence_weight=0.35)
     bn = load_bn(tempered, tmp_path)  # the weight lives in the JSON; the BN is the same
     theta = rng.integers(0, 6, 6)
     levels = sample_levels(model, theta, rng).astype(int)

@@ -1,80 +1,99 @@
-"""Eq. 11 and the FAP values the synthesizer animates."""
+"""Eq. 11 (one calibrated ratio per FAP) and the FAP values the synthesizer animates."""
 
 import numpy as np
 import pytest
 
 from protocol.model import FapSynthesizer
 from protocol.model.structure import MEASURE_KEYS
-from protocol.model.synthesis import MIN_SPAN, table_vi
+from protocol.model.synthesis import MIN_SPAN, default_gains, table_vi
 from protocol.vocabulary import EXPRESSIONS
 
 H = EXPRESSIONS.index("happiness")
+UNIFORM = np.full(6, 1 / 6)
 
 
-def test_neutral_gives_zero_and_apex_gives_f_max(model):
-    s = FapSynthesizer(model)
-    assert all(v == 0.0 for v in s.amplitudes(np.full(6, 1 / 6)).values())
-    amp = s.amplitudes(np.eye(6)[H])
+def mix(a, t):
+    """a * onehot(t) + (1 - a) * uniform: expression t at intensity a."""
+    return a * np.eye(6)[t] + (1 - a) * UNIFORM
+
+
+@pytest.fixture(scope="module")
+def paper(model):
+    """The synthesis with the paper's calibration (no learned gains)."""
+    return FapSynthesizer(model.replace(synthesis_gain=None))
+
+
+def test_neutral_gives_exactly_zero(model, paper):
+    for s in (FapSynthesizer(model), paper):
+        assert all(v == 0.0 for v in s.amplitudes(UNIFORM).values())
+        assert all(v == 0.0 for v in s.fap_values(UNIFORM).values())
+
+
+def test_paper_calibration_the_calibrating_expressions_apex_gives_its_f_max(paper, model):
+    """Without learned gains, each FAP is calibrated on the expression whose apex moves it most
+    (Table VI): that expression at intensity a gives a * f_max, the others their BN share of it."""
+    top = paper.span.argmax(axis=0)
     for j, k in enumerate(MEASURE_KEYS):
-        if s.span[H, j] >= MIN_SPAN:
-            assert amp[k] == pytest.approx(model.f_max[H, j])
-        else:
-            assert amp[k] == 0.0
+        t = int(top[j])
+        if paper.span[t, j] < MIN_SPAN:
+            assert paper.gain[j] == 0.0
+            continue
+        for a in (0.3, 1.0):
+            assert paper.amplitudes(mix(a, t))[k] == pytest.approx(a * model.f_max[t, j])
+        other = (t + 1) % 6
+        want = paper.span[other, j] / paper.span[t, j] * model.f_max[t, j]
+        assert paper.amplitudes(np.eye(6)[other])[k] == pytest.approx(want)
+
+
+def test_amplitudes_are_linear_in_p_so_a_flipping_arg_max_makes_no_jump(model):
+    """The old Eq. 11 switched f_max / (p_a - p_n) with the arg max: two near-equal expressions
+    swapping places moved a FAP by up to its whole f_max between two frames."""
+    s = FapSynthesizer(model)
+    a = np.full(6, 0.1)
+    a[EXPRESSIONS.index("fear")], a[EXPRESSIONS.index("surprise")] = 0.2501, 0.2499
+    b = a.copy()
+    b[[4, 5]] = b[[5, 4]]  # the arg max flips
+    step = np.abs(s.fap_values_many(a[None]) - s.fap_values_many(b[None])).max()
+    assert step < 0.01 * max(1.0, np.abs(s.fap_values_many(np.eye(6))).max())
+    p, q = np.random.default_rng(0).dirichlet(np.ones(6), 2)
+    both = s.amplitudes_many(np.array([p, q, 0.3 * p + 0.7 * q]))
+    np.testing.assert_allclose(both[2], 0.3 * both[0] + 0.7 * both[1], atol=1e-9)
+
+
+def test_learned_gains_are_used_and_intensity_is_monotone(model):
+    gains = {k: 100.0 * (i + 1) for i, k in enumerate(MEASURE_KEYS)}
+    s = FapSynthesizer(model.replace(synthesis_gain=gains))
+    j = MEASURE_KEYS.index("59")
+    p = mix(0.6, H)
+    assert s.amplitudes(p)["59"] == pytest.approx(gains["59"] * (s.probabilities(p)[j] - s.neutral[j]))
+    series = [s.fap_values(mix(a, H))[59] for a in np.linspace(0, 1, 11)]
+    assert series[0] == 0.0 and all(b > a for a, b in zip(series, series[1:]))  # a smile grows with P
+
+
+def test_a_fap_can_go_below_neutral_but_the_jaw_never_closes_past_shut(model):
+    s = FapSynthesizer(model)
+    fv = [s.fap_values(np.eye(6)[t]) for t in range(6)]
+    bidirectional = [n for n in s.fap_numbers if n not in (3, 41, 42)]
+    assert any(v[n] < 0 for v in fv for n in bidirectional)  # e.g. brows lowered in anger
+    assert all(v[n] >= 0 for v in fv for n in (3, 41, 42))  # MPEG-4: open_jaw, lift_cheek are one-way
 
 
 def test_cheeks_41_42_move_with_happiness(model):
-    amp = FapSynthesizer(model).amplitudes(np.eye(6)[H] * 0.7 + 0.05)
-    assert amp["41"] > 0 and amp["42"] > 0
+    fv = FapSynthesizer(model).fap_values(mix(0.7, H))
+    assert fv[41] > 0 and fv[42] > 0
 
 
-def test_eq11_edge_cases(model):
-    s = FapSynthesizer(model)
-    # p_c <= p_n -> 0: a distribution leaning away from happiness gives no happiness FAP.
-    p = np.array([0.17, 0.17, 0.17, 0.17, 0.16, 0.16])
-    j59 = MEASURE_KEYS.index("59")
-    if s.probabilities(p)[j59] <= s.neutral[j59]:
-        assert s.amplitudes(p)["59"] == 0.0
-    below = np.full(6, 1 / 6) - 1e-3 * (s.apex[:, j59] - s.neutral[j59])
-    below = np.clip(below, 0, None) / np.clip(below, 0, None).sum()
-    assert s.probabilities(below)[j59] <= s.neutral[j59] + 1e-15
-    assert s.amplitudes(below)["59"] == 0.0
-    # p_a == p_n guarded -> 0 (no division by zero, no NaN).
-    s.span = s.span.copy()
-    s.span[H, j59] = 0.0
-    amp = s.amplitudes(np.eye(6)[H])
-    assert amp["59"] == 0.0 and all(np.isfinite(list(amp.values())))
-    # Clamped to [0, f_max] even if p_c overshoots p_a.
-    s2 = FapSynthesizer(model)
-    s2.span = s2.span * 0.5
-    assert s2.amplitudes(np.eye(6)[H])["59"] == pytest.approx(model.f_max[H, j59])
+def test_new_cpts_drop_gains_fitted_for_the_old_ones(model):
+    fitted = model.replace(synthesis_gain={k: 1.0 for k in MEASURE_KEYS})
+    assert fitted.replace(cpts=fitted.cpts).synthesis_gain is None
+    assert fitted.replace(stay=0.5).synthesis_gain is not None
 
 
-def test_a_fap_the_dominant_expression_barely_moves_stays_still(model):
-    """Eq. 11 divides by p_a - p_n of the dominant expression: a near-zero span must not turn
-    the rise other expressions give a FAP into its full f_max (a neutral-looking face with fear
-    slightly ahead once opened the jaw wide)."""
-    F, S = EXPRESSIONS.index("fear"), EXPRESSIONS.index("surprise")
-    j = MEASURE_KEYS.index("3")
-    p = np.full(6, 0.1125)
-    p[F], p[S] = 0.3, 0.25  # fear dominant; surprise raises P(FAP 3)
-
-    def synthesizer(fear_apex: float) -> FapSynthesizer:
-        s = FapSynthesizer(model)
-        s.apex = s.apex.copy()
-        s.apex[:, j] = 0.1
-        s.apex[F, j], s.apex[S, j] = fear_apex, 0.5
-        s.neutral = s.apex.mean(axis=0)
-        s.span = s.apex - s.neutral
-        s.f_max = np.full_like(s.f_max, 100.0)
-        return s
-
-    barely = synthesizer(0.192)  # fear's span 0.01: fear does not open the jaw
-    assert 0 < barely.span[F, j] < MIN_SPAN
-    assert barely.probabilities(p)[j] > barely.neutral[j] + 0.04  # the rise comes from surprise
-    assert barely.amplitudes(p)["3"] == 0.0
-    moves = synthesizer(0.25)  # fear's span 0.058: Eq. 11 applies, ratio 0.91
-    rise = moves.probabilities(p)[j] - moves.neutral[j]
-    assert moves.amplitudes(p)["3"] == pytest.approx(100.0 * rise / moves.span[F, j])
+def test_default_gains_guard_a_fap_no_expression_moves(paper):
+    apex = np.full((6, 2), 0.3)
+    apex[0, 1] = 0.3 + 1e-3  # a span far below MIN_SPAN
+    g = default_gains(apex, apex.mean(axis=0), np.full((6, 2), 100.0))
+    assert g.tolist() == [0.0, 0.0] and np.all(np.isfinite(g))
 
 
 def test_signed_fap_values_combine_opposites(model):
@@ -82,7 +101,7 @@ def test_signed_fap_values_combine_opposites(model):
     p = np.eye(6)[EXPRESSIONS.index("anger")] * 0.9 + 0.1 / 6
     amp, fv = s.amplitudes(p), s.fap_values(p)
     assert fv[31] == pytest.approx(amp["31"] - amp["31_"])
-    assert fv[3] == pytest.approx(amp["3"])
+    assert fv[3] == pytest.approx(max(amp["3"], 0.0))
     assert set(fv) == {int(k.rstrip("_")) for k in MEASURE_KEYS}
 
 

@@ -105,15 +105,13 @@ def test_the_description_rebuilds_the_synthesis_map(glb, animator):
     d = read_description(glb)
     assert d["model_fingerprint"] == default_fingerprint().hex()
     s = d["synthesis"]
-    apex, neutral, f_max = (np.asarray(s[k]) for k in ("apex", "neutral", "f_max"))
-    combine = np.asarray(s["combine"])
+    amplitude, combine, one_way = (np.asarray(s[k]) for k in ("amplitude", "combine", "one_way"))
+    assert np.allclose(amplitude, (np.asarray(s["apex"]) - np.asarray(s["neutral"])) * np.asarray(s["gain"]))
     rng = np.random.default_rng(3)
     for p in [*np.eye(6) * 0.9 + 0.1 / 6, *rng.dirichlet(np.full(6, 0.4), 20)]:
-        t = int(np.argmax(p))
-        span = apex[t] - neutral
-        rise = np.where(p @ apex - neutral > s["rounding"], p @ apex - neutral, 0.0)
-        ratio = np.where(span >= s["min_span"], rise / np.where(span >= s["min_span"], span, 1), 0.0)
-        values = (np.clip(ratio, 0, 1) * f_max[t]) @ combine
+        amps = p @ amplitude
+        values = np.where(np.abs(amps) < s["rounding"], 0.0, amps) @ combine
+        values = np.where(one_way, np.maximum(values, 0.0), values)
         want = animator.synthesizer.fap_values(p)
         assert np.allclose(values, [want[n] for n in s["fap_numbers"]], atol=1e-9)
 
