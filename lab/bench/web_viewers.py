@@ -150,6 +150,45 @@ def summary(tabs: list[dict], after: list[dict], fps: float, n: int) -> dict:
     }
 
 
+def exactness(count: int, out: Path) -> dict:
+    """One tab, ``count`` frames of `clip` one at a time: the largest distance between a drawn vertex
+    and the synthesizer's own (FaceAnimator.pose), against the face's height."""
+    from playwright.sync_api import sync_playwright
+
+    from protocol.frame import decode_frame
+    from synthesizer.gltf_export import parts
+    from synthesizer.pipeline import FaceAnimator, default_fingerprint
+    from synthesizer.server import run_in_thread
+    animator = FaceAnimator()
+    height = float(np.ptp(animator.face.vertices[animator.face.face_vertices], axis=0).max())
+    port, stop = run_in_thread(out / "sessions", port=0, width=96, height=72, idle_timeout=60, workers="thread",
+                               web=("127.0.0.1", 0))
+    worst = 0.0
+    try:
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
+            page = browser.new_page()
+            page.goto(f"http://127.0.0.1:{stop.server.web_port}/", timeout=60000)
+            page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
+            sock = open_session(port, default_fingerprint(), "exactness", 30.0)
+            page.wait_for_function("() => ninebyte.header && ninebyte.header.sessionName === 'exactness'")
+            for i, raw in enumerate(clip()[:count]):
+                sock.sendall(raw)
+                page.wait_for_function(f"() => ninebyte.last && ninebyte.last.index === {i}", timeout=60000)
+                drawn = page.evaluate("() => ninebyte.posedVertices()")
+                f = decode_frame(raw)
+                want = animator.pose(animator.fap_values(f.probabilities), f.yaw, f.pitch, f.roll)[0]
+                for part in parts(animator.face, animator.rig):
+                    got = np.asarray(drawn[part.name]).reshape(-1, 3)
+                    worst = max(worst, float(np.abs(got - want[part.vertices]).max()))
+            sock.close()
+            browser.close()
+    finally:
+        stop()
+    return {"frames": count, "max_vertex_error_cm": worst, "face_height_cm": height,
+            "max_error_of_face_height": worst / height}
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lab.bench.web_viewers", description=__doc__.splitlines()[0])
     parser.add_argument("--tabs", type=int, default=8)
@@ -158,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--antialias", choices=("auto", "0", "1"), default="auto")
     parser.add_argument("--out", type=Path, default=Path("out/web_viewers"))
     parser.add_argument("--stats-json", type=Path, default=None)
+    parser.add_argument("--exactness", type=int, default=0, metavar="FRAMES",
+                        help="instead: compare the drawn vertices of FRAMES frames with the synthesizer's")
     args = parser.parse_args(argv)
     from synthesizer.web.files import WebAssetsMissing, check_installed
     try:
@@ -168,6 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"web viewers bench skipped: {exc}")  # a machine without a browser: nothing to measure
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.exactness:
+        print(json.dumps(exactness(args.exactness, args.out), indent=1))
+        return 0
     figures = measure(args.tabs, args.fps, args.seconds, args.antialias, args.out)
     print(json.dumps({k: v for k, v in figures.items() if k != "per_tab"}, indent=1))
     for i, t in enumerate(figures["per_tab"]):

@@ -193,7 +193,7 @@ def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(
             assert wait_for(lambda: page.evaluate("() => ninebyte.session") is not None)
             sock = open_session(port, fingerprint, name="second")[0]  # `/` follows the newest
             sockets.append(sock)
-            page.wait_for_function("() => ninebyte.session && ninebyte.session.endsWith('second')", timeout=30000)
+            page.wait_for_function("() => ninebyte.header && ninebyte.header.sessionName === 'second'", timeout=30000)
             worst, sums = 0.0, set()
             for i, raw in enumerate(FRAMES):
                 sock.sendall(raw)
@@ -213,7 +213,7 @@ def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(
             layered.sendall(SessionHeader.with_residual(1, 7, fps=30.0, model_fingerprint=fingerprint,
                                                         session_name="layered").encode())
             assert isinstance(read_reply(layered), Accept)
-            page.wait_for_function("() => ninebyte.session && ninebyte.session.endsWith('layered')", timeout=30000)
+            page.wait_for_function("() => ninebyte.header && ninebyte.header.sessionName === 'layered'", timeout=30000)
             layered.sendall(LAYERED[0])
             page.wait_for_function("() => ninebyte.last && ninebyte.last.index === 0", timeout=30000)
             frame, expected = python_pose(LAYERED[0], residual=(1, 7))

@@ -11,7 +11,7 @@ import { faceMaterial, BACKGROUND } from './shading.js';
 
 const state = {
   session: null, frames: 0, fps: 0, bytes: 0, drawn: 0, dropped: 0, ready: false, error: null, showMs: 0,
-  last: null, fapValues: null, sessions: [],
+  last: null, fapValues: null, sessions: [], header: null, // the watched session's parsed header, once in
 };
 window.ninebyte = state;
 
@@ -102,7 +102,7 @@ async function main() {
             + `${description.model_fingerprint.slice(0, 12)}...: its frames would be rebuilt wrongly`);
         }
         session = new Session(id, header, new FrameDecoder(description.frame, description.residual, header.residual));
-        Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null });
+        Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null, header });
         $('caption').textContent = `${header.sessionName ?? id} · ${header.fps} fps`;
       } catch (error) {
         session = null;
@@ -140,6 +140,7 @@ async function main() {
   function watch(id) {
     if (id === state.session) return;
     state.session = id;
+    state.header = null;
     session = null;
     Object.assign(state, { frames: 0, bytes: 0, dropped: 0, drawn: 0 });
     transport.watch(id);
