@@ -81,7 +81,7 @@ class Sender(threading.Thread):
         self.sock.close()
 
 
-def measure(page_count: int, fps: float, seconds: float, size: str, out: Path) -> dict:
+def measure(page_count: int, fps: float, seconds: float, antialias: str, out: Path) -> dict:
     from playwright.sync_api import sync_playwright
 
     from synthesizer.pipeline import default_fingerprint
@@ -89,7 +89,7 @@ def measure(page_count: int, fps: float, seconds: float, size: str, out: Path) -
     port, stop = run_in_thread(out / "sessions", port=0, width=96, height=72, idle_timeout=30, workers="thread",
                                web=("127.0.0.1", 0))
     sender = Sender(port, default_fingerprint(), fps, "bench")
-    url = f"http://127.0.0.1:{stop.server.web_port}/{'' if size == 'auto' else '?antialias=' + size}"
+    url = f"http://127.0.0.1:{stop.server.web_port}/{'' if antialias == 'auto' else '?antialias=' + antialias}"
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
