@@ -132,6 +132,10 @@ def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
     model, history = start, []
     levels = np.asarray(levels)
     theta = np.asarray(theta)
+    # (n_fap * 3, n): row 3j + lv is 1 where FAP j was seen at level lv.  One product with the
+    # posterior then gives every FAP level's expected count per configuration (reading the
+    # (n, N) posterior once, instead of once per FAP and level).
+    seen = np.stack([levels == lv for lv in range(3)], axis=2).reshape(len(levels), -1).T.astype(np.float64)
     for it in range(iterations):
         c = model.compiled
         lik = c.config_likelihood(levels)  # (n, N)
@@ -143,6 +147,7 @@ def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
         history.append(float(np.log(total).sum()))
         post = lik / total[:, None]
         mass = post.sum(axis=0)  # (N,)
+        seen_mass = seen @ post  # (n_fap * 3, N)
         cpts = {n: np.array(t) for n, t in model.cpts.items()}
         for name, node in NODES.items():
             rows = _learnable_rows(name)
@@ -152,8 +157,7 @@ def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
             if node.role == "fap":
                 j = FAP_NODES.index(name)
                 for lv in range(3):
-                    m = (levels[:, j] == lv).astype(np.float64) @ post
-                    counts[:, lv] = np.bincount(c.fap_rows[j], weights=m, minlength=len(counts))
+                    counts[:, lv] = np.bincount(c.fap_rows[j], weights=seen_mass[3 * j + lv], minlength=len(counts))
             else:
                 v = c.values[:, c.col[name]]
                 if node.role == "expression":

@@ -29,6 +29,7 @@ from protocol.model.structure import FAP_NODES, NODES, THETA, subtree
 from protocol.vocabulary import EXPRESSIONS
 
 MISSING = 3  # level index of an unobserved FAP in the compiled table
+_ROWS_PER_BLOCK = 128  # frames per pass of `config_likelihood`: 128 x ~1100 configurations ~ 1 MB
 
 
 class StructureError(ValueError):
@@ -119,10 +120,12 @@ class CompiledModel:
     def config_likelihood(self, levels: np.ndarray) -> np.ndarray:
         """P(e | c) * w_c for many frames, (n, N); ``levels`` (n, n_fap). Used by EM."""
         levels = np.asarray(levels)
+        lv = np.where(levels < 0, MISSING, levels)
         out = np.tile(self.weights, (len(levels), 1))
-        for j in range(len(FAP_NODES)):
-            lv = np.where(levels[:, j] < 0, MISSING, levels[:, j])
-            out *= self.table[j][lv]
+        for start in range(0, len(out), _ROWS_PER_BLOCK):  # a block stays in cache over the 33 products
+            block, block_lv = out[start:start + _ROWS_PER_BLOCK], lv[start:start + _ROWS_PER_BLOCK]
+            for j in range(len(FAP_NODES)):
+                block *= self.table[j][block_lv[:, j]]
         return out
 
     def likelihood_many(self, levels: np.ndarray) -> np.ndarray:
