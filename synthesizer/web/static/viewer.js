@@ -71,135 +71,147 @@ class Session {
   }
 }
 
-async function main() {
-  let avatar;
-  try {
-    avatar = await loadAvatar('/avatar.glb');
-  } catch (error) {
-    state.error = `cannot load the avatar: ${error.message}`;
-    status(state.error);
-    return;
+/** The page's state machine: which session is watched, its frames as they come, the draw loop. */
+class Viewer {
+  constructor(avatar) {
+    this.avatar = avatar;
+    this.description = avatar.description;
+    this.view = setupScene(avatar, $('face'));
+    this.showBars = setupBars(this.description.synthesis.expressions);
+    this.session = null;
+    this.follow = true;
+    this.drawTimes = [];
+    this.textShownAt = -Infinity;
+    $('follow').addEventListener('change', (e) => { this.follow = e.target.checked; if (this.follow) this.pickNewest(); });
+    this.transport = new WebSocketTransport(`ws://${location.host}/ws`, {
+      onStatus: status,
+      onSessions: (list) => this.onSessions(list),
+      onHeader: (id, bytes) => this.onHeader(id, bytes),
+      onFrames: (first, bytes) => this.onFrames(first, bytes),
+      onEnded: (id, reason) => this.onEnded(id, reason),
+      onError: (message) => { state.error = message; status(message); },
+    });
   }
-  const { description } = avatar;
-  const view = setupScene(avatar, $('face'));
-  const showBars = setupBars(description.synthesis.expressions);
-  let session = null;
-  let follow = true;
-  $('follow').addEventListener('change', (e) => { follow = e.target.checked; if (follow) pickNewest(); });
 
-  const transport = new WebSocketTransport(`ws://${location.host}/ws`, {
-    onStatus: status,
-    onSessions(list) {
-      state.sessions = list;
-      renderList(list);
-      if (follow || !list.some((s) => s.id === state.session)) pickNewest();
-    },
-    onHeader(id, bytes) {
-      try {
-        const header = parseHeader(bytes, description.header);
-        if (header.fingerprint !== description.model_fingerprint) {
-          throw new WireError(`the session's model ${header.fingerprint.slice(0, 12)}... is not this avatar's `
-            + `${description.model_fingerprint.slice(0, 12)}...: its frames would be rebuilt wrongly`);
-        }
-        session = new Session(id, header, new FrameDecoder(description.frame, description.residual, header.residual));
-        Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null, header });
-        $('caption').textContent = `${header.sessionName ?? id} · ${header.fps} fps`;
-      } catch (error) {
-        session = null;
-        state.error = error.message;
-        $('caption').textContent = error.message;
-      }
-    },
-    onFrames(first, bytes) {
-      if (!session) return;
-      const size = session.decoder.size;
-      try {
-        for (let k = 0; k * size < bytes.length; k++) {
-          const index = first + k;
-          const frame = session.decoder.decode(bytes, k * size);
-          if (session.lastIndex >= 0 && index > session.lastIndex + 1) state.dropped += index - session.lastIndex - 1;
-          session.lastIndex = index;
-          session.pending = { index, ...frame };
-          state.frames += 1;
-        }
-      } catch (error) {
-        state.error = `frame ${first}: ${error.message}`;
-      }
-      state.bytes = transport.bytes;
-    },
-    onEnded(id, reason) {
-      if (session && session.id === id) {
-        $('caption').textContent = `${id} ended: ${reason}`;
-        session = null;
-        state.session = null;
-      }
-    },
-    onError(message) { state.error = message; status(message); },
-  });
+  onSessions(list) {
+    state.sessions = list;
+    this.renderList(list);
+    if (this.follow || !list.some((s) => s.id === state.session)) this.pickNewest();
+  }
 
-  function watch(id) {
+  onHeader(id, bytes) {
+    const d = this.description;
+    try {
+      const header = parseHeader(bytes, d.header);
+      if (header.fingerprint !== d.model_fingerprint) {
+        throw new WireError(`the session's model ${header.fingerprint.slice(0, 12)}... is not this avatar's `
+          + `${d.model_fingerprint.slice(0, 12)}...: its frames would be rebuilt wrongly`);
+      }
+      this.session = new Session(id, header, new FrameDecoder(d.frame, d.residual, header.residual));
+      Object.assign(state, { frames: 0, dropped: 0, drawn: 0, error: null, header });
+      $('caption').textContent = `${header.sessionName ?? id} · ${header.fps} fps`;
+    } catch (error) {
+      this.session = null;
+      state.error = error.message;
+      $('caption').textContent = error.message;
+    }
+  }
+
+  onFrames(first, bytes) {
+    const session = this.session;
+    if (!session) return;
+    const size = session.decoder.size;
+    try {
+      for (let k = 0; k * size < bytes.length; k++) {
+        const index = first + k;
+        const frame = session.decoder.decode(bytes, k * size);
+        if (session.lastIndex >= 0 && index > session.lastIndex + 1) state.dropped += index - session.lastIndex - 1;
+        session.lastIndex = index;
+        session.pending = { index, ...frame }; // only the newest is drawn: frames do not depend on each other
+        state.frames += 1;
+      }
+    } catch (error) {
+      state.error = `frame ${first}: ${error.message}`;
+    }
+    state.bytes = this.transport.bytes;
+  }
+
+  onEnded(id, reason) {
+    if (this.session && this.session.id === id) {
+      $('caption').textContent = `${id} ended: ${reason}`;
+      this.session = null;
+      state.session = null;
+    }
+  }
+
+  watch(id) {
     if (id === state.session) return;
-    state.session = id;
-    state.header = null;
-    session = null;
-    Object.assign(state, { frames: 0, bytes: 0, dropped: 0, drawn: 0 });
-    transport.watch(id);
-    renderList(state.sessions);
+    Object.assign(state, { session: id, header: null, frames: 0, bytes: 0, dropped: 0, drawn: 0 });
+    this.session = null;
+    this.transport.watch(id);
+    this.renderList(state.sessions);
   }
 
-  function pickNewest() {
+  pickNewest() {
     const list = state.sessions;
-    watch(list.length ? list[list.length - 1].id : null);
+    this.watch(list.length ? list[list.length - 1].id : null);
   }
 
-  function renderList(list) {
+  renderList(list) {
     $('sessions').replaceChildren(...list.map((s) => {
       const li = document.createElement('li');
       const button = document.createElement('button');
       button.textContent = `${s.name ?? s.id} (${s.fps} fps)`;
       button.dataset.session = s.id;
       if (s.id === state.session) button.className = 'watching';
-      button.addEventListener('click', () => { follow = false; $('follow').checked = false; watch(s.id); });
+      button.addEventListener('click', () => { this.follow = false; $('follow').checked = false; this.watch(s.id); });
       li.append(button);
       return li;
     }));
     if (!list.length) $('caption').textContent = 'no live session';
   }
 
-  const drawTimes = [];
-  let textShownAt = -Infinity;
-  function draw(now) {
-    if (session && session.pending) {
-      const frame = session.pending;
-      session.pending = null;
+  /** One animation frame: draw the newest frame if there is one the face has not shown yet. */
+  draw(now) {
+    const frame = this.session?.pending;
+    if (frame) {
+      this.session.pending = null;
       const t0 = performance.now();
-      state.fapValues = avatar.show(frame);
+      state.fapValues = this.avatar.show(frame);
       state.showMs = 0.9 * state.showMs + 0.1 * (performance.now() - t0); // rebuild cost, CPU (a running mean)
       state.last = frame;
-      showBars(frame.probabilities);
-      view.renderer.render(view.scene, view.camera);
+      this.showBars(frame.probabilities);
+      this.view.renderer.render(this.view.scene, this.view.camera);
       state.drawn += 1;
       state.drawnAt = Date.now(); // wall clock of the newest draw: latency against the sender's clock
-      drawTimes.push(now);
+      this.drawTimes.push(now);
     }
-    while (drawTimes.length && drawTimes[0] < now - 1000) drawTimes.shift();
-    state.fps = drawTimes.length;
-    if (now - textShownAt > TEXT_EVERY_MS) { // text a few times a second: a page repaint costs a frame on a software GL
-      textShownAt = now;
-      const f = state.last;
-      $('pose').textContent = f ? `yaw ${f.yaw.toFixed(1)}°  pitch ${f.pitch.toFixed(1)}°  roll ${f.roll.toFixed(1)}°` : '';
-      $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
-    }
+    while (this.drawTimes.length && this.drawTimes[0] < now - 1000) this.drawTimes.shift();
+    state.fps = this.drawTimes.length;
+    if (now - this.textShownAt > TEXT_EVERY_MS) this.showText(now);
   }
-  view.renderer.render(view.scene, view.camera); // the neutral face until a session comes
-  view.renderer.setAnimationLoop(draw);
 
-  // For tests: the posed vertices of the drawn frame, and the pixels of a fresh draw of it.
+  /** The pose and rate lines, a few times a second: a page repaint costs a frame on a software GL. */
+  showText(now) {
+    this.textShownAt = now;
+    const f = state.last;
+    $('pose').textContent = f ? `yaw ${f.yaw.toFixed(1)}°  pitch ${f.pitch.toFixed(1)}°  roll ${f.roll.toFixed(1)}°` : '';
+    $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
+  }
+
+  start() {
+    this.view.renderer.render(this.view.scene, this.view.camera); // the neutral face until a session comes
+    this.view.renderer.setAnimationLoop((now) => this.draw(now));
+  }
+}
+
+/** For tests and monitoring: the posed vertices of the drawn frame, and a summary of its pixels
+ *  ({width, height, face: share of pixels that are not the background, sum: a checksum}). */
+function exposeProbes(avatar, view) {
   state.posedVertices = () => {
     const parts = avatar.posedVertices();
     return Object.fromEntries(Object.entries(parts).map(([k, v]) => [k, Array.from(v)]));
   };
-  // {width, height, face: share of pixels that are not the background, sum: a checksum of the image}
   state.readPixels = () => {
     view.renderer.render(view.scene, view.camera);
     const gl = view.renderer.getContext();
@@ -215,6 +227,20 @@ async function main() {
     }
     return { width, height, face: face / (width * height), sum };
   };
+}
+
+async function main() {
+  let avatar;
+  try {
+    avatar = await loadAvatar('/avatar.glb');
+  } catch (error) {
+    state.error = `cannot load the avatar: ${error.message}`;
+    status(state.error);
+    return;
+  }
+  const viewer = new Viewer(avatar);
+  viewer.start();
+  exposeProbes(avatar, viewer.view);
   state.ready = true;
   status('ready');
 }
