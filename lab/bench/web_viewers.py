@@ -93,7 +93,7 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, out: Pa
     try:
         with sync_playwright() as p:
             browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
-            pages = [browser.new_page(viewport={"width": 1000, "height": 620}) for _ in range(page_count)]
+            pages = [browser.new_page(viewport={"width": 1100, "height": 640}) for _ in range(page_count)]
             for page in pages:
                 page.goto(url, timeout=60000)
                 page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
