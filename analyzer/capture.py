@@ -5,17 +5,22 @@
   consumer drops frames instead of falling behind.  Each frame handed on carries the count
   of frames dropped before it (`Frame.dropped_before`).
 * Files run as fast as the consumer takes them: `Prefetcher` decodes ahead in a thread
-  (bounded, lossless) so decoding overlaps tracking.
+  (bounded, lossless) so decoding overlaps tracking; it also makes each frame's landmarker
+  input there (``prepare``), off the landmarker's thread.
 
-`threaded_frames(source)` picks the right one.
+`threaded_frames(source)` picks the right one.  `Prefetcher` runs any iterator ahead in a
+thread of its own: the pipeline also runs the landmarker that way (`analyzer.pipeline`).
 """
 
 from __future__ import annotations
 
 import queue
 import threading
-from collections.abc import Iterator
+import time
+from collections.abc import Callable, Iterator
 from dataclasses import replace
+
+import numpy as np
 
 from analyzer.sources import Frame, Source
 
@@ -25,7 +30,7 @@ _END = object()
 class _Worker:
     """A daemon thread that iterates a source's frames and hands them over; errors travel too."""
 
-    def __init__(self, frames: Iterator[Frame], name: str):
+    def __init__(self, frames: Iterator, name: str):
         self._frames = frames
         self._stop = threading.Event()
         self.error: BaseException | None = None
@@ -48,16 +53,18 @@ class _Worker:
     def stop(self) -> None:
         self._stop.set()
 
-    def close(self) -> None:
+    def close(self, timeout_s: float = 2.0) -> bool:
+        """Stop the thread and wait for it; True once it has ended."""
         self.stop()
-        self._thread.join(timeout=2.0)
+        self._thread.join(timeout=timeout_s)
+        return not self._thread.is_alive()
 
 
 class Prefetcher(_Worker):
-    """Decode ahead in a thread, lossless, at most `depth` frames buffered."""
+    """Run an iterator ahead in a thread (decoding, by default), lossless, at most `depth` items buffered."""
 
-    def __init__(self, frames: Iterator[Frame], depth: int = 4):
-        super().__init__(frames, "decode")
+    def __init__(self, items: Iterator, depth: int = 4, name: str = "decode"):
+        super().__init__(items, name)
         self._q: queue.Queue = queue.Queue(maxsize=depth)
         self._thread.start()
 
@@ -69,7 +76,7 @@ class Prefetcher(_Worker):
             except queue.Full:
                 continue
 
-    def __iter__(self) -> Iterator[Frame]:
+    def __iter__(self) -> Iterator:
         while True:
             item = self._q.get()
             if item is _END:
@@ -120,8 +127,20 @@ class LatestFrameGrabber(_Worker):
             yield replace(item, dropped_before=item.dropped_before + drops) if drops else item
 
 
-def threaded_frames(source: Source, depth: int = 4):
-    """The source's frames through the right thread: newest-only for live, prefetch for files."""
+def threaded_frames(source: Source, depth: int = 4, prepare: Callable[[np.ndarray], object] | None = None):
+    """The source's frames through the right thread: newest-only for live, prefetch for files.
+
+    prepare: applied to each file frame's image in the decode thread (`Frame.prepared`; its
+    time counts as decoding).  Live frames are not prepared there: most may be dropped.
+    """
     if source.live:
         return LatestFrameGrabber(source.frames())
-    return Prefetcher(source.frames(), depth)
+    frames = source.frames() if prepare is None else _prepared(source.frames(), prepare)
+    return Prefetcher(frames, depth)
+
+
+def _prepared(frames: Iterator[Frame], prepare: Callable[[np.ndarray], object]) -> Iterator[Frame]:
+    for f in frames:
+        t0 = time.perf_counter()
+        made = prepare(f.image)
+        yield replace(f, prepared=made, decode_ms=f.decode_ms + (time.perf_counter() - t0) * 1000.0)

@@ -74,6 +74,7 @@ class AnalyzerConfig:
     tls: bool = False  # connect with TLS (implied by tls_ca)
     tls_ca: str | None = None  # trust this CA / self-signed certificate for the synthesizer's
     progress: bool = True
+    blendshapes: bool = False  # also ask the landmarker for its 52 blendshape scores (nothing here reads them)
     extra: dict = field(default_factory=dict)
 
     def check(self) -> None:
@@ -213,7 +214,8 @@ class Analyzer:
                                   neutral_map=cfg.neutral_map, max_frames=cfg.max_frames, stop=self.stop_event,
                                   measurer=measurer)
         return analyze_frames(source, neutral=session.neutral, neutral_frames=cfg.neutral_frames,
-                              max_frames=cfg.max_frames, stop=self.stop_event, measurer=measurer)
+                              max_frames=cfg.max_frames, stop=self.stop_event, measurer=measurer,
+                              blendshapes=cfg.blendshapes)
 
     def _finish(self, stats: StageStats, wall: float) -> dict:
         extra = {"wall_s": round(wall, 3), "dropped_capture": stats.dropped_capture,

@@ -4,13 +4,17 @@
 (index, timestamp, success, pose angles, FAP dict, probabilities, frame bytes), no subprocess
 and no outputs.  The daemon loop that feeds them to the outputs is `analyzer.daemon`.
 
-Stages per frame: decode (its own thread, `analyzer.sources`) -> track (`analyzer.tracker`)
--> pose + Eq. 4 (`analyzer.pose`) -> FAPs (`analyzer.faps`) -> DBN
-(`protocol.model.ExpressionFilter`) -> encode (`protocol.frame.encode_frame`) -> send.
+Stages per frame: decode and convert for the landmarker (a thread, `analyzer.capture`) ->
+track (`analyzer.tracker`; a thread of its own for sequences) -> pose + Eq. 4 (`analyzer.pose`)
+-> FAPs (`analyzer.faps`) -> DBN (`protocol.model.ExpressionFilter`) -> encode
+(`protocol.frame.encode_frame`) -> send, the last four in the caller's thread
+(`FrameMeasurer.measure`, the seam where a further per-frame measure joins).  The stages
+overlap on different frames, so a sequence is analysed at about the landmarker's own pace.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import threading
 import time
@@ -26,7 +30,7 @@ from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
 from analyzer.pose import Pose, control_set, face_frame_points
-from analyzer.capture import threaded_frames
+from analyzer.capture import Prefetcher, threaded_frames
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
 from protocol.frame import encode_frame
@@ -145,37 +149,73 @@ def _tracked(frames, tracker: FaceTracker, stop: threading.Event | None, max_fra
         if (stop is not None and stop.is_set()) or (max_frames is not None and n >= max_frames):
             break
         t0 = time.perf_counter()
-        det = tracker.track(frame.image, frame.timestamp_s)
+        prepared = frame.prepared if frame.prepared is not None else tracker.prepare(frame.image)
+        det = tracker.detect(prepared, frame.timestamp_s)
         yield frame, det, (time.perf_counter() - t0) * 1000.0
         n += 1
 
 
+@contextlib.contextmanager
+def _tracking(src: Source, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None,
+              ahead: bool):
+    """(frame, detection, track_ms) for each frame, in order, and every thread ended on exit.
+
+    Decoding (and the landmarker's input, for files) runs in one thread; with ``ahead`` the
+    landmarker runs in another, so frame n is measured while frame n+1 is tracked: on two
+    cores the analyzer goes at the landmarker's own pace.  Without it the caller's thread
+    tracks (it may then use the tracker itself between frames).  The landmarker is closed
+    last, after the thread that calls it has ended.
+    """
+    frames = threaded_frames(src, prepare=tracker.prepare)
+    tracked = _tracked(frames, tracker, stop, max_frames)
+    worker = Prefetcher(tracked, depth=2, name="track") if ahead else None
+    try:
+        yield worker if worker is not None else tracked
+    finally:
+        ended = worker.close(timeout_s=10.0) if worker is not None else True
+        frames.close()
+        if ended:
+            tracker.close()
+        else:  # closing it under a running call could crash the process; leave it to the exit
+            log.warning("the landmarker thread did not stop; its landmarker is left open")
+
+
+def video_tracker(blendshapes: bool = False, transform: bool = False) -> FaceTracker:
+    """The landmarker as `analyze_frames` runs it (VIDEO mode), what the bench measures alone.
+
+    The pipeline reads neither the blendshapes nor the head matrix, and each costs time per
+    frame (`lab.bench.analyzer`); either is one argument away for whoever needs it.
+    """
+    return FaceTracker(video=True, blendshapes=blendshapes, transform=transform)
+
+
 def analyze_frames(source: Source | str, *, expression_filter=None, neutral: NeutralFace | str | None = None,
                    neutral_frames: int = 5, max_frames: int | None = None, stop: threading.Event | None = None,
-                   measurer: FrameMeasurer | None = None, blendshapes: bool = True) -> Iterator[FrameResult]:
+                   measurer: FrameMeasurer | None = None, blendshapes: bool = False,
+                   transform: bool = False) -> Iterator[FrameResult]:
     """Analyse a frame sequence (VIDEO-mode tracking): yields one `FrameResult` per frame.
 
     neutral: a `NeutralFace`, "generic", a file path, or None (the first ``neutral_frames``
     faces of this source; their results are held back until the neutral is known, so
     every frame is measured against the same neutral).
+    blendshapes, transform: also give each `Detection` the landmarker's blendshape scores,
+    its facial transformation matrix.
     """
     own = isinstance(source, str)
     src = open_source(source) if own else source
-    m = measurer or FrameMeasurer(expression_filter)
-    fixed = neutral if isinstance(neutral, NeutralFace) else resolve_neutral(neutral, neutral_frames, **m.pose_points)
-    # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
-    tracker = FaceTracker(video=True, blendshapes=blendshapes)
-    frames = threaded_frames(src)
     try:
-        with tracker:
-            tracked = _tracked(frames, tracker, stop, max_frames)
+        m = measurer or FrameMeasurer(expression_filter)
+        fixed = (neutral if isinstance(neutral, NeutralFace)
+                 else resolve_neutral(neutral, neutral_frames, **m.pose_points))
+        # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
+        tracker = video_tracker(blendshapes, transform)
+        with _tracking(src, tracker, stop, max_frames, ahead=True) as tracked:
             if fixed is not None:
                 for frame, det, track_ms in tracked:
                     yield m.measure(frame, det, fixed, track_ms)
             else:
                 yield from _against_first_faces(tracked, NeutralCollector(neutral_frames), m)
     finally:
-        frames.close()
         if own:
             src.close()
 
@@ -216,12 +256,12 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
     """
     own = isinstance(source, str)
     src = open_source(source) if own else source
-    m = measurer or FrameMeasurer(expression_filter)
-    tracker = FaceTracker(video=False, blendshapes=blendshapes)
-    frames = threaded_frames(src)
-    folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
     try:
-        with tracker:
+        m = measurer or FrameMeasurer(expression_filter)
+        tracker = FaceTracker(video=False, blendshapes=blendshapes, transform=False)
+        folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
+        # Tracked in this thread: the per-image neutrals use the same landmarker between images.
+        with _tracking(src, tracker, stop, max_frames, ahead=False) as tracked:
             if neutral_from_labels:
                 provider = LabelledNeutrals(neutral_from_labels, tracker, **m.pose_points).for_image
             elif neutral_map:
@@ -230,10 +270,9 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
                 fixed = (neutral if isinstance(neutral, NeutralFace)
                          else resolve_neutral(neutral or GENERIC, **m.pose_points))
                 provider = lambda _path: fixed  # noqa: E731
-            for frame, det, track_ms in _tracked(frames, tracker, stop, max_frames):
+            for frame, det, track_ms in tracked:
                 m.reset()
                 yield m.measure(frame, det, provider(folder / frame.name if frame.name else folder), track_ms)
     finally:
-        frames.close()
         if own:
             src.close()

@@ -48,6 +48,8 @@ class Frame:
     decode_ms: time spent decoding this frame (the "decode" stage).
     dropped_before: frames the newest-frame capture threw away since the previous frame it
       handed on (always 0 for files read as fast as possible).
+    prepared: the landmarker's input made from ``image`` in the decode thread
+      (`analyzer.tracker.TrackerInput`), or None (the tracker makes it).
     """
 
     image: np.ndarray
@@ -57,6 +59,7 @@ class Frame:
     name: str = ""
     decode_ms: float = 0.0
     dropped_before: int = 0
+    prepared: object = None
 
 
 class Source:

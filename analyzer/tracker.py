@@ -4,8 +4,9 @@ VIDEO running mode for frame sequences (the landmarker tracks between frames; ti
 must increase, which `FaceTracker.track` enforces), IMAGE mode for unrelated stills.
 "No face" is said explicitly: `track` returns None, never an empty array.
 
-The blendshapes and the facial transformation matrix are kept on each `Detection`; the
-matrix is only a reference to evaluate our own pose (`lab.evaluate_pose`).
+The blendshapes and the facial transformation matrix are kept on each `Detection` when asked
+for; the analyzer's pipeline asks for neither (`analyzer.pipeline.video_tracker`), the matrix
+is only a reference to evaluate our own pose (`lab.evaluate_pose`).
 """
 
 from __future__ import annotations
@@ -88,8 +89,25 @@ def _native_stderr_silenced(enabled: bool):
         os.close(devnull)
 
 
+@dataclass(frozen=True)
+class TrackerInput:
+    """A frame made ready for the landmarker (`FaceTracker.prepare`), in whatever thread decoded it.
+
+    image: the mediapipe.Image (SRGB, at most `MAX_TRACK_PIXELS`).
+    size: (W, H) of the original frame, in whose pixels the landmarks are reported.
+    """
+
+    image: object
+    size: tuple[int, int]
+
+
 class FaceTracker:
-    """A FaceLandmarker owned for a session; close it explicitly (or use `with`)."""
+    """A FaceLandmarker owned for a session; close it explicitly (or use `with`).
+
+    ``track(bgr)`` is ``detect(prepare(bgr))``: `prepare` (colour conversion, downscaling of
+    huge frames) needs no landmarker and may run in another thread, such as the decoder's.
+    ``landmarker`` is MediaPipe's own object, for measuring it alone (`lab.bench.analyzer`).
+    """
 
     def __init__(self, *, video: bool = True, model_path: str | Path | None = None,
                  blendshapes: bool = True, transform: bool = True,
@@ -97,14 +115,15 @@ class FaceTracker:
                  min_tracking_confidence: float = 0.5):
         # Quieten the C++ side's start-up chatter unless the user asked for it.
         os.environ.setdefault("GLOG_minloglevel", "2")
+        import mediapipe
         from mediapipe.tasks.python import BaseOptions, vision
 
         if model_path is None:
             from protocol.asset_dir import asset_path
 
             model_path = asset_path("face_landmarker.task")
-        self._mp_image = __import__("mediapipe").Image
-        self._srgb = __import__("mediapipe").ImageFormat.SRGB
+        self._mp_image = mediapipe.Image
+        self._srgb = mediapipe.ImageFormat.SRGB
         options = vision.FaceLandmarkerOptions(
             base_options=BaseOptions(model_asset_path=str(model_path)),
             running_mode=vision.RunningMode.VIDEO if video else vision.RunningMode.IMAGE,
@@ -119,27 +138,35 @@ class FaceTracker:
         # Quiet unless the analyzer logs at DEBUG: the native lines say nothing a user acts on.
         self._silence = not logging.getLogger("analyzer").isEnabledFor(logging.DEBUG)
         with _native_stderr_silenced(self._silence):
-            self._landmarker = vision.FaceLandmarker.create_from_options(options)
+            self.landmarker = vision.FaceLandmarker.create_from_options(options)
         self._last_ms = -1
         self._first = True
         self._closed = False
 
-    def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
-        """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
+    def prepare(self, bgr: np.ndarray) -> TrackerInput:
+        """A BGR uint8 image as the landmarker takes it (RGB, within `MAX_TRACK_PIXELS`)."""
         h, w = bgr.shape[:2]
         rgb = cv2.cvtColor(_within_track_size(bgr), cv2.COLOR_BGR2RGB)
-        image = self._mp_image(image_format=self._srgb, data=rgb)
+        return TrackerInput(self._mp_image(image_format=self._srgb, data=rgb), (w, h))
+
+    def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
+        """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
+        return self.detect(self.prepare(bgr), timestamp_s)
+
+    def detect(self, prepared: TrackerInput, timestamp_s: float = 0.0) -> Detection | None:
+        """Landmarks of the face in a prepared frame, or None when there is no face."""
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
             if self.video:
                 ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
                 self._last_ms = ms
-                result = self._landmarker.detect_for_video(image, ms)
+                result = self.landmarker.detect_for_video(prepared.image, ms)
             else:
-                result = self._landmarker.detect(image)
+                result = self.landmarker.detect(prepared.image)
         self._first = False
         if not result.face_landmarks:
             return None
+        w, h = prepared.size
         norm = np.array([(p.x, p.y, p.z) for p in result.face_landmarks[0]], dtype=np.float64)
         px = norm * np.array([w, h, w], dtype=np.float64)
         shapes = None
@@ -153,7 +180,7 @@ class FaceTracker:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self._landmarker.close()
+            self.landmarker.close()
 
     def __enter__(self) -> "FaceTracker":
         return self

@@ -90,7 +90,7 @@ def evaluate_videos(folder: Path, max_frames: int | None, pose_points: str) -> l
     for clip in sorted(folder.glob("*.mp4")):
         ours, ref = [], []
         measurer = FrameMeasurer(control=control, weights=weights)
-        for r in analyze_frames(str(clip), neutral=None, max_frames=max_frames, blendshapes=False, measurer=measurer):
+        for r in analyze_frames(str(clip), neutral=None, max_frames=max_frames, transform=True, measurer=measurer):
             if r.success and r.detection.transform is not None:
                 ours.append(r.pose_angles)
                 ref.append(angles_from_rotation(r.detection.transform[:3, :3]))

@@ -1,17 +1,23 @@
-"""Speed of the analyzer end to end: ``python -m lab.bench.analyzer`` (``make bench``).
+"""Speed of the analyzer end to end, next to its floor: ``python -m lab.bench.analyzer`` (``make bench``).
 
-For each clip: decode -> track -> pose -> FAPs -> DBN -> 9-byte frames sent over TCP to a
-local sink that accepts the session (protocol.header.check_header) and drains it.
+The floor is the landmarker alone: MediaPipe's FaceLandmarker as the pipeline runs it (the same
+`analyzer.pipeline.video_tracker`: VIDEO mode, same outputs, same threads), fed the same frames,
+already decoded and converted, one after the other.  The analyzer is the whole daemon on the
+file: decode -> track -> pose -> FAPs -> DBN -> 9-byte frames sent over TCP to a local sink that
+accepts the session (protocol.header.check_header) and drains it.  Floor and analyzer are
+measured in the same run, interleaved (``--rounds`` pairs, the order alternating), and each
+round prints both; the summary line per clip is the median of the rounds' ratios.
 
 * as fast as possible (a file): frames per second (start-up excluded) and per-stage medians;
-* as a live source (the same file paced at its frame rate, newest-frame-only capture,
-  i.e. ``--realtime``): median capture-to-send latency (capture = the frame leaves the
-  decoder; send = its bytes are handed to the kernel) and the capture drops.
+* as a live source (the same file paced at its frame rate, newest-frame-only capture, i.e.
+  ``--realtime``): median capture-to-send latency (capture = the frame leaves the decoder;
+  send = its bytes are handed to the kernel) and the capture drops.
 
-Clips: the first of ``../shared/data/video_dev`` (d0.mp4 by default, or ``--clip``) when that
-folder is there, and always a generated 640x480 clip (.assets/single_face.mp4 padded to
-640x480 and looped to ``--frames`` frames) so the figure exists on a fresh clone.
-Other processes on the machine change these figures; run it on a quiet machine.
+Clips: the bench clip (.assets/single_face.mp4 letterboxed to 640x480 and looped to
+``--frames``), the demo clip (.assets/single_face.mp4, 640x360), and from ``../shared/data`` when
+it is there the 720p clip video_dev/s18.mp4 and video_dev/d0.mp4 (512x512); or ``--clip``.
+Other processes on the machine move these figures (the load average is printed before and
+after); quote them from a quiet machine.
 """
 
 from __future__ import annotations
@@ -20,20 +26,20 @@ import argparse
 import logging
 import os
 import socket
+import statistics
 import sys
 import tempfile
 import threading
+import time
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from analyzer.daemon import Analyzer, AnalyzerConfig
-from analyzer.pipeline import load_expression_filter
+from analyzer.pipeline import load_expression_filter, video_tracker
 from analyzer.sources import read_video_frames
 from lab.shared_data import SHARED_DATA
-
-
 
 
 class SinkServer:
@@ -93,55 +99,106 @@ def generated_clip(path: Path, frames: int) -> Path:
     return path
 
 
-def run_one(clip: Path, sink: SinkServer, realtime: bool, max_frames: int | None) -> dict:
+def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) -> dict:
+    """The landmarker alone on `frames` (BGR): frames per second over the loop, median ms per call."""
+    with video_tracker(blendshapes) as tracker:
+        images = [tracker.prepare(f).image for f in frames]  # conversion is not the landmarker's
+        calls = []
+        start = time.perf_counter()
+        for i, image in enumerate(images):
+            t0 = time.perf_counter()
+            tracker.landmarker.detect_for_video(image, int(round(i * 1000.0 / fps)))
+            calls.append((time.perf_counter() - t0) * 1000.0)
+        wall = time.perf_counter() - start
+    return {"fps": len(images) / wall, "median_ms": statistics.median(calls)}
+
+
+def analyzer_run(clip: Path, sink: SinkServer, realtime: bool, max_frames: int | None) -> dict:
     cfg = AnalyzerConfig(source=str(clip), connect=f"127.0.0.1:{sink.port}", quiet=True, realtime=realtime,
                          max_frames=max_frames, wait_connect_s=5.0, queue_size=256)
     return Analyzer(cfg).run()
 
 
-def describe(label: str, stats: dict) -> str:
-    st = stats["stage_ms"]
-    stages = " ".join(f"{k}={v:.2f}" if v is not None else f"{k}=-" for k, v in st.items())
+def describe(stats: dict) -> str:
+    stages = " ".join(f"{k}={v:.2f}" if v is not None else f"{k}=-" for k, v in stats["stage_ms"].items())
     net = stats.get("network", {})
-    return (f"{label}: frames={stats['frames']} with_face={stats['frames_with_face']} fps={stats['fps']:.1f} "
-            f"| stage medians ms: {stages} | sent={net.get('sent')} net_dropped={net.get('dropped')}")
+    return (f"frames={stats['frames']} with_face={stats['frames_with_face']} | stage medians ms: {stages} "
+            f"| sent={net.get('sent')} net_dropped={net.get('dropped')}")
+
+
+def load() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_frames: int | None) -> float:
+    """Interleaved rounds of floor and analyzer on one clip; prints each; returns the median ratio."""
+    frames = read_video_frames(clip)[:max_frames]
+    h, w = frames[0].shape[:2]
+    cap = cv2.VideoCapture(str(clip))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    cap.release()
+    blendshapes = AnalyzerConfig(source="").blendshapes
+    print(f"{label} {w}x{h}, {len(frames)} frames ({load()})")
+    ratios = []
+    for r in range(rounds):
+        runs = [lambda: landmarker_floor(frames, fps, blendshapes),
+                lambda: analyzer_run(clip, sink, False, max_frames)]
+        first, second = runs if r % 2 == 0 else runs[::-1]
+        a, b = first(), second()
+        floor, stats = (a, b) if r % 2 == 0 else (b, a)
+        ratios.append(stats["fps"] / floor["fps"])
+        print(f"  round {r + 1}: floor {floor['fps']:6.1f} fps (median call {floor['median_ms']:.2f} ms) | "
+              f"analyzer {stats['fps']:6.1f} fps = {ratios[-1]:.3f} x floor")
+    print(f"  last analyzer run: {describe(stats)}")
+    median = statistics.median(ratios)
+    print(f"  => {label}: analyzer {median:.3f} x the landmarker's floor (median of {rounds} rounds)")
+    return median
+
+
+def live_latency(label: str, clip: Path, sink: SinkServer, max_frames: int | None) -> None:
+    live = analyzer_run(clip, sink, True, max_frames)
+    net = live["network"]
+    print(f"  {label} live (paced at its fps, newest-frame capture): capture-to-send latency "
+          f"median {net['latency_ms']:.1f} ms, capture drops {live['dropped_capture']}, fps {live['fps']:.1f}")
+
+
+def clips_to_measure(args, tmp: Path) -> list[tuple[str, Path]]:
+    from lab.assets import asset_path
+
+    if args.clip:
+        return [(c.name, c) for c in args.clip]
+    clips = [(f"bench clip (generated, x{args.frames})", generated_clip(tmp / "bench.mp4", args.frames)),
+             ("demo clip single_face.mp4", asset_path("single_face.mp4"))]
+    for name in ("s18.mp4", "d0.mp4"):
+        if (SHARED_DATA / "video_dev" / name).is_file():
+            clips.append((f"video_dev/{name}", SHARED_DATA / "video_dev" / name))
+        else:
+            print(f"(no {SHARED_DATA / 'video_dev' / name}: skipped)")
+    return clips
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.bench.analyzer", description=__doc__.splitlines()[0])
-    p.add_argument("--clip", type=Path, help="a clip to measure (default: video_dev/d0.mp4 when present)")
-    p.add_argument("--frames", type=int, default=300, help="length of the generated clip")
+    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable; default: see above)")
+    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
     p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--no-live", action="store_true", help="skip the live-latency run")
+    p.add_argument("--rounds", type=int, default=3, help="floor/analyzer pairs per clip")
+    p.add_argument("--no-live", action="store_true", help="skip the live-latency runs")
     args = p.parse_args(argv)
     logging.basicConfig(level="ERROR")
     os.environ.setdefault("GLOG_minloglevel", "2")
     _, fingerprint = load_expression_filter()
     sink = SinkServer(fingerprint)
     print(f"analyzer bench on {os.cpu_count()} CPU(s); figures move with other load on the machine")
-    clips: list[tuple[str, Path]] = []
-    if args.clip:
-        clips.append((args.clip.name, args.clip))
-    elif (SHARED_DATA / "video_dev" / "d0.mp4").is_file():
-        clips.append(("video_dev/d0.mp4", SHARED_DATA / "video_dev" / "d0.mp4"))
-    else:
-        print(f"(no {SHARED_DATA / 'video_dev'}: measuring the generated clip only)")
     with tempfile.TemporaryDirectory() as tmp:
-        clips.append((f"generated 640x480 x{args.frames}", generated_clip(Path(tmp) / "bench.mp4", args.frames)))
         try:
-            for label, clip in clips:
-                cap = cv2.VideoCapture(str(clip))
-                w, h = int(cap.get(cv2.CAP_PROP_FRAME_WIDTH)), int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT))
-                cap.release()
-                print(describe(f"{label} {w}x{h} as fast as possible", run_one(clip, sink, False, args.max_frames)))
+            for label, clip in clips_to_measure(args, Path(tmp)):
+                measure_clip(label, clip, sink, args.rounds, args.max_frames)
                 if not args.no_live:
-                    live = run_one(clip, sink, True, args.max_frames)
-                    net = live["network"]
-                    print(f"{label} live (paced at its fps, newest-frame capture): capture-to-send latency "
-                          f"median {net['latency_ms']:.1f} ms, capture drops {live['dropped_capture']}, "
-                          f"fps {live['fps']:.1f}")
+                    live_latency(label, clip, sink, args.max_frames)
         finally:
             sink.close()
+    print(f"done ({load()})")
     return 0
 
 

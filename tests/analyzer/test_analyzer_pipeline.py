@@ -100,7 +100,7 @@ def test_an_output_failing_mid_run_stops_the_decode_thread_before_the_source_clo
     before = set(threading.enumerate())  # only this run's decode thread counts
 
     def close(self):
-        decoding_at_close.append(any(t.name == "decode" and t.is_alive()
+        decoding_at_close.append(any(t.name in ("decode", "track") and t.is_alive()
                                      for t in set(threading.enumerate()) - before))
         real_close(self)
 
@@ -110,4 +110,4 @@ def test_an_output_failing_mid_run_stops_the_decode_thread_before_the_source_clo
     with pytest.raises(OSError, match="disk full"):
         Analyzer(cfg).run()
     assert written == [0, 1]
-    assert decoding_at_close == [False]  # the source was released after its reader thread ended
+    assert decoding_at_close == [False]  # the source was released after its reader threads ended

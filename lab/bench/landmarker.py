@@ -1,0 +1,124 @@
+"""What the landmarker's time per frame depends on: ``python -m lab.bench.landmarker``.
+
+MediaPipe's FaceLandmarker alone, on each clip's frames (decoded and converted beforehand),
+in each configuration, the configurations interleaved round by round so that other load on
+the machine falls on all of them alike.  Per call it records the wall time and the process's
+CPU time (all threads: MediaPipe runs its graph on threads of its own); CPU time barely moves
+with other processes' load, wall time does.  It answers, per clip:
+
+* detection rerun every frame?  VIDEO mode (tracking from the last landmarks) against IMAGE
+  mode (face detection on every call), and how many VIDEO calls cost as much as IMAGE ones;
+* blendshapes and the facial transformation matrix: their cost, each on and off;
+* threads: CPU time over wall time of the loop (1.0: the graph runs one call at a time on
+  one core whatever its thread count; this build offers no thread-count option);
+* image size and colour conversion: the BGR->RGB conversion and the mediapipe.Image copy
+  per frame (`analyzer.tracker.FaceTracker.prepare`), which the pipeline does in its decode
+  thread, against the landmarker call itself.
+
+Clips as `lab.bench.analyzer` (the bench clip, the demo clip, video_dev's s18 and d0) or ``--clip``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from analyzer.sources import read_video_frames
+from analyzer.tracker import FaceTracker
+from lab.bench.analyzer import clips_to_measure, load
+
+# (label, FaceTracker options); the first is the pipeline's (`analyzer.pipeline.video_tracker`).
+CONFIGS = (
+    ("video", dict(video=True, blendshapes=False, transform=False)),
+    ("video+blendshapes", dict(video=True, blendshapes=True, transform=False)),
+    ("video+matrix", dict(video=True, blendshapes=False, transform=True)),
+    ("video+both (before)", dict(video=True, blendshapes=True, transform=True)),
+    ("image mode", dict(video=False, blendshapes=False, transform=False)),
+)
+
+
+def time_calls(images: list, options: dict, fps: float) -> dict:
+    """Wall and CPU milliseconds of each landmarker call, and CPU/wall over the whole loop."""
+    wall, cpu = [], []
+    with FaceTracker(**options) as tracker:
+        lm = tracker.landmarker
+        w_start, c_start = time.perf_counter(), time.process_time()
+        for i, image in enumerate(images):
+            w0, c0 = time.perf_counter(), time.process_time()
+            if options["video"]:
+                lm.detect_for_video(image, int(round(i * 1000.0 / fps)))
+            else:
+                lm.detect(image)
+            wall.append((time.perf_counter() - w0) * 1000.0)
+            cpu.append((time.process_time() - c0) * 1000.0)
+        busy = (time.process_time() - c_start) / (time.perf_counter() - w_start)
+    return {"wall": wall, "cpu": cpu, "busy": busy}
+
+
+def time_prepare(frames: list[np.ndarray]) -> tuple[float, list]:
+    """Median CPU ms of `FaceTracker.prepare` per frame, and the prepared images."""
+    with FaceTracker(video=True, blendshapes=False, transform=False) as tracker:
+        images, cpu = [], []
+        for f in frames:
+            c0 = time.process_time()
+            images.append(tracker.prepare(f).image)
+            cpu.append((time.process_time() - c0) * 1000.0)
+    return statistics.median(cpu), images
+
+
+def measure_clip(label: str, clip: Path, rounds: int, max_frames: int | None) -> None:
+    import cv2
+
+    frames = read_video_frames(clip)[:max_frames]
+    cap = cv2.VideoCapture(str(clip))
+    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    cap.release()
+    h, w = frames[0].shape[:2]
+    prepare_ms, images = time_prepare(frames)
+    print(f"{label} {w}x{h}, {len(frames)} frames ({load()}); prepare (BGR->RGB, mediapipe.Image) "
+          f"{prepare_ms:.2f} ms CPU per frame")
+    runs: dict[str, list[dict]] = {name: [] for name, _ in CONFIGS}
+    for r in range(rounds):
+        order = CONFIGS if r % 2 == 0 else CONFIGS[::-1]
+        for name, options in order:
+            runs[name].append(time_calls(images, options, fps))
+    image_cpu = statistics.median(c for run in runs["image mode"] for c in run["cpu"][1:])
+    for name, _ in CONFIGS:
+        wall = [x for run in runs[name] for x in run["wall"][1:]]  # the first call starts the graph
+        cpu = [x for run in runs[name] for x in run["cpu"][1:]]
+        busy = statistics.median(run["busy"] for run in runs[name])
+        line = (f"  {name:20s} wall median {statistics.median(wall):6.2f} ms  CPU median {statistics.median(cpu):6.2f} ms"
+                f"  CPU/wall {busy:4.2f}")
+        if name == "video":
+            rerun = sum(c >= 0.95 * image_cpu for c in cpu)
+            line += f"  calls costing as much as image mode: {rerun}/{len(cpu)}"
+        print(line)
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m lab.bench.landmarker", description=__doc__.splitlines()[0])
+    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable)")
+    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
+    p.add_argument("--max-frames", type=int, default=150)
+    p.add_argument("--rounds", type=int, default=2)
+    args = p.parse_args(argv)
+    logging.basicConfig(level="ERROR")
+    os.environ.setdefault("GLOG_minloglevel", "2")
+    print(f"landmarker bench on {os.cpu_count()} CPU(s), {len(os.listdir('/proc/self/task'))} threads at start")
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, clip in clips_to_measure(args, Path(tmp)):
+            measure_clip(label, clip, args.rounds, args.max_frames)
+    print(f"done ({load()})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
