@@ -25,12 +25,12 @@ from types import MappingProxyType
 
 import numpy as np
 
+from analyzer.capture import Prefetcher, threaded_frames
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
 from analyzer.pose import Pose, control_set, face_frame_points
-from analyzer.capture import Prefetcher, threaded_frames
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
 from protocol.frame import encode_frame
