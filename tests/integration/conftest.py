@@ -34,8 +34,9 @@ def sample_clip() -> Path:
 
 @pytest.fixture(scope="session")
 def long_clip(tmp_path_factory, sample_clip) -> Path:
-    """The sample clip eight times over (about 19 s), for a session that must outlive a server restart
-    even on a loaded machine (start-up of the second server plus up to 5 s of reconnect backoff)."""
+    """The sample clip eight times over (576 frames: 19 s at its 30 fps, about a minute paced at 10 fps),
+    for a session that must outlive a server restart even on a loaded machine (start-up of the second
+    server plus up to 5 s of reconnect backoff)."""
     cap = cv2.VideoCapture(str(sample_clip))
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
     cap.release()

@@ -40,6 +40,11 @@ def _sessions(out):
     return sorted(out.glob("*.mp4"))
 
 
+def _csv_rows(out) -> int:
+    """Frames a server has rendered so far, by the rows of its sessions' FAP CSVs (less the header)."""
+    return sum(max(0, len(p.read_text().splitlines()) - 1) for p in out.glob("*.faps.csv"))
+
+
 def test_one_session_end_to_end(tmp_path, synthesizer_factory, sample_clip):
     out = tmp_path / "sessions"
     synth = synthesizer_factory(out=out)
@@ -126,18 +131,24 @@ def test_two_analyzers_stream_to_one_synthesizer(tmp_path, synthesizer_factory, 
 
 
 def test_synthesizer_restart_mid_session(tmp_path, synthesizer_factory, long_clip):
-    """The synthesizer goes away mid-session; the analyzer keeps analysing, reconnects, sends a fresh header."""
+    """The synthesizer goes away mid-session; the analyzer keeps analysing, reconnects, sends a fresh header.
+
+    The clip is paced at 10 fps (about a minute: long enough for a slow restart on a loaded
+    machine), and the analyzer is stopped (SIGTERM, a clean stop) as soon as the second server
+    renders frames: that is all the restart has to show."""
     first, second = tmp_path / "first", tmp_path / "second"
     synth = synthesizer_factory(out=first)
     port = synth.port
-    analyzer = start_analyzer(str(long_clip), "--realtime", "--connect", f"127.0.0.1:{port}",
+    analyzer = start_analyzer(str(long_clip), "--realtime", "--fps", "10", "--connect", f"127.0.0.1:{port}",
                               "--stats-json", str(tmp_path / "a.json"), "--record", str(tmp_path / "a.nb"))
     try:
         # Let the first session get going, then restart the server on the same port.
-        wait_until(lambda: any(p.stat().st_size > 0 for p in first.glob("*.faps.csv")), 60, "the first session")
+        wait_until(lambda: _csv_rows(first) > 0, 60, "the first session's frames")
         synth.stop(signal.SIGTERM)
         synth2 = synthesizer_factory(port=port, out=second)
-        output, _ = analyzer.communicate(timeout=240)
+        wait_until(lambda: _csv_rows(second) > 0 or analyzer.poll() is not None, 120, "the second session's frames")
+        analyzer.send_signal(signal.SIGTERM)
+        output, _ = analyzer.communicate(timeout=120)
         assert analyzer.returncode == 0, output
         synth2.stop(signal.SIGINT)
     finally:
