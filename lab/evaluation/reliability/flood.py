@@ -15,6 +15,7 @@ import os
 import socket
 import threading
 import time
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -51,61 +52,84 @@ def _hostile(kind: str, port: int, fp: bytes, held: list, lock: threading.Lock) 
         return f"send failed: {exc.__class__.__name__}"
 
 
-def _settle(server: Server, target: int, timeout: float) -> float:
-    """Wait until the group's descriptors are back to ``target`` (or the timeout); seconds waited."""
+def _settle(server: Server, fds: int, processes: int, timeout: float) -> float:
+    """Wait until the group is back to ``fds`` descriptors and ``processes`` processes (the flood's
+    sessions ended, their render processes gone), or the timeout; seconds waited."""
     t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout and server.open_fds() > target:
+    while time.monotonic() - t0 < timeout and (server.open_fds() > fds or len(server.group()) > processes):
         time.sleep(0.2)
     return time.monotonic() - t0
 
 
-def run_flood(out: Path, connections: int = 1000, warmup_s: float = 3.0, after_s: float = 8.0) -> dict:
+def _wait_frames(server: Server, count: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and len(frame_times(server.frames, "paced")) < count:
+        time.sleep(0.1)
+
+
+def _snapshot(server: Server) -> dict:
+    return {"mib": server.memory_mib(), "fds": server.open_fds(), "processes": len(server.group())}
+
+
+def _one_flood(server: Server, fp: bytes, connections: int, settle_s: float, target: dict) -> dict:
+    """One burst; what it did and the group once it has settled back to ``target``."""
+    held: list[socket.socket] = []
+    lock = threading.Lock()
+    t0 = time.time()
+    with ThreadPoolExecutor(32) as pool:
+        outcomes = list(pool.map(lambda i: _hostile(KINDS[i % len(KINDS)], server.port, fp, held, lock),
+                                 range(connections)))
+    seconds = time.time() - t0
+    peak = _snapshot(server)
+    for s in held:  # the attacker gives up; the server may already have dropped them
+        s.close()
+    waited = _settle(server, target["fds"], target["processes"], settle_s)
+    failures = Counter(o for o in outcomes if o not in ("done", "held"))
+    return {"started": t0, "seconds": round(seconds, 2), "peak": peak, "after": _snapshot(server),
+            "settle_seconds": round(waited, 1), "client_failures": sum(failures.values()),
+            "failure_kinds": dict(failures)}
+
+
+def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: float = 2.0,
+              settle_s: float = 20.0) -> dict:
+    """``before`` is measured with the paced session running (its render process and the fork
+    server started); then ``rounds`` bursts, each measured once its connections and sessions
+    are gone, the paced session still running (memory that grows from one burst to the next is
+    a leak; what the first one adds and the second does not is the process's high-water mark)."""
     fp = fingerprint()
     server = Server.start(out)
     try:
-        time.sleep(1.0)  # let the server's start-up finish (worker pools, fork server)
-        idle = {"mib": server.memory_mib(), "fds": server.open_fds()}
+        time.sleep(1.0)  # let the server's start-up finish
+        idle = _snapshot(server)
         sock, reply = open_session(server.port, fp, "paced")
         if not isinstance(reply, Accept):
             return {"error": f"the paced session was not accepted: {reply}"}
-        total_s = warmup_s + 2.0 + after_s
-        paced = threading.Thread(target=stream_paced, args=(sock, int(total_s * 30)), daemon=True)
-        t_start = time.time()
+        stop = threading.Event()
+        sent: list[int] = []
+        paced = threading.Thread(target=lambda: sent.append(stream_paced(sock, 30 * 600, stop=stop)), daemon=True)
         paced.start()
-        time.sleep(warmup_s)
-        before = {"mib": server.memory_mib(), "fds": server.open_fds()}
-        held: list[socket.socket] = []
-        lock = threading.Lock()
-        t_flood = time.time()
-        with ThreadPoolExecutor(32) as pool:
-            outcomes = list(pool.map(lambda i: _hostile(KINDS[i % len(KINDS)], server.port, fp, held, lock),
-                                     range(connections)))
-        flood_s = time.time() - t_flood
-        peak = {"mib": server.memory_mib(), "fds": server.open_fds()}
-        settle_s = _settle(server, before["fds"], after_s - 1.0)  # the paced session still runs
-        after = {"mib": server.memory_mib(), "fds": server.open_fds()}
-        paced.join(total_s + 30)
+        # "before" once the paced session renders (its render process up, its files open): under
+        # load a render process takes seconds to start, and its descriptors are not the flood's.
+        _wait_frames(server, int(warmup_s * 30), 120)
+        before = _snapshot(server)
+        bursts = [_one_flood(server, fp, connections, settle_s, before) for _ in range(rounds)]
+        time.sleep(1.0)  # a last second of frames after the flood
+        stop.set()
+        paced.join(30)
         sock.close()
-        for s in held:
-            s.close()
-        _settle(server, idle["fds"], 15)
-        idle_after = {"mib": server.memory_mib(), "fds": server.open_fds()}
+        if sent:
+            _wait_frames(server, sent[0], 30)  # the frames still in flight get rendered
         alive = server.proc.poll() is None
-        t_probe = time.monotonic()
         probe, probe_reply = open_session(server.port, fp, "after-flood")
-        accepted_after = isinstance(probe_reply, Accept)
         probe.close()
         times = frame_times(server.frames, "paced")
-        in_flood = [t for t in times if t_flood - 0.5 <= t <= t_flood + flood_s + 5.0]
+        first = bursts[0]
+        in_flood = [t for t in times if first["started"] - 0.5 <= t <= first["started"] + first["seconds"] + 5.0]
         return {
-            "connections": connections, "kinds": list(KINDS), "flood_seconds": round(flood_s, 2),
-            "client_failures": sum(1 for o in outcomes if o not in ("done", "held")),
-            "idle": idle, "before": before, "peak": peak, "after": after, "idle_after": idle_after, "settle_seconds": round(settle_s, 1),
-            "server_alive": alive, "accepted_after": accepted_after,
-            "accept_after_seconds": round(time.monotonic() - t_probe, 2),
-            "paced_frames_rendered": len(times), "paced_frames_sent": int(total_s * 30),
+            "connections": connections, "rounds": rounds, "kinds": list(KINDS), "idle": idle, "before": before,
+            "bursts": bursts, "server_alive": alive, "accepted_after": isinstance(probe_reply, Accept),
+            "paced_frames_rendered": len(times), "paced_frames_sent": sent[0] if sent else None,
             "largest_gap_ms": largest_gap_ms(times), "largest_gap_during_flood_ms": largest_gap_ms(in_flood),
-            "paced_seconds": round(time.time() - t_start, 1),
         }
     finally:
         server.stop()

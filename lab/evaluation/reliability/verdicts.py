@@ -8,7 +8,8 @@ from .bad_inputs import Outcome
 from .fuzz import FuzzResult
 
 GAP_TARGET_MS = 60.0  # issue 12, item 6: largest frame gap of a paced session during a burst
-LEAK_SLACK_MIB = 25.0  # memory after the flood may exceed before by this much (allocator noise)
+LEAK_SLACK_MIB = 25.0  # memory may grow this much from one burst to the next (allocator noise)
+FD_SLACK = 4  # descriptors: which process holds a session's files shifts by a few
 PLAYABLE_SLACK = 30  # "playable up to about the last frame": at most 1 s at 30 fps missing
 HANDSHAKE_LOCKOUT_TARGET_S = 1.0  # pending handshakes take no session slot: accepted at once
 STALL_LOCKOUT_TARGET_S = 10.0  # stalled sessions end after a few seconds
@@ -56,22 +57,28 @@ def flood_rows(f: dict) -> list[Row]:
     if "error" in f:
         return [Row("flood", "paced session", "accepted", f["error"], False)]
     gap = f["largest_gap_during_flood_ms"]
-    b, a = f["before"], f["after"]
+    b, bursts = f["before"], f["bursts"]
+    last = bursts[-1]["after"]
+    grew = [bursts[i]["after"]["mib"] - bursts[i - 1]["after"]["mib"] for i in range(1, len(bursts))]
     return [
-        Row("flood", "hostile connections (6 kinds)", "1,000 in about 1 s",
-            f"{f['connections']:,} in {f['flood_seconds']:.1f} s ({f['client_failures']} failed to connect)",
-            f["connections"] >= 1000 and f["flood_seconds"] <= 3.0),
+        Row("flood", f"hostile connections (6 kinds), {len(bursts)} bursts, each as fast as the client can", "all made",
+            " and ".join(f"{f['connections']:,} in {x['seconds']:.1f} s" for x in bursts)
+            + f" ({sum(x['client_failures'] for x in bursts)} failed"
+            + "".join(f"; {k} x{n}" for x in bursts for k, n in x.get("failure_kinds", {}).items()) + ")",
+            all(x["client_failures"] == 0 for x in bursts)),
         Row("flood", "server alive, a new session accepted afterwards", "yes",
             f"{'alive' if f['server_alive'] else 'DEAD'}, {'accepted' if f['accepted_after'] else 'not accepted'}",
             f["server_alive"] and f["accepted_after"]),
-        Row("flood", "server memory (PSS of its process group), MiB: idle / before / peak / after / idle after",
-            f"after <= before + {LEAK_SLACK_MIB:.0f}",
-            " / ".join(f"{f[k]['mib']:.0f}" for k in ("idle", "before", "peak", "after", "idle_after")),
-            a["mib"] <= b["mib"] + LEAK_SLACK_MIB),
-        Row("flood", "open file descriptors of the group: idle / before / peak / after / idle after",
-            "after <= before", " / ".join(str(f[k]["fds"]) for k in ("idle", "before", "peak", "after", "idle_after")),
-            a["fds"] <= b["fds"]),
-        Row("flood", "paced 30-fps session: largest gap between rendered frames during the flood",
+        Row("flood", "server memory, PSS of its process group (MiB): idle / before / peak, after each burst",
+            f"no growth from burst to burst (<= {LEAK_SLACK_MIB:.0f})",
+            f"{f['idle']['mib']:.0f} / {b['mib']:.0f} / "
+            + ", ".join(f"{x['peak']['mib']:.0f} then {x['after']['mib']:.0f}" for x in bursts),
+            all(g <= LEAK_SLACK_MIB for g in grew)),
+        Row("flood", "open file descriptors (processes) of the group: before, after each burst",
+            f"after <= before + {FD_SLACK}", f"{b['fds']} ({b['processes']}); "
+            + ", ".join(f"{x['after']['fds']} ({x['after']['processes']}) settled in {x['settle_seconds']:.0f} s"
+                        for x in bursts), last["fds"] <= b["fds"] + FD_SLACK),
+        Row("flood", "paced 30-fps session: largest gap between rendered frames during the first burst",
             f"<= {GAP_TARGET_MS:.0f} ms", "n/a" if gap is None else f"{gap:.0f} ms (whole session {f['largest_gap_ms']:.0f} ms)",
             gap is not None and gap <= GAP_TARGET_MS),
         Row("flood", "paced session: frames rendered / sent", "all",

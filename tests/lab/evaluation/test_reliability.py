@@ -97,10 +97,15 @@ def test_rows_fail_when_the_figures_miss_their_targets():
             "render_processes_before": 3}
     assert not hard_stop_rows([kill])[0].ok
     assert hard_stop_rows([dict(kill, frames_playable=88, left_running=0)])[0].ok
-    m = {"mib": 100.0, "fds": 40}
-    flood = {"connections": 1000, "flood_seconds": 1.0, "client_failures": 0, "server_alive": True,
-             "accepted_after": True, "idle": m, "before": m, "peak": m, "after": m, "idle_after": m,
+    m = {"mib": 100.0, "fds": 40, "processes": 3}
+    burst = {"seconds": 1.0, "peak": m, "after": m, "settle_seconds": 2.0, "client_failures": 0}
+    flood = {"connections": 1000, "server_alive": True, "accepted_after": True, "idle": m, "before": m,
+             "bursts": [burst, dict(burst, after={"mib": 100.0, "fds": 41, "processes": 3})],
              "largest_gap_during_flood_ms": 170.0, "largest_gap_ms": 170.0, "paced_frames_rendered": 300,
              "paced_frames_sent": 300}
     verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
     assert not verdicts["paced 30-fps session"] and all(v for k, v in verdicts.items() if k != "paced 30-fps session")
+    flood["bursts"][1]["after"] = {"mib": 180.0, "fds": 90, "processes": 3}  # a leak: grows with each burst
+    verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
+    assert not verdicts["server memory, PSS of its process group (MiB)"]
+    assert not verdicts["open file descriptors (processes) of the group"]
