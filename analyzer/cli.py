@@ -28,6 +28,7 @@ ENVIRONMENT = {
     "NINEBYTE_LOG_LEVEL": "log_level",
     "NINEBYTE_TOKEN_FILE": "token_file",
     "NINEBYTE_TLS_CA": "tls_ca",
+    "NINEBYTE_RESIDUAL": "residual",
 }
 
 
@@ -81,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
                       help="pose control points: procrustes, the landmarker's 33 most rigid landmarks (1.9 deg pitch "
                            "error on video_dev vs 5.0), or paper, Sec. IV-C's 7 (eye corners, nose); "
                            f"default {DEFAULT_POSE_POINTS}")
+    misc.add_argument("--residual", action=argparse.BooleanOptionalAction,
+                      default=env_default("NINEBYTE_RESIDUAL", "0").lower() not in ("0", "no", "off", "false"),
+                      help="send the residual layer: 16-byte frames that add the jaw, both upper eyelids, the gaze and "
+                           "two learned components to the 9 bytes, so the avatar talks, blinks and looks "
+                           "(default: off, NINEBYTE_RESIDUAL=1 turns it on; a synthesizer from before the layer "
+                           "refuses such a session)")
     misc.add_argument("--no-model", action="store_true",
                       help="skip the DBN: FAPs and pose only (no probabilities, no 9-byte frames)")
     misc.add_argument("--no-overwrite", action="store_true", help="refuse to replace an existing recording")
@@ -107,7 +114,7 @@ def main(argv: list[str] | None = None) -> int:
         stills=args.stills, neutral=args.neutral, neutral_frames=args.neutral_frames,
         neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
-        session_name=args.session_name, use_model=not args.no_model, pose_points=args.pose_points, quiet=args.quiet,
+        session_name=args.session_name, use_model=not args.no_model, residual=args.residual, pose_points=args.pose_points, quiet=args.quiet,
         overwrite=not args.no_overwrite, wait_connect_s=args.wait_connect,
         token_file=args.token_file, tls=args.tls, tls_ca=args.tls_ca,
     )

@@ -33,9 +33,11 @@ from analyzer.neutral import GENERIC, resolve_neutral
 from analyzer.outputs import CsvSink, Outputs, ProgressBar, RecordingSink, StageStats, median
 from analyzer.pipeline import FrameMeasurer, analyze_frames, analyze_stills, load_expression_filter
 from analyzer.pose import DEFAULT_POSE_POINTS, control_set
+from analyzer.residual import ResidualEncoder
 from analyzer.sources import Source, open_source
 from protocol.address import parse_host_port
 from protocol.errors import LocalProtocolError
+from protocol.residual import DEFAULT_LAYOUT, layout_channels
 from protocol.stats_json import write_stats_json
 
 log = logging.getLogger(__name__)
@@ -62,6 +64,7 @@ class AnalyzerConfig:
     height: int | None = None
     session_name: str | None = None
     use_model: bool = True
+    residual: bool = False  # frames carry the residual layer (jaw, lids, gaze: protocol.residual)
     pose_points: str = DEFAULT_POSE_POINTS  # "procrustes": the 33 most rigid landmarks, or "paper" (Sec. IV-C's 7)
     quiet: bool = False
     overwrite: bool = True
@@ -208,7 +211,12 @@ class Analyzer:
 
     def _results(self, source: Source, session: _Session):
         cfg = self.config
-        measurer = FrameMeasurer(session.expression_filter, control=session.control, weights=session.weights)
+        encoder = None
+        if cfg.residual and session.expression_filter is not None:
+            from protocol.model import FapSynthesizer
+            encoder = ResidualEncoder(FapSynthesizer(session.expression_filter.model), DEFAULT_LAYOUT)
+        measurer = FrameMeasurer(session.expression_filter, control=session.control, weights=session.weights,
+                                 residual=encoder)
         if cfg.stills:
             return analyze_stills(source, neutral=session.neutral, neutral_from_labels=cfg.neutral_from_labels,
                                   neutral_map=cfg.neutral_map, max_frames=cfg.max_frames, stop=self.stop_event,
@@ -264,10 +272,12 @@ def _credentials(cfg: AnalyzerConfig):
 def _session_header(cfg: AnalyzerConfig, source: Source, fingerprint: bytes):
     from protocol.header import SessionHeader
 
+    fields = dict(fps=source.fps, model_fingerprint=fingerprint, session_name=cfg.session_name or Path(str(source.name)).stem,
+                  source=str(source.name)[:200], frame_size=tuple(source.size))
     try:
-        return SessionHeader(fps=source.fps, model_fingerprint=fingerprint,
-                             session_name=cfg.session_name or Path(str(source.name)).stem,
-                             source=str(source.name)[:200], frame_size=tuple(source.size))
+        if cfg.residual:
+            return SessionHeader.with_residual(DEFAULT_LAYOUT, len(layout_channels(DEFAULT_LAYOUT)), **fields)
+        return SessionHeader(**fields)
     except LocalProtocolError as exc:  # e.g. an --fps the header cannot carry
         raise ConfigError(f"session header: {exc}") from None
 

@@ -12,7 +12,8 @@ CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``
 ``success`` (1: a face), ``confidence`` (pose-fit quality in (0, 1]: 0.5 ** (RMS control
 point misfit / 0.25 cm); 0 without a face), ``yaw_deg, pitch_deg, roll_deg``
 (`protocol.pose_convention`), one ``fap_<key>`` per measured key of `protocol.facs.MEASURES`
-in FAPU (empty: missing), then ``p_<expression>`` in wire order (empty under --no-model).
+in FAPU (empty: missing), the eyeball FAPs ``fap_23 .. fap_26`` in AU (`analyzer.residual`;
+empty while an eye is closed), then ``p_<expression>`` in wire order (empty under --no-model).
 Empty cells, never zeros, for what was not measured.
 """
 
@@ -24,17 +25,19 @@ import time
 from collections.abc import Iterable
 from pathlib import Path
 
+from analyzer.residual import EYEBALL_FAPS
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.vocabulary import EXPRESSIONS
 
 STAGES = ("decode", "track", "pose", "faps", "dbn", "send")
 FAP_COLUMNS = tuple(MEASURES[k].column for k in MEASURED_KEYS)
+EYEBALL_COLUMNS = tuple(f"fap_{n}" for n in EYEBALL_FAPS)
 PROBABILITY_COLUMNS = tuple(f"p_{e}" for e in EXPRESSIONS)
 BASE_COLUMNS = ("frame", "timestamp_s", "success", "confidence", "yaw_deg", "pitch_deg", "roll_deg")
 
 
 def csv_columns(stills: bool = False) -> tuple[str, ...]:
-    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + PROBABILITY_COLUMNS
+    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS
 
 
 def _num(value: float | None, digits: int) -> str:
@@ -58,6 +61,8 @@ class CsvSink:
         row += [_num(a, 3) for a in angles]
         faps = r.faps or {}
         row += [_num(faps.get(k), 2) for k in MEASURED_KEYS]
+        eyeballs = r.eyeballs or {}
+        row += [_num(eyeballs.get(n), 0) for n in EYEBALL_FAPS]
         probs = r.probabilities
         row += [_num(None if probs is None else float(p), 6) for p in (probs if probs is not None else [None] * 6)]
         self._writer.writerow(row)

@@ -6,8 +6,9 @@ and no outputs.  The daemon loop that feeds them to the outputs is `analyzer.dae
 
 Stages per frame: decode and convert for the landmarker (a thread, `analyzer.capture`) ->
 track (`analyzer.tracker`; a thread of its own for sequences) -> pose + Eq. 4 (`analyzer.pose`)
--> FAPs (`analyzer.faps`) -> DBN (`protocol.model.ExpressionFilter`) -> encode
-(`protocol.frame.encode_frame`) -> send, the last four in the caller's thread
+-> FAPs (`analyzer.faps`, gaze: `analyzer.residual.EyeballMeter`) -> DBN
+(`protocol.model.ExpressionFilter`) -> encode (`protocol.frame.encode_frame`, and with the
+residual layer `analyzer.residual.ResidualEncoder`) -> send, the last four in the caller's thread
 (`FrameMeasurer.measure`, the seam where a further per-frame measure joins).  The stages
 overlap on different frames, so a sequence is analysed at about the landmarker's own pace.
 """
@@ -33,6 +34,7 @@ from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, Neutra
 from analyzer.pose import Pose, control_set, face_frame_points
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
+from analyzer.residual import EyeballMeter, ResidualEncoder, signed_faps
 from protocol.frame import encode_frame
 
 log = logging.getLogger(__name__)
@@ -49,7 +51,7 @@ class FrameResult:
     pose_angles: (yaw, pitch, roll) degrees (`protocol.pose_convention`), None without a face.
     faps: {measure key: FAPU value or None (missing)}, None without a face or neutral.
     probabilities: (6,) in `protocol.vocabulary.EXPRESSIONS` order, None without a model.
-    frame_bytes: the 9 wire bytes, None without a model.
+    frame_bytes: the wire bytes (9, or 9 + k with the residual layer), None without a model.
     timings: stage -> milliseconds for this frame (read-only: what happens to the result
       later, such as sending it, is timed by whoever does it).
     dropped_before: frames the live capture dropped since the previous result.
@@ -69,6 +71,7 @@ class FrameResult:
     detection: Detection | None = None
     pose: Pose | None = None
     dropped_before: int = 0
+    eyeballs: dict[int, float | None] | None = None  # gaze FAPs 23-26 in AU, None without a face
 
 
 def load_expression_filter():
@@ -88,14 +91,17 @@ class FrameMeasurer:
     """Pose, FAPs, DBN and encoding for one session (the stateful per-frame core)."""
 
     def __init__(self, expression_filter=None, limits: ReliabilityLimits = ReliabilityLimits(),
-                 control: np.ndarray | None = None, weights: np.ndarray | None = None):
+                 control: np.ndarray | None = None, weights: np.ndarray | None = None,
+                 residual: ResidualEncoder | None = None):
         if control is None:  # the analyzer's default set (its weights too)
             control, weights = control_set()
         self.filter = expression_filter
+        self.residual = residual
         self.limits = limits
         self.control = control
         self.weights = weights
         self._extractors: dict[int, FapExtractor] = {}
+        self._eyeballs: dict[int, EyeballMeter] = {}
         # The neutral face must be calibrated with the same control points as the frames.
         self.pose_points = {"control": control, "weights": weights}
         self._last_angles = (0.0, 0.0, 0.0)
@@ -107,21 +113,31 @@ class FrameMeasurer:
             ex = self._extractors[key] = FapExtractor(neutral, self.limits)
         return ex
 
+    def eyeball_meter(self, neutral: NeutralFace) -> EyeballMeter:
+        meter = self._eyeballs.get(id(neutral))
+        if meter is None or meter.neutral is not neutral:
+            meter = self._eyeballs[id(neutral)] = EyeballMeter(neutral, self.limits)
+        return meter
+
     def reset(self) -> None:
         if self.filter is not None:
             self.filter.reset()
+        if self.residual is not None:
+            self.residual.reset()
         self._last_angles = (0.0, 0.0, 0.0)
 
     def measure(self, frame: Frame, det: Detection | None, neutral: NeutralFace | None,
                 track_ms: float) -> FrameResult:
         timings = {"decode": frame.decode_ms, "track": track_ms}
-        pose = faps = None
+        pose = faps = eyeballs = None
         confidence = 0.0
         t0 = time.perf_counter()
         if det is not None and neutral is not None:
             pose, points = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
             t1 = time.perf_counter()
-            faps = self.extractor(neutral).measure(points, pose, det.in_frame())
+            in_frame = det.in_frame()
+            faps = self.extractor(neutral).measure(points, pose, in_frame)
+            eyeballs = self.eyeball_meter(neutral).measure(points, pose, in_frame)
             t2 = time.perf_counter()
             timings["pose"] = (t1 - t0) * 1000.0
             timings["faps"] = (t2 - t1) * 1000.0
@@ -135,12 +151,14 @@ class FrameMeasurer:
             # The head holds its last pose while the face is lost (no jump to frontal).
             angles = pose.angles if pose is not None else self._last_angles
             frame_bytes = encode_frame(probabilities, *angles)
+            if self.residual is not None:
+                frame_bytes += self.residual.encode(signed_faps(faps, eyeballs), frame_bytes).encode()
             timings["send"] = (time.perf_counter() - t3) * 1000.0
         if pose is not None:
             self._last_angles = pose.angles
         return FrameResult(frame.index, frame.timestamp_s, frame.captured, det is not None, confidence,
                            pose.angles if pose is not None else None, faps, probabilities, frame_bytes,
-                           MappingProxyType(timings), frame.name, det, pose, frame.dropped_before)
+                           MappingProxyType(timings), frame.name, det, pose, frame.dropped_before, eyeballs)
 
 
 def _tracked(frames, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None):

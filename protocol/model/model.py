@@ -1,6 +1,6 @@
 """`ExpressionModel`: the coupled model both ends load (structure, CPTs, thresholds, f_max).
 
-A model is two files side by side:
+A model is two files side by side (three with a residual basis):
 
 * ``expression_model.bif`` - the static BN of Fig. 8 (structure + every CPT), standard BIF
   (pyAgrum ``gum.loadBN``, pgmpy ``BIFReader``);
@@ -8,10 +8,14 @@ A model is two files side by side:
   (in FAPU), f_max per FAP per expression (Eq. 11, FAPU), the DBN transition
   P(Theta_t | Theta_t-1) (`protocol.model.transition`), the synthesis gain per FAP measure
   (Eq. 11's calibration, `protocol.model.synthesis`; absent: derived from f_max), and a
-  provenance note per group of numbers.
+  provenance note per group of numbers;
+* ``residual_basis.json`` (optional) - the learned part of the residual layer
+  (`protocol.model.residual`); a model without it still serves 9-byte and layered sessions
+  (the layer's components are then never sent).
 
 Fingerprint (32 bytes, carried opaquely in the session header) =
-``sha256(canonical BIF bytes + b"\\n" + canonical JSON bytes)``, where the canonical BIF is
+``sha256(canonical BIF bytes + b"\\n" + canonical JSON bytes)``, followed by
+``b"\\n" + canonical residual JSON`` when the model has a residual basis, where the canonical BIF is
 the text our writer (`protocol.model.bif.write_bif`) produces for the loaded tables and the
 canonical JSON is ``json.dumps(obj, sort_keys=True, separators=(",", ":"), ensure_ascii=True)``.
 Both are recomputed from the loaded numbers, so re-indenting the JSON file does not change
@@ -32,6 +36,7 @@ import numpy as np
 from protocol.facs import MEASURES
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
+from protocol.model.residual import ResidualBasis, ResidualError
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
 from protocol.model.transition import DEFAULT_FPS, Transition
 from protocol.vocabulary import EXPRESSIONS
@@ -42,6 +47,7 @@ NETWORK_NAME = "ninebyte_expression_model"
 DEFAULT_DIR = Path(__file__).parent
 BIF_NAME = "expression_model.bif"
 JSON_NAME = "expression_model.json"
+RESIDUAL_NAME = "residual_basis.json"
 
 
 class ModelError(ValueError):
@@ -55,7 +61,8 @@ class ExpressionModel:
                  f_max: Mapping[str, Mapping[str, float]], stay: float,
                  provenance: Mapping[str, str], evidence_weight: float = 1.0,
                  transition_fps: float = DEFAULT_FPS, frame_evidence_weight: float | None = None,
-                 synthesis_gain: Mapping[str, float] | None = None):
+                 synthesis_gain: Mapping[str, float] | None = None,
+                 residual: ResidualBasis | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -100,6 +107,9 @@ class ExpressionModel:
             self.synthesis_gain = g  # (n_fap,) FAPU per unit of P(X = true) above neutral
             self.synthesis_gain.setflags(write=False)
         self.provenance = dict(provenance)
+        if residual is not None and not isinstance(residual, ResidualBasis):
+            raise ModelError("residual must be a protocol.model.residual.ResidualBasis or None")
+        self.residual = residual
 
     # ---- vocabulary -------------------------------------------------------------------
     measure_keys: tuple[str, ...] = MEASURE_KEYS
@@ -144,7 +154,10 @@ class ExpressionModel:
     @cached_property
     def fingerprint(self) -> bytes:
         """sha256 over canonical BIF bytes + b"\\n" + canonical JSON bytes (32 bytes)."""
-        return hashlib.sha256(self.bif_text().encode("ascii") + b"\n" + self.canonical_json()).digest()
+        data = self.bif_text().encode("ascii") + b"\n" + self.canonical_json()
+        if self.residual is not None:
+            data += b"\n" + self.residual.canonical_json()
+        return hashlib.sha256(data).digest()
 
     def save(self, directory: str | Path) -> tuple[Path, Path]:
         directory = Path(directory)
@@ -152,6 +165,9 @@ class ExpressionModel:
         bif, js = directory / BIF_NAME, directory / JSON_NAME
         bif.write_text(self.bif_text(), encoding="ascii")
         js.write_text(json.dumps(self.json_object(), sort_keys=True, indent=1) + "\n", encoding="ascii")
+        if self.residual is not None:
+            (directory / RESIDUAL_NAME).write_text(
+                json.dumps(self.residual.json_object(), sort_keys=True, indent=1) + "\n", encoding="ascii")
         return bif, js
 
     @classmethod
@@ -168,6 +184,7 @@ class ExpressionModel:
                 raise ModelError(f"{bif}: node {name} differs from the model structure")
         if meta.get("format") != FORMAT or meta.get("version") != VERSION:
             raise ModelError(f"{js}: not a {FORMAT} v{VERSION} file")
+        residual = _load_residual(directory / RESIDUAL_NAME)
         try:
             transition = Transition.from_json(meta["transition"])
             return cls(cpts={n: cpts[n] for n in NODES},
@@ -175,7 +192,8 @@ class ExpressionModel:
                        f_max=meta["f_max"], stay=transition.stay, provenance=meta["provenance"],
                        evidence_weight=meta.get("evidence", {}).get("weight", 1.0),
                        transition_fps=transition.fps, frame_evidence_weight=transition.evidence_weight,
-                       synthesis_gain=meta["synthesis"]["gain"] if "synthesis" in meta else None)
+                       synthesis_gain=meta["synthesis"]["gain"] if "synthesis" in meta else None,
+                       residual=residual)
         except ValueError as exc:
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
@@ -189,7 +207,8 @@ class ExpressionModel:
                     stay=self.stay, provenance=self.provenance, evidence_weight=self.evidence_weight,
                     transition_fps=self.transition.fps, frame_evidence_weight=self.transition.evidence_weight,
                     synthesis_gain=(None if self.synthesis_gain is None
-                                    else dict(zip(MEASURE_KEYS, self.synthesis_gain.tolist()))))
+                                    else dict(zip(MEASURE_KEYS, self.synthesis_gain.tolist()))),
+                    residual=self.residual)
         if "cpts" in changes and "synthesis_gain" not in changes:
             # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
             # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
@@ -239,6 +258,17 @@ class ExpressionModel:
     def discretize(self, values: Mapping[str, float | None]) -> np.ndarray:
         """Levels (n_fap,) int8 in `measure_keys` order; absent / None / NaN -> -1 (unobserved)."""
         return self.discretize_array(self.values_vector(values))
+
+
+def _load_residual(path: Path) -> ResidualBasis | None:
+    if not path.is_file():
+        return None
+    try:
+        return ResidualBasis.from_json(json.loads(path.read_text(encoding="ascii")), str(path))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ModelError(f"cannot read {path}: {exc}") from None
+    except ResidualError as exc:
+        raise ModelError(str(exc)) from None
 
 
 def load_default_model() -> ExpressionModel:
