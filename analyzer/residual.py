@@ -31,10 +31,9 @@ from analyzer.faps import ReliabilityLimits
 from analyzer.pose import Pose
 from protocol.feature_points import landmark
 from protocol.frame import decode_frame
-from protocol.residual import DEFAULT_LAYOUT, Residual, layout_channels
+from protocol.residual import DEFAULT_LAYOUT, EYEBALL_FAPS, Residual, layout_channels
 from protocol.vocabulary import ANGULAR_UNIT_RAD
 
-EYEBALL_FAPS = (23, 24, 25, 26)
 # The iris centre turns on a circle of about 10 mm (it sits ~3.5 mm behind the cornea's apex,
 # the eye rotates ~13.5 mm behind it) in an eye ~25-30 mm wide from corner to corner.
 EYEBALL_RADIUS_RATIO = 0.40

@@ -41,10 +41,11 @@ from dataclasses import dataclass
 from .errors import LocalProtocolError
 
 __all__ = [
-    "MAX_RESIDUAL_BYTES", "MISSING", "Channel", "LAYOUTS", "DEFAULT_LAYOUT", "Residual", "layout_channels",
+    "MAX_RESIDUAL_BYTES", "EYEBALL_FAPS", "MISSING", "Channel", "LAYOUTS", "DEFAULT_LAYOUT", "Residual", "layout_channels",
 ]
 
 MAX_RESIDUAL_BYTES = 7  # 9 + 7 = 16 bytes a frame at most
+EYEBALL_FAPS = (23, 24, 25, 26)  # yaw_l, yaw_r, pitch_l, pitch_r eyeball: only this layer carries gaze
 MISSING = 0xFF
 _MAX_CODE = 254
 

@@ -31,13 +31,17 @@ import numpy as np
 import scipy.sparse as sp
 
 from protocol.facs import USED_FAPS
+from protocol.residual import EYEBALL_FAPS
 from protocol.vocabulary import AXIS_INDEX, FAPS
 
 from .face_model import (FaceModel, LEFT_EYE_LOWER, LEFT_EYE_UPPER, RIGHT_EYE_LOWER, RIGHT_EYE_UPPER, contour_y,
                          lip_line_y, smoothstep)
 
+# Every FAP the face model animates: the expression model's and the eyeballs the residual layer turns.
+ANIMATED_FAPS: tuple[int, ...] = tuple(sorted(set(USED_FAPS) | set(EYEBALL_FAPS)))
 SQUEEZE_KNEES = (80.0, 160.0)  # ES: where the brow-squeeze table bends (see `FaceRig.trajectory`)
 CORNER_KNEE = 400.0  # MNS: where the mouth-corner-raise table bends
+JAW_CORNER_HOLD = 0.5  # how much less than the lower lip's middle the jaw drags the mouth corners
 
 
 @dataclass(frozen=True)
@@ -45,13 +49,17 @@ class FapRule:
     """How one FAP deforms the face: the settings its region, trajectory and table are built from.
 
     region: "blob" (a raised cosine around the feature point, masked as below), "upper_lid" /
-        "lower_lid" (the lid between its margins, `FaceRig._lid_weights`), or "jaw" (a rotation of
-        the lower lip, chin and jaw plate, `FaceRig._jaw_table`).
+        "lower_lid" (the lid between its margins, `FaceRig._lid_weights`), "jaw" (a rotation of
+        the lower lip, chin and jaw plate, `FaceRig._jaw_table`) or "eyeball" (the ball turns
+        about its centre, `FaceRig._eyeball_table`).
     radii: (3,) cm, the blob's ellipsoid.
     area: the part of the face a blob may move: "skin", "upper_lip" or "lower_lip".
     midline_fade: cm; a blob on one side fades to 0 at the midline over this width (brows drawn
         together, nostril wings) instead of the usual soft half-face mask.
     above_lids: a blob stops above the upper lid (the brows do not drag the lids).
+    whole_lip: the outer lip point ("8.1", "8.2") a lip-middle FAP carries along with its inner
+        one: the blob is centred between the two and flat (weight 1) from one to the other, so
+        the lip moves as a whole, as the analyzer measures it (on the outer contour, Table III).
     trajectory: how the feature point moves with the amplitude (`FaceRig.trajectory`): "line",
         "lid_arc" (over the eyeball), "squeeze" (saturating at SQUEEZE_KNEES), "corner_stretch"
         (wrapping back around the face), "corner_raise" (slope halves beyond CORNER_KNEE),
@@ -65,6 +73,7 @@ class FapRule:
     area: str = "skin"
     midline_fade: float | None = None
     above_lids: bool = False
+    whole_lip: str | None = None
     trajectory: str = "line"
     breakpoints: tuple[float, ...] | None = None
 
@@ -72,8 +81,8 @@ class FapRule:
 _LID_BREAKPOINTS = (-512.0, -256.0, 0.0, 256.0, 512.0, 768.0, 1024.0, 1280.0)
 _UPPER_LID = FapRule(region="upper_lid", trajectory="lid_arc", breakpoints=_LID_BREAKPOINTS)
 _LOWER_LID = FapRule(region="lower_lid", trajectory="lid_arc", breakpoints=_LID_BREAKPOINTS)
-_UPPER_LIP_MIDDLE = FapRule(radii=(2.3, 1.7, 2.0), area="upper_lip")
-_LOWER_LIP_MIDDLE = FapRule(radii=(2.3, 1.6, 2.0), area="lower_lip")
+_UPPER_LIP_MIDDLE = FapRule(radii=(2.3, 1.7, 2.0), area="upper_lip", whole_lip="8.1")
+_LOWER_LIP_MIDDLE = FapRule(radii=(2.3, 1.6, 2.0), area="lower_lip", whole_lip="8.2")
 # Outer lip corners: both lips and the cheek beside them.
 _CORNER_STRETCH = FapRule(radii=(3.0, 3.0, 2.6), trajectory="corner_stretch")
 _CORNER_RAISE = FapRule(radii=(3.0, 3.0, 2.6), trajectory="corner_raise",
@@ -84,6 +93,9 @@ _SQUEEZE = FapRule(radii=(1.9, 1.7, 1.8), above_lids=True, midline_fade=1.8, tra
                    breakpoints=(-1024.0, 0.0, *SQUEEZE_KNEES, 1024.0))
 _CHEEK = FapRule(radii=(2.3, 2.2, 2.2), area="upper_lip", trajectory="cheek_lift")  # above the lips
 _NOSTRIL = FapRule(radii=(1.0, 1.0, 1.2), midline_fade=0.45)
+# Eyeballs (AU = 1e-5 rad): breakpoints every 15 degrees out to 47, where an eye stops turning.
+_EYEBALL_TURNS = tuple(round(np.radians(d) / 1e-5) for d in (-47.0, -30.0, -15.0, 0.0, 15.0, 30.0, 47.0))
+_EYEBALL = FapRule(region="eyeball", breakpoints=tuple(float(a) for a in _EYEBALL_TURNS))
 
 #: The per-FAP settings; a FAP not listed gets `FapRule()` (a generic blob moving in a line).
 FAP_RULES: dict[int, FapRule] = {
@@ -96,6 +108,7 @@ FAP_RULES: dict[int, FapRule] = {
     41: _CHEEK, 42: _CHEEK,
     53: _CORNER_STRETCH, 54: _CORNER_STRETCH, 59: _CORNER_RAISE, 60: _CORNER_RAISE,
     61: _NOSTRIL, 62: _NOSTRIL,
+    23: _EYEBALL, 24: _EYEBALL, 25: _EYEBALL, 26: _EYEBALL,
 }
 
 
@@ -135,7 +148,7 @@ def raised_cosine(vertices: np.ndarray, centre: np.ndarray, radii) -> np.ndarray
 class FaceRig:
     """The animation tables of every used FAP on one `FaceModel`, and the matrix B built from them."""
 
-    def __init__(self, model: FaceModel, faps: tuple[int, ...] = USED_FAPS):
+    def __init__(self, model: FaceModel, faps: tuple[int, ...] = ANIMATED_FAPS):
         self.model = model
         self.faps = faps
         v = model.vertices
@@ -209,12 +222,16 @@ class FaceRig:
         fpi = self.model.feature_vertices[FAPS[fap].feature_point]  # type: ignore[index]
         if w[fpi] > 0:
             w = w / w[fpi]  # the feature point itself follows its trajectory exactly
+        if rule.whole_lip is not None:
+            w = np.minimum(w, 1.0)  # flat between the inner and outer lip points
         return w
 
     def _blob_weights(self, fap: int, rule: FapRule) -> np.ndarray:
         """A raised cosine around the feature point, cut to its side, above the lids, to its area."""
         v = self.model.vertices
         c = self.model.point(FAPS[fap].feature_point)  # type: ignore[arg-type]
+        if rule.whole_lip is not None:
+            c = 0.5 * (c + self.model.point(rule.whole_lip))
         if rule.midline_fade is None:
             side = self._side(fap)
         else:
@@ -280,9 +297,13 @@ class FaceRig:
         return pivot, np.interp(target, drop, thetas)
 
     def _jaw_table(self, fap: int, amps: np.ndarray) -> Table:
-        """The jaw rotates: each vertex of the lower lip, chin and jaw plate holds its own arc."""
+        """The jaw rotates: each vertex of the lower lip, chin and jaw plate holds its own arc.
+
+        The mouth corners go only part of the way (real ones drop about 40% of the lower lip's
+        drop when the jaw opens, measured on video_dev): the cheeks hold them."""
         m = self.model
-        w = self.lower_lip.copy()
+        half = 0.5 * (m.point("8.3")[0] - m.point("8.4")[0])
+        w = self.lower_lip * (1.0 - JAW_CORNER_HOLD * smoothstep(0.3 * half, 1.1 * half, np.abs(self._x)))
         w[m.cavity_jaw] = 1.0
         idx = np.flatnonzero(w > 1e-4)
         pivot, thetas = self._jaw_rotation(amps)
@@ -294,6 +315,21 @@ class FaceRig:
             fields.append(w[idx, None] * (rel @ rot.T - rel))
         return Table(fap, idx, amps, np.asarray(fields))
 
+    def _eyeball_table(self, fap: int, amps: np.ndarray) -> Table:
+        """An eyeball turns about its centre: yaw (23/24, + toward the face's left) about the
+        vertical axis, pitch (25/26, + down) about the horizontal one; each vertex of the ball
+        holds its own arc, linear between breakpoints."""
+        eye = self._eye_contours(fap)[2]
+        idx = np.arange(eye.vertices.start, eye.vertices.stop)
+        rel = self.model.vertices[idx] - eye.centre
+        yaw = FAPS[fap].name.startswith("yaw")
+        fields = []
+        for a in amps * self.model.fapu["AU"]:
+            c, s = np.cos(a), np.sin(a)
+            rot = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]) if yaw else np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+            fields.append(rel @ rot.T - rel)
+        return Table(fap, idx, amps, np.asarray(fields))
+
     def _table(self, fap: int) -> Table:
         rule = fap_rule(fap)
         if rule.breakpoints is not None:
@@ -302,6 +338,8 @@ class FaceRig:
             amps = np.array([-1024.0, 0.0, 1024.0] if FAPS[fap].bidirectional else [0.0, 1024.0])
         if rule.region == "jaw":
             return self._jaw_table(fap, amps)
+        if rule.region == "eyeball":
+            return self._eyeball_table(fap, amps)
         w = self._weights(fap)
         idx = np.flatnonzero(w > 1e-4)
         traj = self.trajectory(fap, amps)

@@ -326,21 +326,26 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
     y_top, y_chin = skin_v[2][1], skin_v[152][1]
     mouth_scale = skin_v[0][1] - skin_v[17][1]  # outer lip height
 
-    back_v, back_f = _grid(-1.05 * half_w, 1.05 * half_w, y_chin + 1.0, y_top - 0.3, 13, 12)
+    # Wider than the mouth: a jaw dropped wide pulls the lips off the corners, and the cavity must
+    # be there behind them.
+    back_v, back_f = _grid(-1.35 * half_w, 1.35 * half_w, y_chin + 1.0, y_top - 0.3, 15, 12)
     back_v = _behind_surface(back_v, skin_v, 1.7)
     teeth_up = smoothstep(y_line - 0.05, y_line + 0.05, back_v[:, 1]) * smoothstep(
         y_line + 0.25 * mouth_scale + 0.1, y_line + 0.25 * mouth_scale, back_v[:, 1])
     teeth_up *= smoothstep(0.85 * half_w, 0.6 * half_w, np.abs(back_v[:, 0]))
-    back_c = np.c_[np.asarray(CAVITY) * (1 - teeth_up[:, None]) + np.asarray(TEETH) * teeth_up[:, None],
+    # The cavity darkens toward its sides, so a wide-open mouth shows a throat, not a plate's edge.
+    throat = 1.0 - 0.75 * smoothstep(0.45 * half_w, 1.1 * half_w, np.abs(back_v[:, 0]))
+    back_c = np.c_[np.asarray(CAVITY) * throat[:, None] * (1 - teeth_up[:, None]) + np.asarray(TEETH) * teeth_up[:, None],
                    0.1 + 0.5 * teeth_up].astype(np.float32)
     cavity_back = add(back_v, back_f, back_c)
 
-    jaw_v, jaw_f = _grid(-0.95 * half_w, 0.95 * half_w, y_chin + 1.2, y_line - 0.02, 13, 8)
+    jaw_v, jaw_f = _grid(-1.25 * half_w, 1.25 * half_w, y_chin + 1.2, y_line - 0.02, 15, 8)
     jaw_v = _behind_surface(jaw_v, skin_v, 1.2)
     teeth_low = smoothstep(y_line - 0.22 * mouth_scale - 0.1, y_line - 0.22 * mouth_scale, jaw_v[:, 1])
     teeth_low *= smoothstep(0.8 * half_w, 0.55 * half_w, np.abs(jaw_v[:, 0]))
-    jaw_c = np.c_[np.asarray(CAVITY) * 1.2 * (1 - teeth_low[:, None]) + np.asarray(TEETH) * teeth_low[:, None],
-                  0.1 + 0.5 * teeth_low].astype(np.float32)
+    throat = 1.0 - 0.75 * smoothstep(0.45 * half_w, 1.1 * half_w, np.abs(jaw_v[:, 0]))
+    jaw_c = np.c_[np.asarray(CAVITY) * 1.2 * throat[:, None] * (1 - teeth_low[:, None])
+                  + np.asarray(TEETH) * teeth_low[:, None], 0.1 + 0.5 * teeth_low].astype(np.float32)
     cavity_jaw = add(jaw_v, jaw_f, jaw_c)
 
     vertices = np.concatenate(parts_v)

@@ -3,7 +3,8 @@
 The six steps at the end of the paper's Section VI, steps 4-6 here:
 
 4. P(X = true | e) by the synthesis BN, 5. the amplitudes by Eq. 11
-   (`protocol.model.FapSynthesizer`);
+   (`protocol.model.FapSynthesizer`); a frame with the residual layer then sets the jaw,
+   the upper lids and the gaze, and corrects the other FAPs (`protocol.model.residual`);
 6. the FAP animation tables deform the frontal face (`deformation.FaceRig`, one sparse
    product), then the head turns by the received yaw/pitch/roll
    (`protocol.pose_convention.rotation_matrix`, eyes and mouth with it), then the
@@ -25,11 +26,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.model.residual import apply_residual
 from protocol.pose_convention import rotation_matrix
 
 from . import defaults
 from .deformation import FaceRig, rotate_head
 from .face_model import FaceModel, default_face_model
+from .interpretation import FapInterpreter
 from .renderer import NormalEstimator, Renderer
 
 STAGES = ("decode", "bn", "deform", "render", "write")
@@ -59,6 +62,11 @@ class StageTimer:
 @functools.lru_cache(maxsize=1)
 def default_rig() -> FaceRig:
     return FaceRig(default_face_model())
+
+
+@functools.lru_cache(maxsize=1)
+def default_interpreter() -> FapInterpreter:
+    return FapInterpreter(default_rig())
 
 
 @functools.lru_cache(maxsize=1)
@@ -94,6 +102,7 @@ class FaceAnimator:
     def __init__(self, face: FaceModel | None = None, synthesizer=None):
         self.face = face or default_face_model()
         self.rig = default_rig() if face is None else FaceRig(self.face)
+        self.interpret = default_interpreter() if face is None else FapInterpreter(self.rig)
         self.synthesizer = synthesizer or _default_synthesizer()
         self.normals = NormalEstimator(self.face.faces, self.face.n_vertices)
         self._centre = self.face.head_centre.astype(np.float32)
@@ -102,13 +111,22 @@ class FaceAnimator:
         """Steps 4-5: signed FAP values (FAPU) by FAP number, incl. the inferred cheeks 41/42."""
         return self.synthesizer.fap_values(np.asarray(probabilities, dtype=np.float64))
 
+    def frame_fap_values(self, frame) -> dict[int, float]:
+        """Steps 4-5 for one received `protocol.frame.Frame`: the expression model's FAPs, with the
+        residual layer's jaw, lids, gaze and components laid over them when the frame has one."""
+        faps = self.fap_values(frame.probabilities)
+        if frame.residual is not None:
+            faps = apply_residual(faps, frame.residual, self.synthesizer.model.residual)
+        return faps
+
     def amplitudes(self, probabilities: Sequence[float]) -> dict[str, float]:
         """Step 5: the Eq. 11 amplitude (FAPU, >= 0) of every FAP measure."""
         return self.synthesizer.amplitudes(np.asarray(probabilities, dtype=np.float64))
 
     def pose(self, fap_values: Mapping[int, float], yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
-        """Step 6: deform the frontal face, then turn the head; (vertices, normals), each (n, 3)."""
-        frontal = self.rig.deform(fap_values).astype(np.float32)  # float32 from here: half the work
+        """Step 6: deform the frontal face (FAP values read as the analyzer measures them,
+        `interpretation`), then turn the head; (vertices, normals), each (n, 3)."""
+        frontal = self.rig.deform(self.interpret(fap_values)).astype(np.float32)  # float32 from here: half the work
         rotation = np.asarray(rotation_matrix(yaw, pitch, roll), dtype=np.float32)
         posed = rotate_head(frontal, rotation, self._centre)
         return posed, self.normals(posed)
@@ -151,7 +169,7 @@ class FrameRenderer:
     def render_frame(self, frame) -> RenderedFrame:
         """A `protocol.frame.Frame` -> its image with the FAPs and amplitudes it was drawn with."""
         t0 = time.perf_counter()
-        faps = self.animator.fap_values(frame.probabilities)
+        faps = self.animator.frame_fap_values(frame)
         amplitudes = self.animator.amplitudes(frame.probabilities)
         self.timer.add("bn", time.perf_counter() - t0)
         return RenderedFrame(self.render_faps(faps, frame.yaw, frame.pitch, frame.roll), faps, amplitudes)

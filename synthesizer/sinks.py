@@ -19,8 +19,10 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from protocol.facs import MEASURES, USED_FAPS
+from protocol.facs import MEASURES
 from protocol.vocabulary import EXPRESSIONS
+
+from .deformation import ANIMATED_FAPS
 
 log = logging.getLogger(__name__)
 
@@ -68,14 +70,15 @@ class PngSink:
         pass
 
 
-FAP_COLUMNS = tuple(f"fap_{n}" for n in USED_FAPS)
+FAP_COLUMNS = tuple(f"fap_{n}" for n in ANIMATED_FAPS)
 AMPLITUDE_COLUMNS = tuple(f"amp_{k}" for k in MEASURES)
 CSV_COLUMNS = ("frame", *(f"p_{e}" for e in EXPRESSIONS), "yaw", "pitch", "roll", *FAP_COLUMNS, *AMPLITUDE_COLUMNS)
 
 
 class FapCsvSink:
     """DIR/<session>.faps.csv: per frame its index, the six received probabilities, the pose,
-    every reconstructed signed FAP value (FAPU, columns fap_3 ... fap_62) and the Eq. 11
+    every signed FAP value the face was posed with (FAPU, columns fap_3 ... fap_62; the eyeball
+FAPs 23-26 in AU, 0 unless the residual layer sets them) and the Eq. 11
     amplitude of every measure (amp_3, amp_5_, ...), as the pipeline computed them."""
 
     def __init__(self, path: Path | str):
@@ -89,7 +92,7 @@ class FapCsvSink:
     def write(self, index: int, frame, rendered) -> None:
         faps, amps = rendered.fap_values, rendered.amplitudes
         row = [index, *(f"{p:.6f}" for p in frame.probabilities), f"{frame.yaw:.3f}", f"{frame.pitch:.3f}",
-               f"{frame.roll:.3f}", *(f"{faps.get(n, 0.0):.3f}" for n in USED_FAPS),
+               f"{frame.roll:.3f}", *(f"{faps.get(n, 0.0):.3f}" for n in ANIMATED_FAPS),
                *(f"{amps.get(k, 0.0):.3f}" for k in MEASURES)]
         self._csv.writerow(row)
         self.rows += 1

@@ -36,7 +36,7 @@ def bench_cpu(animator: FaceAnimator, n: int = 2000) -> dict:
         t0 = time.perf_counter()
         faps = animator.fap_values(p[i])
         t1 = time.perf_counter()
-        frontal = animator.rig.deform(faps)
+        frontal = animator.rig.deform(animator.interpret(faps))  # as `FaceAnimator.pose` reads them
         t2 = time.perf_counter()
         animator.pose(faps, *pose[i])
         t3 = time.perf_counter()

@@ -96,8 +96,8 @@ def test_deformation_is_one_sparse_product_and_linear_inside_a_piece(rig):
     both = {53: 140.0, 59: 50.0, 3: 300.0}
     neutral = rig.model.vertices
     assert np.allclose(rig.deform(both) - neutral, (rig.deform(f1) - neutral) + (rig.deform(f2) - neutral))
-    vec = np.zeros(len(USED_FAPS))
-    vec[USED_FAPS.index(53)] = 100.0
+    vec = np.zeros(len(rig.faps))  # the array form is in the rig's FAP order
+    vec[rig.faps.index(53)] = 100.0
     assert np.allclose(rig.deform(vec), rig.deform({53: 100.0}))
 
 
