@@ -24,6 +24,7 @@ import numpy as np
 
 from lab.shared_data import shared_data_root
 from protocol.asset_dir import ASSET_DIR, PROJECT_ROOT
+from analyzer.outputs import EYEBALL_COLUMNS
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.vocabulary import EXPRESSIONS
 
@@ -31,6 +32,9 @@ log = logging.getLogger(__name__)
 
 DEMO_CLIP = ASSET_DIR / "single_face.mp4"
 ANALYZER_TIMEOUT_S = 600
+# Every clip is analysed as a layered session: its recording then holds the 9 bytes of each
+# frame and the residual layer after them (`lab.evaluation.layers` strips it for the 9-byte runs).
+CLIP_ARGS = ("--residual",)
 
 
 class ClipUnavailable(RuntimeError):
@@ -45,7 +49,9 @@ class AnalysedClip:
         or None for a frame without a face.
     probabilities: (frames, 6) in `EXPRESSIONS` order, as the analyzer sent them (NaN if absent).
     pose_deg: (frames, 3) yaw, pitch, roll in degrees (NaN where unknown).
-    recording: the session the same run recorded (one wire frame per CSV row), if any.
+    recording: the session the same run recorded (one wire frame per CSV row), if any; the
+        clips are analysed with the residual layer (`clip_args`), so it is a layered session.
+    eyeballs: (frames, 4) the gaze FAPs 23-26 in AU (NaN = not measured), None if the CSV has none.
     """
 
     name: str
@@ -55,6 +61,7 @@ class AnalysedClip:
     probabilities: np.ndarray
     pose_deg: np.ndarray
     recording: Path | None = None
+    eyeballs: np.ndarray | None = None
 
     @property
     def n_frames(self) -> int:
@@ -129,6 +136,7 @@ def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None 
     measures: list[dict[str, float | None] | None] = []
     probs = np.full((len(rows), len(EXPRESSIONS)), np.nan)
     pose = np.full((len(rows), 3), np.nan)
+    eyeballs = np.full((len(rows), len(EYEBALL_COLUMNS)), np.nan) if set(EYEBALL_COLUMNS) <= set(columns) else None
     for t, row in enumerate(rows):
         values = {k: _cell(row[MEASURES[k].column]) for k in MEASURED_KEYS}
         ok = _truthy(row.get("success", "1")) and any(v is not None for v in values.values())
@@ -139,7 +147,10 @@ def read_analyzer_csv(path: Path, name: str, fps: float, clip_path: Path | None 
         for i, c in enumerate(("yaw_deg", "pitch_deg", "roll_deg")):
             v = _cell(row.get(c, ""))
             pose[t, i] = np.nan if v is None else v
-    return AnalysedClip(name, clip_path or path, fps, measures, probs, pose, recording)
+        for i, c in enumerate(EYEBALL_COLUMNS if eyeballs is not None else ()):
+            v = _cell(row.get(c, ""))
+            eyeballs[t, i] = np.nan if v is None else v  # type: ignore[index]
+    return AnalysedClip(name, clip_path or path, fps, measures, probs, pose, recording, eyeballs)
 
 
 def _fps(path: Path) -> float:
@@ -191,7 +202,7 @@ def analyse(path: Path, cache_dir: Path, max_frames: int | None = None, version:
     cached = cache_dir / f"{name}-{_file_hash(path)}-{version or code_version()}{cap}.csv"
     recording = cached.with_suffix(".nb")
     if not (cached.is_file() and recording.is_file()):
-        args = [str(path)] + (["--max-frames", str(max_frames)] if max_frames else [])
+        args = [str(path), *CLIP_ARGS] + (["--max-frames", str(max_frames)] if max_frames else [])
         run_analyzer_to_csv(args, cached, name, ANALYZER_TIMEOUT_S, record=recording)
         for stale in [*cache_dir.glob(f"{name}-*.csv"), *cache_dir.glob(f"{name}-*.nb")]:  # older code versions
             if stale not in (cached, recording) and stale.name.count("-") == cached.name.count("-"):

@@ -95,7 +95,8 @@ class Context:
                     self.clip_notes.append(f"{name}: capped at {self.max_frames} of {clip.n_frames} frames")
                     clip = replace(clip, measures=clip.measures[: self.max_frames],
                                    probabilities=clip.probabilities[: self.max_frames],
-                                   pose_deg=clip.pose_deg[: self.max_frames])
+                                   pose_deg=clip.pose_deg[: self.max_frames],
+                                   eyeballs=None if clip.eyeballs is None else clip.eyeballs[: self.max_frames])
                 self._clips[name] = clip
         if not self._clips:
             raise Unavailable("no clip could be analysed (" + "; ".join(self.clip_notes or ["no clips found"]) + ")")
