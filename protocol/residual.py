@@ -42,6 +42,7 @@ from .errors import LocalProtocolError
 
 __all__ = [
     "MAX_RESIDUAL_BYTES", "EYEBALL_FAPS", "MISSING", "Channel", "LAYOUTS", "DEFAULT_LAYOUT", "Residual", "layout_channels",
+    "describe_layouts",
 ]
 
 MAX_RESIDUAL_BYTES = 7  # 9 + 7 = 16 bytes a frame at most
@@ -150,3 +151,11 @@ class Residual:
 
     def encode(self) -> bytes:
         return self.codes
+
+
+def describe_layouts() -> dict:
+    """Every known layout as plain numbers (JSON-able), for a decoder in another language (the
+    browser viewer): a channel's value is ``(code - zero) * step``, `MISSING` is not measured."""
+    return {"missing": MISSING, "layouts": {str(n): [{"name": c.name, "faps": list(c.faps), "unit": c.unit,
+                                                      "zero": c.zero, "step": c.step} for c in channels]
+                                            for n, channels in LAYOUTS.items()}}

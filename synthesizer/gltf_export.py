@@ -17,7 +17,9 @@ What is in the file (built from the synthesizer's objects, never from a copy of 
   Targets are sparse accessors (only the vertices a piece moves) and carry normal deltas too;
 * ``scenes[0].extras.ninebyte``: everything a receiver needs to drive it from the wire — the model
   fingerprint, the synthesis map (`FapSynthesizer.describe`), the frame layout
-  (`protocol.frame.describe_layout`), the piece table, the pose convention and the camera.
+  (`protocol.frame.describe_layout`), the residual layer's layouts and basis
+  (`protocol.residual.describe_layouts`, `protocol.model.residual`), how FAP values become table
+  amplitudes (`FapInterpreter.describe`), the piece table, the pose convention and the camera.
 
 Written with pygltflib (the glTF data model and GLB container); the geometry is numpy arrays.
 """
@@ -33,11 +35,12 @@ import pygltflib as gl
 
 from protocol.frame import describe_layout
 from protocol.header import FLAG_RESIDUAL, HEADER_FIXED_SIZE, HEADER_MAGIC, FieldType
-from protocol.residual import LAYOUTS, MISSING
+from protocol.residual import describe_layouts
 from protocol.vocabulary import FAPS
 
 from .deformation import FaceRig
 from .face_model import FaceModel
+from .interpretation import FapInterpreter
 from .renderer import NormalEstimator, Renderer
 
 METRES_PER_CM = 0.01
@@ -103,10 +106,10 @@ def receiver_description(model: FaceModel, rig: FaceRig, synthesizer, fingerprin
         "header": {"magic": HEADER_MAGIC.decode("ascii"), "fixed_size": HEADER_FIXED_SIZE,
                    "fields": {t.name.lower(): int(t) for t in FieldType}},
         "frame": describe_layout(),
-        "residual": {"flag": FLAG_RESIDUAL, "missing": MISSING, "layouts": {
-            str(n): [{"name": c.name, "faps": list(c.faps), "unit": c.unit, "zero": c.zero, "step": c.step}
-                     for c in channels] for n, channels in LAYOUTS.items()}},
         "synthesis": synthesizer.describe(),
+        "residual": {"flag": FLAG_RESIDUAL, **describe_layouts(),
+                     "basis": None if synthesizer.model.residual is None else synthesizer.model.residual.json_object()},
+        "interpretation": FapInterpreter(rig).describe(),
         "pieces": [p.as_json() for p in pieces(rig)],
         "pose": {"node": "head", "pivot": cm(model.head_centre), "degrees": True,
                  "rotation": "R = Ry(yaw) Rx(pitch) Rz(roll) (protocol.pose_convention), Euler order YXZ"},

@@ -29,7 +29,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from protocol.facs import MEASURES
-from protocol.vocabulary import FAPU_DIVISOR
+from protocol.vocabulary import AXIS_INDEX, FAPU_DIVISOR
 
 from .deformation import FaceRig
 from .face_model import FaceModel
@@ -47,7 +47,7 @@ def measure_faps(face: FaceModel, vertices: np.ndarray, faps: tuple[int, ...]) -
     out = []
     for n in faps:
         m = MEASURES[str(n)]
-        axis = "xyz".index(m.axis)
+        axis = AXIS_INDEX[m.axis]
         d = moved[face.feature_vertices[m.point], axis] - moved[face.feature_vertices[m.reference], axis]
         out.append(m.sign * d / face.fapu[m.fapu])
     return np.array(out)
@@ -74,6 +74,19 @@ class FapInterpreter:
         self._lip_drop = -self._jaw_effect[:, rest.index(i5)]  # increasing: the lower lip's drop
         if np.any(np.diff(self._lip_drop) <= 0):
             raise ValueError("the jaw table must drop the lower lip further the more it opens")
+
+    def describe(self) -> dict:
+        """This reading as plain numbers (JSON-able), for a receiver that cannot run this code (the
+        browser viewer): `__call__` is exactly these steps on these numbers."""
+        return {
+            "mouth": list(MOUTH), "jaw": 3, "lower_lip": 5, "upper_lip": 4,
+            "rest": [MOUTH[i] for i in self._rest],
+            "solve": self._solve.tolist(),  # (rest, rest): amplitudes = solve @ (targets - jaw effect)
+            "jaw_grid": JAW_GRID.tolist(),
+            "lip_drop": self._lip_drop.tolist(),  # along jaw_grid: increasing
+            "jaw_effect": self._jaw_effect.T.tolist(),  # (rest, grid)
+            "lids": [list(pair) for pair in _LIDS], "shut": FAPU_DIVISOR, "closed_gap": CLOSED_GAP,
+        }
 
     def __call__(self, fap_values: Mapping[int, float]) -> dict[int, float]:
         out = dict(fap_values)

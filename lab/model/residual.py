@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from analyzer.residual import EYEBALL_FAPS, ResidualEncoder, signed_faps
+from analyzer.residual import ResidualEncoder, signed_faps
 from lab.evaluation.clips import AnalysedClip, ClipUnavailable, analyse, clip_name, code_version, real_clips
 from lab.evaluation.fap_fidelity import ClipFidelity, clip_fidelity, median_r
 from lab.evaluation.fap_sequence import CODED_FAPS
@@ -36,7 +36,7 @@ from protocol.model import FapSynthesizer, load_default_model
 from protocol.model.model import DEFAULT_DIR, RESIDUAL_NAME
 from protocol.model.residual import ResidualBasis, apply_residual, direct_vector
 from protocol.recording import read_recording
-from protocol.residual import DEFAULT_LAYOUT, layout_channels
+from protocol.residual import DEFAULT_LAYOUT, EYEBALL_FAPS, layout_channels
 
 log = logging.getLogger(__name__)
 

@@ -163,7 +163,7 @@ def python_pose(raw: bytes, residual=None):
     from synthesizer.pipeline import FaceAnimator
     animator = FaceAnimator()
     f = decode_frame(raw, residual=residual)
-    return f, animator.pose(animator.fap_values(f.probabilities), f.yaw, f.pitch, f.roll)[0]
+    return f, animator.pose(animator.frame_fap_values(f), f.yaw, f.pitch, f.roll)[0]  # the layer laid over the BN
 
 
 def drawn_error(page, expected, animator) -> float:

@@ -1,5 +1,6 @@
 // The avatar: the synthesizer's face as glTF (synthesizer/gltf_export.py), driven by wire frames.
-// FAP values -> one weight per column of the deformation matrix B (the glTF's morph targets), and
+// FAP values (a layered frame's laid over the expression model's, residual.js) -> the tables'
+// amplitudes (residual.js's interpret) -> one weight per column of the deformation matrix B (the glTF's morph targets), and
 // the face is neutral + B f exactly as synthesizer/deformation.py computes it; the pose turns the
 // "head" node; normals are recomputed from the deformed face (area-weighted, as the synthesizer's).
 // The weighted sum runs here, on the CPU, over each target's moved vertices only (about 0.5 ms),
@@ -8,6 +9,7 @@
 
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { applyResidual, interpret } from './residual.js';
 import { Synthesis } from './synthesis.js';
 
 const FORMAT = 'ninebyte-avatar/1';
@@ -67,10 +69,14 @@ export class Avatar {
     return this.pieces.map((p) => (clamp(fapValues.get(p.fap) ?? 0, p.lo, p.hi) - p.base) / p.scale);
   }
 
-  /** Pose the avatar for one decoded frame; returns the FAP values it was posed with. */
+  /** Pose the avatar for one decoded frame; returns the FAP values it was posed with (a layered
+   * frame's channels laid over the expression model's, read as the analyzer measures them). */
   show(frame) {
-    const fapValues = this.synthesis.fapValues(frame.probabilities);
-    const w = this.weights(fapValues);
+    let fapValues = this.synthesis.fapValues(frame.probabilities);
+    if (frame.residual) {
+      fapValues = applyResidual(fapValues, frame.residual.codes, frame.residual.layout, this.description.residual);
+    }
+    const w = this.weights(interpret(fapValues, this.description.interpretation));
     for (const { mesh, targets, base } of this.parts) {
       const position = mesh.geometry.attributes.position;
       const out = position.array;
