@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from analyzer.fapu import generic_neutral
-from analyzer.pose import estimate_pose
+from analyzer.pose import CONTROL_LANDMARKS, estimate_pose
 from analyzer.residual import EYEBALL_RADIUS_RATIO, EyeballMeter, ResidualEncoder, signed_faps
 from protocol.canonical_face import load_canonical_face
 from protocol.feature_points import landmark
@@ -19,7 +19,7 @@ from protocol.residual import layout_channels
 
 NEUTRAL = generic_neutral()
 SHAPE = load_canonical_face().vertices
-FRONTAL = estimate_pose(SHAPE[:, :2] * 10.0, SHAPE)
+FRONTAL = estimate_pose(SHAPE[:, :2] * 10.0, SHAPE, CONTROL_LANDMARKS)
 LEFT_IRIS = [landmark("3.5"), *range(474, 478)]  # the left iris: its centre and ring
 RIGHT_IRIS = [landmark("3.6"), *range(469, 473)]
 

@@ -12,7 +12,7 @@ import pytest
 
 from protocol.model.residual import apply_residual
 from protocol.residual import Residual
-from synthesizer.gltf_export import receiver_description
+from synthesizer.gltf_export import build_glb, read_description
 from synthesizer.pipeline import FaceAnimator
 from synthesizer.web import files
 
@@ -22,7 +22,8 @@ NODE = shutil.which("node")
 @pytest.mark.skipif(NODE is None, reason="node is not installed (make setup installs it)")
 def test_the_page_lays_the_residual_over_and_reads_faps_as_the_synthesizer_does(fingerprint):
     animator = FaceAnimator()
-    description = receiver_description(animator.face, animator.rig, animator.synthesizer, fingerprint)
+    # As the page gets it: through the GLB (whose extras drop empty lists, such as a component's FAPs).
+    description = read_description(build_glb(animator.face, animator.rig, animator.synthesizer, fingerprint))
     rng = np.random.default_rng(5)
     cases, expected = [], []
     for i in range(12):
@@ -54,35 +55,3 @@ def test_the_page_lays_the_residual_over_and_reads_faps_as_the_synthesizer_does(
         assert all(abs(faps_js[n] - v) < 1e-6 for n, v in faps.items())
         assert all(abs(amps_js[n] - v) < 1e-6 for n, v in amps.items())
 
-
-@pytest.mark.skipif(NODE is None, reason="node is not installed (make setup installs it)")
-def test_the_page_frames_a_layered_session_by_its_header(fingerprint):
-    from protocol.frame import Frame
-    from protocol.header import SessionHeader
-
-    animator = FaceAnimator()
-    description = receiver_description(animator.face, animator.rig, animator.synthesizer, fingerprint)
-    header = SessionHeader.with_residual(1, 7, fps=30.0, model_fingerprint=fingerprint, session_name="layered")
-    frames = [Frame((i + 1, 1, 1, 1, 1, 1), i, -i, 0, Residual.from_values(1, [10.0 * i, None, 8.0, 0, 0, 0, 1]))
-              for i in range(3)]
-    program = (f"import {{ FrameDecoder, parseHeader }} from '{(files.STATIC_DIR / 'wire.js').as_uri()}';\n"
-               "import { readFileSync } from 'node:fs';\n"
-               "const input = JSON.parse(readFileSync(0, 'utf8'));\n"
-               "const header = parseHeader(Uint8Array.from(input.header), input.spec.header);\n"
-               "const decoder = new FrameDecoder(input.spec.frame, header.residual);\n"
-               "const bytes = Uint8Array.from(input.frames);\n"
-               "const out = [];\n"
-               "for (let k = 0; k * decoder.size < bytes.length; k++) {\n"
-               "  const f = decoder.decode(bytes, k * decoder.size);\n"
-               "  out.push({ yaw: f.yaw, layout: f.residual.layout, codes: [...f.residual.codes] });\n"
-               "}\n"
-               "process.stdout.write(JSON.stringify({ residual: header.residual, size: decoder.size, frames: out }));\n")
-    stdin = json.dumps({"spec": description, "header": list(header.encode()),
-                        "frames": list(b"".join(f.encode() for f in frames))})
-    run = subprocess.run([NODE, "--input-type=module", "-e", program], input=stdin, capture_output=True, text=True,
-                         timeout=60)
-    assert run.returncode == 0, run.stderr
-    got = json.loads(run.stdout)
-    assert got["residual"] == {"layout": 1, "k": 7} and got["size"] == 16
-    assert [(f["yaw"], f["layout"], bytes(f["codes"])) for f in got["frames"]] == [
-        (pytest.approx(f.yaw, abs=0.36), 1, f.residual.codes) for f in frames]

@@ -32,11 +32,12 @@ export function applyResidual(rebuilt, codes, layout, spec) {
   const direct = [];
   const coords = [];
   channels.forEach((c, i) => {
-    if (c.faps.length) {
+    const faps = c.faps ?? []; // a component's empty list does not survive the glTF's extras
+    if (faps.length) {
       let v = values[i];
-      if (v === null) v = c.faps.reduce((s, n) => s + (rebuilt.get(n) ?? 0), 0) / c.faps.length;
+      if (v === null) v = faps.reduce((s, n) => s + (rebuilt.get(n) ?? 0), 0) / faps.length;
       direct.push(v);
-      if (values[i] !== null || spec.basis?.layout === layout) c.faps.forEach((n) => out.set(n, v));
+      if (values[i] !== null || spec.basis?.layout === layout) faps.forEach((n) => out.set(n, v));
     } else {
       coords.push(values[i] ?? 0);
     }
