@@ -1,5 +1,6 @@
 """Loopback against a real TCP server: header check, frame counts, reconnect, reject."""
 
+import socket
 import threading
 
 import pytest
@@ -117,18 +118,49 @@ def test_model_mismatch_is_fatal_for_the_connection(frame_server):
         assert "MODEL_MISMATCH" in client.fatal
         assert server.sessions[0].reply.code == RejectCode.MODEL_MISMATCH
         client.submit(encode_frame([1, 0, 0, 0, 0, 0], 0, 0, 0))  # ignored, no error
-        assert len(server.sessions) == 1  # it does not retry the same header
+        # It does not retry the same header: a retry would come within 0.02-0.04 s (the backoff);
+        # none comes in 1 s, 25 times that.
+        assert not wait_for(lambda: len(server.sessions) > 1 or client.stats.attempts > 1, 1.0)
+        assert len(server.sessions) == 1 and client.stats.attempts == 1
     finally:
         client.close()
 
 
 def test_slow_network_drops_oldest_frames_not_the_capture_loop(model_and_fingerprint):
-    client = StreamClient("127.0.0.1", 9, _header(model_and_fingerprint[1]), queue_size=4)
-    client.streaming.set()  # pretend a session is up, but no thread drains the queue
-    for i in range(10):
-        client.submit(bytes([i]) * 9)
-    assert client.stats.dropped == 6
-    assert [f[0] for f, _ in client._queue] == [6, 7, 8, 9]  # the newest survive
+    """A synthesizer that accepts, then stops reading: the capture loop never blocks, the client
+    keeps the newest frames and drops the oldest, and what arrives is in order and ends with the
+    last frames submitted (real sockets; frame i is i as 9 big-endian bytes)."""
+    header = _header(model_and_fingerprint[1])
+    listener = socket.socket()
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a small window, inherited on accept
+    listener.bind(("127.0.0.1", 0))
+    listener.listen(1)
+    client = StreamClient("127.0.0.1", listener.getsockname()[1], header, queue_size=4).start()
+    conn, _ = listener.accept()
+    listener.close()
+    received = bytearray()
+    n = 200_000  # 1.8 MB: far more than the kernel holds for a peer that does not read
+    try:
+        conn.settimeout(10)
+        while len(received) < len(header):
+            received += conn.recv(len(header) - len(received))
+        conn.sendall(Accept().encode())
+        assert client.wait_streaming(5)
+        capture = threading.Thread(target=lambda: [client.submit(i.to_bytes(9, "big")) for i in range(n)])
+        capture.start()
+        capture.join(60)
+        assert not capture.is_alive()  # the stalled peer never held the capture loop
+        assert client.stats.dropped > 0
+        reader = threading.Thread(target=lambda: [received.extend(c) for c in iter(lambda: conn.recv(1 << 16), b"")])
+        reader.start()  # the peer reads again; close() sends what is queued, then disconnects
+        client.close()
+        reader.join(10)
+    finally:
+        conn.close()
+    body = bytes(received[len(header):])
+    arrived = [int.from_bytes(body[k:k + 9], "big") for k in range(0, len(body), 9)]
+    assert arrived == sorted(set(arrived)) and arrived[-4:] == list(range(n - 4, n))  # the newest survive
+    assert len(arrived) == client.stats.sent and client.stats.sent + client.stats.dropped == n
 
 
 def test_analyzer_resumes_with_a_fresh_header_after_the_synthesizer_restarts(frame_server):

@@ -76,15 +76,32 @@ def _slow_producer(n, period):
 
 
 def test_latest_frame_grabber_keeps_only_the_newest():
-    grabber = LatestFrameGrabber(_slow_producer(40, 0.002))
+    """The camera delivers bursts of ten frames while the consumer is busy (no sleeps: the test
+    opens each burst and knows when its last frame is in the grabber's hands)."""
+    bursts = 4
+    opened = [threading.Event() for _ in range(bursts)]
+    handed = [threading.Event() for _ in range(bursts)]
+
+    def camera():
+        for b in range(bursts):
+            assert opened[b].wait(10)
+            for k in range(10):
+                yield Frame(np.zeros((2, 2, 3), np.uint8), 10 * b + k, 0.0, time.perf_counter())
+            handed[b].set()  # the grabber asked for more: the burst's last frame is its newest
+
+    grabber = LatestFrameGrabber(camera())
+    frames = iter(grabber)
     seen, gaps = [], []
-    for f in grabber:
+    for b in range(bursts):
+        opened[b].set()
+        assert handed[b].wait(10)
+        f = next(frames)
         gaps.append(f.index - (seen[-1] if seen else -1) - 1)
         seen.append(f.index)
         assert f.dropped_before == gaps[-1]  # each frame carries the drops since the last one
-        time.sleep(0.02)  # a consumer ten times slower than the camera
-    assert seen[-1] == 39  # the last frame is never lost
-    assert len(seen) < 40 and grabber.dropped == 40 - len(seen) == sum(gaps)
+    assert list(frames) == []  # the camera ended, so does the grabber
+    assert seen == [9, 19, 29, 39]  # the newest of each burst; the last frame is never lost
+    assert grabber.dropped == 40 - len(seen) == sum(gaps) == 36
     assert seen == sorted(seen)
 
 

@@ -95,29 +95,34 @@ def test_a_field_overrunning_its_block_is_refused_even_with_frames_in_the_same_r
 
 
 def test_byte_at_a_time_equals_all_at_once_and_memory_stays_bounded():
-    decoder = StreamDecoder()
+    stream = STREAM + b"".join(FRAMES) * 12  # 4.7 kB: more than the smallest max_buffer
+    # The smallest buffer allowed: feeding raises LocalProtocolError if consumed bytes were kept.
+    decoder = StreamDecoder(max_buffer=MAX_HEADER_SIZE)
     events = []
     peak = 0
-    for i in range(len(STREAM)):
-        decoder.receive_data(STREAM[i:i + 1])
-        peak = max(peak, decoder.buffered, len(decoder._buf))
+    for i in range(len(stream)):
+        decoder.receive_data(stream[i:i + 1])
+        peak = max(peak, decoder.buffered)
         while (event := decoder.next_event()) is not NEED_DATA:
             events.append(event)
     decoder.receive_data(b"")
     events.append(decoder.next_event())
-    assert events == run(StreamDecoder(), [STREAM])[0]
+    assert events == run(StreamDecoder(), [stream])[0]
     assert peak <= len(HEADER_RAW)  # never more than one header's worth held
-    assert decoder.offset == len(STREAM)
+    assert decoder.offset == len(stream)
 
 
 def test_large_feed_is_compacted_on_the_next_feed():
-    decoder = StreamDecoder()
-    decoder.receive_data(STREAM + FRAMES[0][:4])
+    decoder = StreamDecoder(max_buffer=MAX_HEADER_SIZE)
+    fill = STREAM + FRAMES[0] * ((MAX_HEADER_SIZE - 4 - len(STREAM)) // FRAME_SIZE)
+    decoder.receive_data(fill + FRAMES[0][:4])  # fills the buffer to within 9 bytes of max_buffer
     while decoder.next_event() is not NEED_DATA:
         pass
     assert decoder.buffered == 4
-    decoder.receive_data(FRAMES[0][4:])
-    assert len(decoder._buf) == FRAME_SIZE  # consumed bytes were dropped
+    # Over max_buffer unless the consumed bytes are dropped first: this feed must be accepted.
+    decoder.receive_data(FRAMES[0][4:] + FRAMES[1])
+    assert decoder.buffered == 2 * FRAME_SIZE
+    assert isinstance(decoder.next_event(), FrameReceived)
     assert isinstance(decoder.next_event(), FrameReceived)
 
 
