@@ -70,9 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--stills", action="store_true",
                      help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
     neu = p.add_argument_group("neutral face (FAPUs and FAP zero points)")
-    neu.add_argument("--neutral", metavar="IMAGE_OR_VIDEO|generic", default=env_default("NINEBYTE_NEUTRAL"),
-                     help="default: the first --neutral-frames faces of the source (stills and a lone image: generic)")
-    neu.add_argument("--neutral-frames", type=int, default=5, metavar="N", help="neutral = median of N faces (default 5)")
+    neu.add_argument("--neutral", metavar="session|first-frames|generic|IMAGE_OR_VIDEO",
+                     default=env_default("NINEBYTE_NEUTRAL"),
+                     help="session (default for videos and cameras): the first --neutral-frames faces are the "
+                          "reference and the calm face is learned as the session goes; first-frames: those faces, "
+                          "fixed; generic: the average face (default for stills and a lone image); or a neutral "
+                          "photo/video of the person. The CSV's neutral column and the stats say which was used")
+    neu.add_argument("--neutral-frames", type=int, default=5, metavar="N",
+                     help="reference / first-frames neutral = median of N faces (default 5)")
     neu.add_argument("--neutral-from-labels", metavar="TSV",
                      help="stills: pair each photo with its performer's neutral photos (columns path, performer, posed_label)")
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")

@@ -29,7 +29,7 @@ from pathlib import Path
 from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
-from analyzer.neutral import GENERIC, resolve_neutral
+from analyzer.neutral import GENERIC, SESSION_MODES, resolve_neutral
 from analyzer.outputs import CsvSink, Outputs, ProgressBar, RecordingSink, StageStats, median
 from analyzer.pipeline import FrameMeasurer, analyze_frames, analyze_stills, load_expression_filter
 from analyzer.pose import DEFAULT_POSE_POINTS, control_set
@@ -53,7 +53,7 @@ class AnalyzerConfig:
     csv: str | None = None
     stats_json: str | None = None
     stills: bool = False
-    neutral: str | None = None  # None: first frames (stills: generic); "generic"; a file
+    neutral: str | None = None  # None/"session": learned over the session (stills: generic); "first-frames"; "generic"; a file
     neutral_frames: int = 5
     neutral_from_labels: str | None = None
     neutral_map: str | None = None
@@ -134,6 +134,7 @@ class Analyzer:
         self.stream_failure: str | None = None
         self._token: str | None = None
         self._tls = None  # ssl.SSLContext when connecting with TLS
+        self._measurer: FrameMeasurer | None = None
 
     def request_stop(self, *_args) -> None:
         self.stop_event.set()
@@ -163,7 +164,11 @@ class Analyzer:
         # A lone image has no "first frames" to be neutral: it gets the generic face.
         lone_still = source.still and source.frame_count == 1
         neutral = cfg.neutral or (GENERIC if cfg.stills or lone_still else None)
-        if neutral is not None and not (cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
+        if neutral in SESSION_MODES and (cfg.stills or lone_still):
+            raise ConfigError(f"--neutral {neutral} learns the neutral from a video; for photos use generic, "
+                              "a neutral photo, --neutral-from-labels or --neutral-map")
+        if neutral is not None and neutral not in SESSION_MODES and not (
+                cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
             neutral = resolve_neutral(neutral, cfg.neutral_frames, control=control, weights=weights)
         return _Session(filt, header, control, weights, neutral)
 
@@ -215,8 +220,8 @@ class Analyzer:
         if cfg.residual and session.expression_filter is not None:
             from protocol.model import FapSynthesizer
             encoder = ResidualEncoder(FapSynthesizer(session.expression_filter.model), DEFAULT_LAYOUT)
-        measurer = FrameMeasurer(session.expression_filter, control=session.control, weights=session.weights,
-                                 residual=encoder)
+        measurer = self._measurer = FrameMeasurer(session.expression_filter, control=session.control,
+                                                  weights=session.weights, residual=encoder)
         if cfg.stills:
             return analyze_stills(source, neutral=session.neutral, neutral_from_labels=cfg.neutral_from_labels,
                                   neutral_map=cfg.neutral_map, max_frames=cfg.max_frames, stop=self.stop_event,
@@ -229,6 +234,8 @@ class Analyzer:
         extra = {"wall_s": round(wall, 3), "dropped_capture": stats.dropped_capture,
                  "interrupted": self.stop_event.is_set()}
         self.summary = stats.summary_line(extra)
+        if self._measurer is not None:  # what the FAPs were measured against (after the summary line)
+            extra["neutral"] = self._measurer.neutral_report()
         if self.client is not None:
             cs = self.client.stats
             extra["network"] = {"sent": cs.sent, "dropped": cs.dropped, "dropped_offline": cs.dropped_offline,

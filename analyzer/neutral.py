@@ -1,7 +1,11 @@
-"""Where the neutral face comes from: the first frames, a file, the generic face, or labels.
+"""Where the neutral face comes from: the session, the first frames, a file, the generic face, or labels.
 
-* `NeutralCollector`: the default for sequences; the median of the first N frames that
-  show a face (the paper's sequences start neutral).
+* ``--neutral session`` (the default for videos and cameras): the first N faces are the
+  *reference* (shape model, FAPUs, first zero points; `NeutralCollector`), and the person's
+  calm face is then estimated as the session goes, per FAP (`analyzer.running_neutral`):
+  nothing assumes the first frames are calm.
+* ``--neutral first-frames``: the median of the first N frames that show a face, fixed (the
+  paper's sequences start neutral).
 * `neutral_from_file`: ``--neutral IMAGE_OR_VIDEO`` (a video gives its first N faces).
 * `generic_neutral` (``--neutral generic``): MediaPipe's canonical face.
 * `LabelledNeutrals`: for photo collections (``--neutral-from-labels labels.tsv``): each
@@ -28,6 +32,9 @@ from analyzer.tracker import Detection, FaceTracker
 log = logging.getLogger(__name__)
 
 GENERIC = "generic"
+SESSION = "session"  # first faces as the reference, calm zero points learned as the session goes
+FIRST_FRAMES = "first-frames"  # the first faces, fixed
+SESSION_MODES = (SESSION, FIRST_FRAMES)
 
 
 class NeutralCollector:
@@ -86,8 +93,9 @@ def neutral_from_file(path: str | Path, frames: int = 5, **pose_points) -> Neutr
 
 
 def resolve_neutral(spec: str | None, frames: int = 5, **pose_points) -> NeutralFace | None:
-    """``--neutral`` value -> a fixed neutral face, or None for "the first frames of the source"."""
-    if spec is None or spec == "":
+    """``--neutral`` value -> a fixed neutral face, or None for one found in the source itself
+    (`SESSION` or `FIRST_FRAMES`; None and "" mean `SESSION`)."""
+    if spec is None or spec == "" or spec in SESSION_MODES:
         return None
     if spec == GENERIC:
         return generic_neutral()

@@ -13,8 +13,11 @@ CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``
 point misfit / 0.25 cm); 0 without a face), ``yaw_deg, pitch_deg, roll_deg``
 (`protocol.pose_convention`), one ``fap_<key>`` per measured key of `protocol.facs.MEASURES`
 in FAPU (empty: missing), the eyeball FAPs ``fap_23 .. fap_26`` in AU (`analyzer.residual`;
-empty while an eye is closed), then ``p_<expression>`` in wire order (empty under --no-model).
-Empty cells, never zeros, for what was not measured.
+empty while an eye is closed), then ``p_<expression>`` in wire order (empty under --no-model),
+then ``neutral``: what the FAPs were measured against (``session``: the calm face learned as
+the session goes, `analyzer.running_neutral`; ``first-frames``; ``generic``; ``file``;
+``labels``/``map`` for stills; empty without a face). Empty cells, never zeros, for what was
+not measured.
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ BASE_COLUMNS = ("frame", "timestamp_s", "success", "confidence", "yaw_deg", "pit
 
 
 def csv_columns(stills: bool = False) -> tuple[str, ...]:
-    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS
+    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS + ("neutral",)
 
 
 def _num(value: float | None, digits: int) -> str:
@@ -65,6 +68,7 @@ class CsvSink:
         row += [_num(eyeballs.get(n), 0) for n in EYEBALL_FAPS]
         probs = r.probabilities
         row += [_num(None if probs is None else float(p), 6) for p in (probs if probs is not None else [None] * 6)]
+        row.append(r.neutral)
         self._writer.writerow(row)
 
     def close(self) -> None:

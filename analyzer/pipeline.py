@@ -30,7 +30,8 @@ from analyzer.capture import Prefetcher, threaded_frames
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
-from analyzer.neutral import GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
+from analyzer.neutral import FIRST_FRAMES, GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
+from analyzer.running_neutral import CalmZeroPoints, reads_calm
 from analyzer.pose import Pose, control_set, face_frame_points
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
@@ -55,6 +56,8 @@ class FrameResult:
     timings: stage -> milliseconds for this frame (read-only: what happens to the result
       later, such as sending it, is timed by whoever does it).
     dropped_before: frames the live capture dropped since the previous result.
+    neutral: what the FAPs were measured against ("session", "first-frames", "generic", "file",
+      "fixed", "labels", "map"; "" without a neutral).
     """
 
     index: int
@@ -72,6 +75,7 @@ class FrameResult:
     pose: Pose | None = None
     dropped_before: int = 0
     eyeballs: dict[int, float | None] | None = None  # gaze FAPs 23-26 in AU, None without a face
+    neutral: str = ""
 
 
 def load_expression_filter():
@@ -105,6 +109,9 @@ class FrameMeasurer:
         # The neutral face must be calibrated with the same control points as the frames.
         self.pose_points = {"control": control, "weights": weights}
         self._last_angles = (0.0, 0.0, 0.0)
+        # `analyze_frames` / `analyze_stills` set these: calm zero points learned over the session, or none.
+        self.zero_points: CalmZeroPoints | None = None
+        self.neutral_kind = "fixed"
 
     def extractor(self, neutral: NeutralFace) -> FapExtractor:
         key = id(neutral)
@@ -126,6 +133,15 @@ class FrameMeasurer:
             self.residual.reset()
         self._last_angles = (0.0, 0.0, 0.0)
 
+    def neutral_report(self) -> dict:
+        """For the stats: what the FAPs were measured against, and the learned zero points."""
+        out: dict = {"kind": self.neutral_kind}
+        if self.zero_points is not None:
+            z = self.zero_points
+            out.update(frames=z.frames, calm_frames=z.calm_frames,
+                       zero_points_fapu={k: v for k, v in z.offsets().items() if v != 0.0})
+        return out
+
     def measure(self, frame: Frame, det: Detection | None, neutral: NeutralFace | None,
                 track_ms: float) -> FrameResult:
         timings = {"decode": frame.decode_ms, "track": track_ms}
@@ -136,7 +152,9 @@ class FrameMeasurer:
             pose, points = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
             t1 = time.perf_counter()
             in_frame = det.in_frame()
-            faps = self.extractor(neutral).measure(points, pose, in_frame)
+            raw = faps = self.extractor(neutral).measure(points, pose, in_frame)
+            if self.zero_points is not None:
+                faps = self.zero_points.correct(raw)
             eyeballs = self.eyeball_meter(neutral).measure(points, pose, in_frame)
             t2 = time.perf_counter()
             timings["pose"] = (t1 - t0) * 1000.0
@@ -156,9 +174,12 @@ class FrameMeasurer:
             timings["send"] = (time.perf_counter() - t3) * 1000.0
         if pose is not None:
             self._last_angles = pose.angles
+        if self.zero_points is not None and faps is not None:
+            self.zero_points.observe(raw, frame.timestamp_s, reads_calm(probabilities))
         return FrameResult(frame.index, frame.timestamp_s, frame.captured, det is not None, confidence,
                            pose.angles if pose is not None else None, faps, probabilities, frame_bytes,
-                           MappingProxyType(timings), frame.name, det, pose, frame.dropped_before, eyeballs)
+                           MappingProxyType(timings), frame.name, det, pose, frame.dropped_before, eyeballs,
+                           self.neutral_kind if neutral is not None else "")
 
 
 def _tracked(frames, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None):
@@ -213,9 +234,11 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
                    transform: bool = False) -> Iterator[FrameResult]:
     """Analyse a frame sequence (VIDEO-mode tracking): yields one `FrameResult` per frame.
 
-    neutral: a `NeutralFace`, "generic", a file path, or None (the first ``neutral_frames``
-    faces of this source; their results are held back until the neutral is known, so
-    every frame is measured against the same neutral).
+    neutral: a `NeutralFace`, "generic", a file path, "first-frames" (the first
+    ``neutral_frames`` faces of this source; their results are held back until the neutral is
+    known, so every frame is measured against the same neutral) or None / "session" (those
+    faces as the reference, the calm zero points then learned as the session goes,
+    `analyzer.running_neutral`).
     blendshapes, transform: also give each `Detection` the landmarker's blendshape scores,
     its facial transformation matrix.
     """
@@ -227,6 +250,8 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
                  else resolve_neutral(neutral, neutral_frames, **m.pose_points))
         # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
         tracker = video_tracker(blendshapes, transform)
+        m.neutral_kind = _neutral_kind(neutral)
+        m.zero_points = CalmZeroPoints() if m.neutral_kind == "session" else None
         with _tracking(src, tracker, stop, max_frames, ahead=True) as tracked:
             if fixed is not None:
                 for frame, det, track_ms in tracked:
@@ -236,6 +261,15 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
     finally:
         if own:
             src.close()
+
+
+def _neutral_kind(spec: NeutralFace | str | None) -> str:
+    """The CSV's and the stats' name for what a session is measured against."""
+    if isinstance(spec, NeutralFace):
+        return "fixed"
+    if spec in (None, "", "session"):
+        return "session"
+    return spec if spec in (FIRST_FRAMES, GENERIC) else "file"
 
 
 def _against_first_faces(tracked, collector: NeutralCollector, m: FrameMeasurer) -> Iterator[FrameResult]:
@@ -280,6 +314,9 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
         folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
         # Tracked in this thread: the per-image neutrals use the same landmarker between images.
         with _tracking(src, tracker, stop, max_frames, ahead=False) as tracked:
+            m.zero_points = None
+            m.neutral_kind = ("labels" if neutral_from_labels else "map" if neutral_map
+                              else _neutral_kind(neutral or GENERIC))
             if neutral_from_labels:
                 provider = LabelledNeutrals(neutral_from_labels, tracker, **m.pose_points).for_image
             elif neutral_map:
