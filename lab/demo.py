@@ -166,18 +166,28 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
         raise DemoError(f"source {source!r} does not exist")
     sessions = out_dir / "sessions"
     shutil.rmtree(sessions, ignore_errors=True)  # the demo's own output folder: last run's sessions go
+    limit = max_frames or (300 if camera else None)  # a camera never ends by itself
+    _run_both(source, out_dir, sessions, size, limit)
+    recording = read_recording(out_dir / "demo.nb")
+    fps = recording.header.fps or 30.0
+    n = _pictures(source, camera, out_dir, sessions, recording, fps)
+    summary = _summary(out_dir, recording, fps, n)
+    write_stats_json(out_dir / "demo_summary.json", summary)
+    return summary
+
+
+def _run_both(source: str, out_dir: Path, sessions: Path, size: str, limit: int | None) -> None:
+    """The synthesizer as a server, the analyzer streaming the source to it; both stopped cleanly."""
     port = _free_port()
     py = sys.executable
-    synth_stats, analyzer_stats = out_dir / "synthesizer_stats.json", out_dir / "analyzer_stats.json"
     synth = subprocess.Popen(
         [py, "-m", "synthesizer", "serve", "--listen", f"127.0.0.1:{port}", "--out", str(sessions),
-         "--size", size, "--stats-json", str(synth_stats)])
+         "--size", size, "--stats-json", str(out_dir / "synthesizer_stats.json")])
     try:
         _wait_listening(port, synth)
         cmd = [py, "-m", "analyzer", source, "--connect", f"127.0.0.1:{port}",
                "--record", str(out_dir / "demo.nb"), "--csv", str(out_dir / "demo.csv"),
-               "--stats-json", str(analyzer_stats), "--session-name", "demo"]
-        limit = max_frames or (300 if camera else None)  # a camera never ends by itself
+               "--stats-json", str(out_dir / "analyzer_stats.json"), "--session-name", "demo"]
         if limit:
             cmd += ["--max-frames", str(limit)]
         rc = subprocess.run(cmd).returncode
@@ -192,8 +202,9 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
             synth.kill()
             raise DemoError("the synthesizer did not shut down within 120 s")
 
-    recording = read_recording(out_dir / "demo.nb")
-    fps = recording.header.fps or 30.0
+
+def _pictures(source: str, camera: bool, out_dir: Path, sessions: Path, recording, fps: float) -> int:
+    """demo.mp4 (input | avatar over the bars) and the two plots; returns the frames composed."""
     probabilities = np.array([f.probabilities for f in recording.frames])
     mp4s = sorted(sessions.glob("*.mp4"))
     if not mp4s:
@@ -209,13 +220,16 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
                        f"Expression probabilities received ({Path(source).name})")
     if fap_csv.exists():
         plot_faps(fap_csv, fps, out_dir / "demo_faps.png", "FAPs reconstructed at the synthesizer")
+    return n
 
+
+def _summary(out_dir: Path, recording, fps: float, composed: int) -> dict:
     size_bytes = (out_dir / "demo.nb").stat().st_size
     header_bytes = size_bytes - FRAME_SIZE * len(recording.frames) - recording.truncated_bytes
-    a, s = _stats(analyzer_stats), _stats(synth_stats)
-    summary = {
+    a, s = _stats(out_dir / "analyzer_stats.json"), _stats(out_dir / "synthesizer_stats.json")
+    return {
         "frames": len(recording.frames),
-        "frames_composed": n,
+        "frames_composed": composed,
         "bytes_sent": size_bytes,
         "header_bytes": header_bytes,
         "bytes_per_frame": (size_bytes - header_bytes) / max(1, len(recording.frames)),
@@ -223,8 +237,6 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
         "synthesizer_fps": s.get("fps"),
         "kbit_per_s": FRAME_SIZE * 8 * fps / 1000,
     }
-    write_stats_json(out_dir / "demo_summary.json", summary)
-    return summary
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,8 @@ import sys
 import time
 from pathlib import Path
 
-from lab.evaluation.experiments import Context, data_note, run_all
+from lab.evaluation.context import Context
+from lab.evaluation.experiments import data_note, run_all
 from lab.evaluation.report import write_report
 from protocol.asset_dir import PROJECT_ROOT
 

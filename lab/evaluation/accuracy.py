@@ -17,7 +17,7 @@ import numpy as np
 
 from lab.evaluation import plots
 from lab.evaluation.clips import ClipUnavailable, _file_hash, run_analyzer_to_csv
-from lab.evaluation.experiments import Context, Unavailable
+from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.report import Section
 from lab.shared_data import shared_data_root
 from protocol.vocabulary import EXPRESSIONS
@@ -110,27 +110,12 @@ def accuracy(ctx: Context) -> Section:
 
     # 1. held out: leave-one-performer-out (the model helper's evaluator, reused as is)
     lopo, prior = _cached_held_out(csv_path, labels_path)
-    rows = []
-    for name, run in (("leave-one-performer-out: model learned on the other performers (lab.model.evaluate)",
-                       lopo), ("expert prior, no learning (saw no data)", prior)):
-        if isinstance(run, str):
-            rows.append([name, "n/a", f"not available: {run}"])
-        else:
-            y, yhat = run
-            rows.append([name, len(y), float(np.mean(y == yhat)) if len(y) else float("nan")])
+    rows = _held_out_rows(lopo, prior)
     # 2. the shipped path: the analyzer's own probabilities with the committed model
-    hits = total = 0
-    conf = np.zeros((6, 6), int)
-    for name, r in labels.items():
-        if r["posed_label"] in EXPRESSIONS and name in probs:
-            pred = int(np.argmax(probs[name]))
-            truth = EXPRESSIONS.index(r["posed_label"])
-            conf[truth, pred] += 1
-            total += 1
-            hits += pred == truth
+    conf = _committed_confusion(labels, probs)
     shipped = "committed model through the analyzer CLI" + (
         " — IN-SAMPLE: this model was learned on these photos" if in_sample else "")
-    rows.append([shipped, total, hits / total if total else float("nan")])
+    rows.append([shipped, int(conf.sum()), np.trace(conf) / conf.sum() if conf.sum() else float("nan")])
     s.text(f"{n_expr} expression photos (posed label = truth; chance 1/6 = 0.167), each measured by the analyzer "
            "against its own performer's calm photos (`--stills --neutral-from-labels labels_all.tsv`).")
     s.table(["model", "n", "top-1 accuracy"], rows)
@@ -149,6 +134,38 @@ def accuracy(ctx: Context) -> Section:
     s.figure("Confusion matrix of the committed model through the analyzer" + (" (in-sample)." if in_sample else "."),
              plots.confusion(ctx.figures / "tcce_confusion_committed.png", conf, EXPRESSIONS,
                              "tcce_dev, committed model" + (" (in-sample)" if in_sample else "")))
+    _neutral_photos(s, ctx, labels, probs)
+    s.text("Where this stands: landmark/geometry-based six-class classifiers evaluated person-independently on "
+           "posed databases (e.g. Cohn-Kanade, usually at the apex frame with the sequence's own neutral frame) "
+           "are commonly reported well above 50%, often 70-90% — an orientation, not a like-for-like comparison "
+           "(other data, other protocols).  The paper reports no per-image accuracy; it argues for the temporal "
+           "course.  The held-out row is the honest number for this system on stills; the in-sample row is only "
+           "an upper reference.")
+    return s
+
+
+def _held_out_rows(lopo, prior) -> list[list]:
+    rows = []
+    for name, run in (("leave-one-performer-out: model learned on the other performers (lab.model.evaluate)",
+                       lopo), ("expert prior, no learning (saw no data)", prior)):
+        if isinstance(run, str):
+            rows.append([name, "n/a", f"not available: {run}"])
+        else:
+            y, yhat = run
+            rows.append([name, len(y), float(np.mean(y == yhat)) if len(y) else float("nan")])
+    return rows
+
+
+def _committed_confusion(labels: dict, probs: dict) -> np.ndarray:
+    """(6, 6) counts, rows the posed label, columns the arg max of the analyzer's probabilities."""
+    conf = np.zeros((6, 6), int)
+    for name, r in labels.items():
+        if r["posed_label"] in EXPRESSIONS and name in probs:
+            conf[EXPRESSIONS.index(r["posed_label"]), int(np.argmax(probs[name]))] += 1
+    return conf
+
+
+def _neutral_photos(s: Section, ctx: Context, labels: dict, probs: dict) -> None:
     neutral = np.array([probs[n] for n, r in labels.items() if r["posed_label"] == "neutral" and n in probs])
     if len(neutral):
         tv = 0.5 * np.abs(neutral - 1 / 6).sum(axis=1)
@@ -160,10 +177,3 @@ def accuracy(ctx: Context) -> Section:
         s.figure("Mean distribution on the neutral photos (± sd); dotted = uniform.",
                  plots.distribution_bars(ctx.figures / "tcce_neutral.png", neutral.mean(axis=0),
                                          neutral.std(axis=0), "tcce_dev neutral photos: P(expression)"))
-    s.text("Where this stands: landmark/geometry-based six-class classifiers evaluated person-independently on "
-           "posed databases (e.g. Cohn-Kanade, usually at the apex frame with the sequence's own neutral frame) "
-           "are commonly reported well above 50%, often 70-90% — an orientation, not a like-for-like comparison "
-           "(other data, other protocols).  The paper reports no per-image accuracy; it argues for the temporal "
-           "course.  The held-out row is the honest number for this system on stills; the in-sample row is only "
-           "an upper reference.")
-    return s

@@ -10,7 +10,7 @@ from __future__ import annotations
 import logging
 
 from lab.evaluation.clips import ClipUnavailable, replay_to_csv
-from lab.evaluation.experiments import Context, Unavailable
+from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.fap_fidelity import (
     GROUPS,
     MIN_RANGE_FAPU,

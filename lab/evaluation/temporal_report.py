@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 
 from lab.evaluation import plots
-from lab.evaluation.experiments import Context, Unavailable
+from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.report import Section
 from lab.evaluation.temporal import HEADER, dynamics_row, pooled_row
 from lab.model.dynamics import filter_output, leave_one_subject_out, score_sequence, summary

@@ -20,7 +20,7 @@ import logging
 import numpy as np
 
 from lab.evaluation import plots
-from lab.evaluation.experiments import Context, Unavailable
+from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.fap_sequence import CODED_FAPS, faps_from_measures, measures_from_faps
 from lab.evaluation.report import Section
 from lab.evaluation.system import filter_probabilities, nine_byte_round_trip
@@ -139,6 +139,20 @@ def tolerance(ctx: Context) -> Section:
                         system_fap_values(bad, clip.pose_deg, model)[0]),
     }
     mw = float(np.linalg.norm(face.point("8.3") - face.point("8.4")))
+    rows, traces, vertices = _mouth_motion(face, rig, runs, mw)
+    _describe(s, clip.name, start, half, touched, mw, rows)
+    s.table(["approach", "corner jump, clean FAPs (cm)", "corner jump, corrupted (cm)",
+             "corner deviation (cm)", "corner deviation (% mouth width)", "8.1 jump, corrupted (cm)",
+             "8.1 deviation (cm)"], rows)
+    s.figure("Largest frame-to-frame move of the mouth corners (8.3/8.4) per frame; dotted lines = corrupted frames.",
+             plots.jump_traces(ctx.figures / "fig24_corner_jumps.png", traces, touched,
+                               f"Fig. 24: mouth-corner motion under FAP errors, clip {clip.name}"))
+    _rendered_frames(s, ctx, clip, face, vertices, start, touched)
+    return s
+
+
+def _mouth_motion(face, rig, runs: dict, mw: float) -> tuple[list, dict, dict]:
+    """Per approach: its table row, its corner-jump traces (clean, corrupted), its corrupted vertices."""
     rows, traces, vertices = [], {}, {}
     for name, (f_clean, f_bad) in runs.items():
         t_clean, _ = point_tracks(rig, face, f_clean)
@@ -152,10 +166,14 @@ def tolerance(ctx: Context) -> Section:
         rows.append([name, float(j_clean[:, corners].max()), float(j_bad[:, corners].max()),
                      float(dev[:, corners].max()), float(100 * dev[:, corners].max() / mw),
                      float(j_bad[:, 2].max()), float(dev[:, 2].max())])
+    return rows, traces, vertices
+
+
+def _describe(s: Section, clip_name: str, start: int, half: int, touched, mw: float, rows: list) -> None:
     desc = "; ".join(f"frame {f}: FAP {n} " + ("set to 0" if a == "set" and k == 0 else
                                               (f"× {k:g}" if a == "set" else f"+ {k:g} × its value"))
                      for f, n, a, k in CORRUPTIONS)
-    s.text(f"Clip {clip.name} (smile).  Sequence frame 0 = clip frame {start} (10 frames before P(happiness) is "
+    s.text(f"Clip {clip_name} (smile).  Sequence frame 0 = clip frame {start} (10 frames before P(happiness) is "
            f"half-way, at clip frame {half}), so the paper's frames 13 and 15 fall on the rising smile; "
            f"corrupted clip frames {touched}.  Corruptions (sequence frames): {desc}.  Distances in the face "
            f"model's centimetres (its mouth width 8.3–8.4 is {mw:.2f} cm).  'jump' = largest frame-to-frame move "
@@ -167,12 +185,9 @@ def tolerance(ctx: Context) -> Section:
            f"({rows[1][4]:.1f}%).  Note the other side too: this system's own corner motion on clean FAPs "
            f"(largest jump {rows[1][1]:.2f} cm vs {rows[0][1]:.2f} cm direct) is as fast as the DBN's probability "
            "changes, which can be abrupt where it saturates.")
-    s.table(["approach", "corner jump, clean FAPs (cm)", "corner jump, corrupted (cm)",
-             "corner deviation (cm)", "corner deviation (% mouth width)", "8.1 jump, corrupted (cm)",
-             "8.1 deviation (cm)"], rows)
-    s.figure("Largest frame-to-frame move of the mouth corners (8.3/8.4) per frame; dotted lines = corrupted frames.",
-             plots.jump_traces(ctx.figures / "fig24_corner_jumps.png", traces, touched,
-                               f"Fig. 24: mouth-corner motion under FAP errors, clip {clip.name}"))
+
+
+def _rendered_frames(s: Section, ctx: Context, clip, face, vertices: dict, start: int, touched) -> None:
     frames = [start + f for f in (12, 13, 14, 15, 16, 18, 21, 24) if start + f < clip.n_frames] or list(range(min(6, clip.n_frames)))
     pics = _render_rows(face, {"this system": vertices["this system"], "direct FAPs": vertices["direct FAPs"]},
                         frames)
@@ -184,4 +199,3 @@ def tolerance(ctx: Context) -> Section:
                  "directly by the corrupted FAPs).",
                  plots.image_rows(ctx.figures / "fig24_frames.png", crops,
                                   f"Fig. 24: corrupted frames {touched}, clip {clip.name}"))
-    return s

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from lab.evaluation.clips import DEMO_CLIP, PROJECT_ROOT, read_analyzer_csv
-from lab.evaluation.experiments import Context, Unavailable, ideal_course, run_all
+from lab.evaluation.context import Context, Unavailable
+from lab.evaluation.course import ideal_course
+from lab.evaluation.experiments import run_all
 from lab.evaluation.fap_sequence import CODED_FAPS
 from lab.evaluation.report import Section, write_report
 from lab.evaluation.system import fidelity
