@@ -41,7 +41,8 @@ def run_probe(name: str, args, raw: dict) -> list:
         return flood_rows(raw["flood"])
     if name == "lockout":
         from .lockout import run_lockout
-        raw["lockout"] = [run_lockout(work / "lockout", kind) for kind in ("handshake", "frames")]
+        raw["lockout"] = [run_lockout(work / "lockout", kind, reconnect)
+                          for kind, reconnect in (("handshake", True), ("frames", False), ("frames", True))]
         return lockout_rows(raw["lockout"])
     if name == "hard_stops":
         from .hard_stops import MODES, run_hard_stop

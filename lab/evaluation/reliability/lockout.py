@@ -1,10 +1,11 @@
 """Slow clients holding a server at its limit: how long until a real session gets in.
 
-Two kinds of dripping client, ``count`` of each kind in its own run (the server's default
-limit is 16 sessions), each reconnecting as soon as the server drops it, as a persistent
-attacker would:
+Two kinds of dripping client, ``count`` of a kind per run (the server's default limit is 16
+sessions):
 * handshake drippers send a session header one byte a second;
 * frame drippers send a valid header, then one frame every three seconds.
+Either kind may reconnect as soon as the server drops it, as a persistent attacker would (on
+loopback every client has the same address, the real one too, so no per-address limit helps).
 A real client then asks for a session every 0.25 s (BUSY and drops are retried) until it is
 accepted or ``give_up_s`` pass.
 """
@@ -21,9 +22,11 @@ from protocol.header import Accept, SessionHeader
 from .processes import Server, fingerprint, frame_bytes, open_session
 
 
-def _drip(kind: str, port: int, fp: bytes, stop: threading.Event, name: str) -> None:
+def _drip(kind: str, port: int, fp: bytes, stop: threading.Event, name: str, reconnect: bool) -> None:
     header = SessionHeader(30, fp, session_name=name).encode()
-    while not stop.is_set():
+    first = True
+    while not stop.is_set() and (first or reconnect):
+        first = False
         try:
             sock = socket.create_connection(("127.0.0.1", port), timeout=5)
         except OSError:
@@ -64,19 +67,20 @@ def time_to_accept(port: int, fp: bytes, give_up_s: float) -> tuple[float | None
     return None, attempts
 
 
-def run_lockout(out: Path, kind: str, count: int = 16, give_up_s: float = 30.0) -> dict:
+def run_lockout(out: Path, kind: str, reconnect: bool, count: int = 16, give_up_s: float = 30.0) -> dict:
     fp = fingerprint()
-    server = Server.start(out / kind, png_frames=False)
+    server = Server.start(out / f"{kind}-{'reconnecting' if reconnect else 'once'}", png_frames=False)
     stop = threading.Event()
-    drippers = [threading.Thread(target=_drip, args=(kind, server.port, fp, stop, f"drip{i}"), daemon=True)
-                for i in range(count)]
+    drippers = [threading.Thread(target=_drip, args=(kind, server.port, fp, stop, f"drip{i}", reconnect),
+                                 daemon=True) for i in range(count)]
     try:
         time.sleep(1.0)
         for t in drippers:
             t.start()
         time.sleep(2.0)  # every dripper connected and started dripping
         seconds, attempts = time_to_accept(server.port, fp, give_up_s)
-        return {"kind": kind, "drippers": count, "accepted_after_s": None if seconds is None else round(seconds, 2),
+        return {"kind": kind, "reconnect": reconnect, "drippers": count,
+                "accepted_after_s": None if seconds is None else round(seconds, 2),
                 "give_up_s": give_up_s, "attempts": attempts, "server_alive": server.proc.poll() is None}
     finally:
         stop.set()

@@ -92,7 +92,8 @@ def lockout_rows(results: list[dict]) -> list[Row]:
         target = HANDSHAKE_LOCKOUT_TARGET_S if r["kind"] == "handshake" else STALL_LOCKOUT_TARGET_S
         what = "a header a byte a second" if r["kind"] == "handshake" else "a header, then a frame every 3 s"
         seconds = r["accepted_after_s"]
-        rows.append(Row("slow clients", f"{r['drippers']} clients sending {what} (reconnecting): time until a real "
+        again = "reconnecting when dropped" if r.get("reconnect", True) else "once each"
+        rows.append(Row("slow clients", f"{r['drippers']} clients sending {what} ({again}): time until a real "
                         "session is accepted", f"<= {target:.0f} s",
                         f"not within {r['give_up_s']:.0f} s" if seconds is None else f"{seconds:.1f} s",
                         seconds is not None and seconds <= target))
