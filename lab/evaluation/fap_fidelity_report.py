@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import logging
 
+import numpy as np
+
 from lab.evaluation.clips import ClipUnavailable, replay_to_csv
 from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.fap_fidelity import (
@@ -49,14 +51,33 @@ def _clip_scores(ctx: Context):
     return out, notes
 
 
-def fap_fidelity_section(ctx: Context) -> Section:
-    s = Section("7. FAP fidelity: measured vs rebuilt FAPs")
-    clips, notes = _clip_scores(ctx)
+def _nine_byte_scores(ctx: Context) -> list:
+    """The same comparison for the six probabilities alone: the recorded P(Theta) through the
+    9-byte frame and `FapSynthesizer` (what a 9-byte session rebuilds), no residual layer."""
+    from lab.evaluation.temporal import rebuilt_faps
+
+    model, out = ctx.model(), []
+    for name, clip in ctx.clips().items():
+        if np.isfinite(clip.probabilities).all():
+            measured = faps_from_measures(clip.measures)
+            out.append(clip_fidelity(name, {f: measured[:, j] for j, f in enumerate(CODED_FAPS)},
+                                     rebuilt_faps(clip.probabilities, model)))
+    return out
+
+
+def _summary_with_video_dev(clips) -> tuple[list[str], list[list[object]]]:
     header, rows = summary_rows(clips)
     video_dev = [c for c in clips if c.name != "demo"]
     if video_dev and len(video_dev) < len(clips):
         _, pooled = summary_rows(video_dev)
         rows.insert(-1, ["video_dev clips", *pooled[-1][1:]])
+    return header, rows
+
+
+def fap_fidelity_section(ctx: Context) -> Section:
+    s = Section("7. FAP fidelity: measured vs rebuilt FAPs")
+    clips, notes = _clip_scores(ctx)
+    header, rows = _summary_with_video_dev(clips)
     groups = "; ".join(f"{g}: FAPs {', '.join(map(str, f))}" for g, f in GROUPS.items())
     s.text(f"Per clip, the Pearson correlation r between each FAP the analyzer measured and the FAP the "
            f"synthesizer rebuilt from the recorded wire bytes (`python -m synthesizer replay REC --csv`), over "
@@ -66,7 +87,16 @@ def fap_fidelity_section(ctx: Context) -> Section:
            f"Pooled rows take the median over all (clip, FAP) pairs.  Groups: {groups}.  Command: "
            f"`python -m lab.evaluation.fap_fidelity MEASURED.csv REBUILT.csv ...`.",
            *[f"note: {n}" for n in notes])
+    s.text("As replayed from each clip's recording (the layout the analyzer negotiated: the 9 bytes, plus the "
+           "residual layer where the session has one):")
     s.table(header, rows)
-    s.text("Every moving FAP of every clip:")
+    nine = _nine_byte_scores(ctx)
+    if nine:
+        s.text("The six probabilities alone: the same recorded P(Theta) through the 9-byte frame and the "
+               "synthesis BN's calibrated Eq. 11 (`protocol.model.synthesis`), no residual layer - what a "
+               "9-byte session rebuilds (in-process; `python -m lab.evaluation.temporal CLIP.csv --as-sent "
+               "--fidelity` prints it):")
+        s.table(*_summary_with_video_dev(nine))
+    s.text("Every moving FAP of every clip (as replayed):")
     s.table(*per_fap_rows(clips))
     return s
