@@ -13,7 +13,7 @@ than half closed hides its iris (the landmarker then guesses), so its gaze is mi
 it is for points outside the image or a side turned away (`analyzer.faps` limits).
 
 `ResidualEncoder` turns one frame's measurements into the layer's bytes (`protocol.residual`):
-the jaw and both upper lids as measured, the gaze of both eyes together (they turn together;
+the jaw and each eye's closure as measured, the gaze of both eyes together (they turn together;
 vergence at screen distance is below the measurement noise), held while the eyes are closed
 (the eyeball does not snap to the centre during a blink), and the learned components of what
 the expression model and these channels leave unexplained (`protocol.model.residual`).
@@ -31,7 +31,7 @@ from analyzer.faps import ReliabilityLimits
 from analyzer.pose import Pose
 from protocol.feature_points import landmark
 from protocol.frame import decode_frame
-from protocol.residual import DEFAULT_LAYOUT, EYEBALL_FAPS, Residual, layout_channels
+from protocol.residual import DEFAULT_LAYOUT, EYEBALL_FAPS, Channel, Residual, layout_channels
 from protocol.vocabulary import ANGULAR_UNIT_RAD
 
 # The iris centre turns on a circle of about 10 mm (it sits ~3.5 mm behind the cornea's apex,
@@ -93,15 +93,13 @@ class ResidualEncoder:
     def reset(self) -> None:
         self._held.clear()
 
-    def direct_value(self, faps: tuple[int, ...], measured: Mapping[int, float | None]) -> float | None:
-        """A direct channel's value: the mean of its FAPs that were measured; gaze is held."""
-        values = [measured[n] for n in faps if measured.get(n) is not None]
-        if values:
-            value = float(np.mean(values))
-            if faps[0] in EYEBALL_FAPS:
-                self._held[faps] = value
-            return value
-        return self._held.get(faps)
+    def direct_value(self, channel: Channel, measured: Mapping[int, float | None]) -> float | None:
+        """A direct channel's value (`protocol.residual.Channel.measured`); the gaze is held."""
+        value = channel.measured(measured)
+        gaze = channel.faps[0] in EYEBALL_FAPS
+        if value is not None and gaze:
+            self._held[channel.faps] = value
+        return self._held.get(channel.faps) if value is None and gaze else value
 
     def encode(self, measured: Mapping[int, float | None] | None, frame_bytes: bytes) -> Residual:
         """The residual of one frame: ``measured`` signed FAP values by FAP number (None: no face),
@@ -110,7 +108,7 @@ class ResidualEncoder:
         values: list[float | None] = []
         for channel in self.channels:
             if channel.faps:
-                v = self.direct_value(channel.faps, measured)
+                v = self.direct_value(channel, measured)
                 values.append(channel.decode(channel.encode(v)))  # as the synthesis end will read it
         components: tuple[float | None, ...] = (None,) * (len(self.channels) - len(values))
         if self.basis is not None and measured:

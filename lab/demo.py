@@ -1,7 +1,8 @@
 """`make demo`: the whole system on one clip, as two real processes over loopback TCP.
 
-Starts a synthesizer server, runs the analyzer on the clip against it, and writes to
-the output folder:
+Starts a synthesizer server, runs the analyzer on the clip against it (with the residual
+layer, 16-byte frames: the avatar's jaw, lids and eyes follow the person; ``--nine-bytes`` for
+the paper's 9-byte session alone), and writes to the output folder:
 
 * ``demo.mp4`` — the input video and the synthesized face side by side, frame for
   frame, with the six received probabilities drawn as bars under the avatar;
@@ -33,7 +34,6 @@ from analyzer.sources import read_video_frames
 from lab.assets import AssetError, asset_path
 from lab.palette import EXPRESSION_COLOURS, bgr
 from protocol.environment import env_default
-from protocol.frame import FRAME_SIZE
 from protocol.recording import read_recording
 from protocol.stats_json import write_stats_json
 from protocol.vocabulary import EXPRESSIONS
@@ -157,7 +157,8 @@ def _stats(path: Path) -> dict:
         return {}
 
 
-def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, size: str = defaults.SIZE) -> dict:
+def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, size: str = defaults.SIZE,
+             residual: bool = True) -> dict:
     out_dir.mkdir(parents=True, exist_ok=True)
     if source is None:
         source = str(asset_path("single_face.mp4"))
@@ -167,7 +168,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
     sessions = out_dir / "sessions"
     shutil.rmtree(sessions, ignore_errors=True)  # the demo's own output folder: last run's sessions go
     limit = max_frames or (300 if camera else None)  # a camera never ends by itself
-    _run_both(source, out_dir, sessions, size, limit)
+    _run_both(source, out_dir, sessions, size, limit, residual)
     recording = read_recording(out_dir / "demo.nb")
     fps = recording.header.fps or 30.0
     n = _pictures(source, camera, out_dir, sessions, recording, fps)
@@ -176,7 +177,7 @@ def run_demo(source: str | None, out_dir: Path, max_frames: int | None = None, s
     return summary
 
 
-def _run_both(source: str, out_dir: Path, sessions: Path, size: str, limit: int | None) -> None:
+def _run_both(source: str, out_dir: Path, sessions: Path, size: str, limit: int | None, residual: bool) -> None:
     """The synthesizer as a server, the analyzer streaming the source to it; both stopped cleanly."""
     port = _free_port()
     py = sys.executable
@@ -187,7 +188,8 @@ def _run_both(source: str, out_dir: Path, sessions: Path, size: str, limit: int 
         _wait_listening(port, synth)
         cmd = [py, "-m", "analyzer", source, "--connect", f"127.0.0.1:{port}",
                "--record", str(out_dir / "demo.nb"), "--csv", str(out_dir / "demo.csv"),
-               "--stats-json", str(out_dir / "analyzer_stats.json"), "--session-name", "demo"]
+               "--stats-json", str(out_dir / "analyzer_stats.json"), "--session-name", "demo",
+               "--residual" if residual else "--no-residual"]
         if limit:
             cmd += ["--max-frames", str(limit)]
         rc = subprocess.run(cmd).returncode
@@ -225,7 +227,7 @@ def _pictures(source: str, camera: bool, out_dir: Path, sessions: Path, recordin
 
 def _summary(out_dir: Path, recording, fps: float, composed: int) -> dict:
     size_bytes = (out_dir / "demo.nb").stat().st_size
-    header_bytes = size_bytes - FRAME_SIZE * len(recording.frames) - recording.truncated_bytes
+    header_bytes = len(recording.raw_header)
     a, s = _stats(out_dir / "analyzer_stats.json"), _stats(out_dir / "synthesizer_stats.json")
     return {
         "frames": len(recording.frames),
@@ -235,7 +237,8 @@ def _summary(out_dir: Path, recording, fps: float, composed: int) -> dict:
         "bytes_per_frame": (size_bytes - header_bytes) / max(1, len(recording.frames)),
         "analyzer_fps": a.get("fps"),
         "synthesizer_fps": s.get("fps"),
-        "kbit_per_s": FRAME_SIZE * 8 * fps / 1000,
+        "kbit_per_s": recording.header.frame_bytes * 8 * fps / 1000,
+        "layout": "9 bytes + residual layer" if recording.header.residual else "9 bytes",
     }
 
 
@@ -246,17 +249,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="out", type=Path, help="output folder (default: out)")
     parser.add_argument("--max-frames", type=int, default=None)
     parser.add_argument("--size", default=defaults.SIZE, help=f"avatar render size WxH (default {defaults.SIZE})")
+    parser.add_argument("--nine-bytes", action="store_true",
+                        help="the paper's 9-byte frames alone (default: with the residual layer, 16 bytes a frame)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if args.source and args.source.startswith("/dev/video") and not Path(args.source).exists():
         print(f"demo: no camera at {args.source} (is a webcam plugged in and passed through?)", file=sys.stderr)
         return 2
     try:
-        s = run_demo(args.source, args.out, args.max_frames, args.size)
+        s = run_demo(args.source, args.out, args.max_frames, args.size, residual=not args.nine_bytes)
     except (DemoError, AssetError) as exc:
         print(f"demo: {exc}", file=sys.stderr)
         return 1
-    print(f"demo: {s['frames']} frames, {s['bytes_sent']} bytes sent ({s['header_bytes']}-byte header + "
+    print(f"demo: {s['frames']} frames ({s['layout']}), {s['bytes_sent']} bytes sent ({s['header_bytes']}-byte header + "
           f"{s['bytes_per_frame']:.0f} bytes per frame = {s['kbit_per_s']:.2f} kbit/s), "
           f"analyzer {s['analyzer_fps'] or 0:.1f} fps, synthesizer {s['synthesizer_fps'] or 0:.1f} fps")
     print(f"demo: wrote {args.out}/demo.mp4, demo.nb, demo.csv, demo_probabilities.png, demo_faps.png")

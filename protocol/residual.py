@@ -17,13 +17,18 @@ Layout 1 (k = 7, 16 bytes a frame), chosen by measurement on video_dev (protocol
 byte  channel             unit          zero   step   range
 ====  ==================  ============  =====  =====  =======================================
 9     FAP 3 open_jaw      MNS           25     10     -250 .. 2290
-10    FAP 19 close_t_l    IRISD         64     8      -512 .. 1520
-11    FAP 20 close_t_r    IRISD         64     8      -512 .. 1520
+10    left eye closure    IRISD         64     8      -512 .. 1520, FAPs 19 + 21
+11    right eye closure   IRISD         64     8      -512 .. 1520, FAPs 20 + 22
 12    FAPs 23/24 yaw      AU (1e-5 rad) 127    640    ±81280 AU = ±46.6°, both eyeballs
 13    FAPs 25/26 pitch    AU            127    512    ±65024 AU = ±37.3°, both eyeballs
 14    component 1         σ of the      127    4/127  ±4 σ
 15    component 2         component     127    4/127  ±4 σ
 ====  ==================  ============  =====  =====  =======================================
+
+An eye's closure is how far its lids came together, the upper lid's travel down plus the
+lower one's up (1024 = shut): the synthesizer sets the upper lid (19, 20) to the closure less
+the lower lid it rebuilds, so the avatar's eye is exactly as open as the person's, whatever the
+lower lid's own estimate.
 
 The two components are coordinates in a basis learned on real clips, shipped in the
 coupled model file (so the model fingerprint in the header covers it): they correct every
@@ -35,7 +40,7 @@ from __future__ import annotations
 
 import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from .errors import LocalProtocolError
@@ -58,6 +63,9 @@ class Channel:
     faps: the MPEG-4 FAPs this byte sets (a direct channel), or () for a learned component.
     unit: the FAPU name of ``faps`` (or "sigma" for a component).
     zero, step: value = (code - zero) * step, code 0..254.
+    partner: a FAP the value includes: the byte carries FAP ``faps`` + FAP ``partner`` (an eye's
+        closure: upper lid + lower lid), and the receiver sets ``faps`` to the value less its own
+        ``partner``.
     """
 
     name: str
@@ -65,6 +73,26 @@ class Channel:
     unit: str
     zero: int
     step: float
+    partner: int | None = None
+
+    def measured(self, faps: Mapping[int, float | None]) -> float | None:
+        """What the analyzer sends for these measured FAPs: the mean of ``faps`` that were measured
+        (plus the partner, 0 if it was not), None if none was."""
+        values = [faps[n] for n in self.faps if faps.get(n) is not None]
+        if not values:
+            return None
+        extra = faps.get(self.partner) if self.partner is not None else None
+        return sum(values) / len(values) + (extra or 0.0)
+
+    def expected(self, rebuilt: Mapping[int, float]) -> float:
+        """The channel's value the receiver's own FAPs imply (where the channel is missing)."""
+        value = sum(rebuilt.get(n, 0.0) for n in self.faps) / len(self.faps)
+        return value + (rebuilt.get(self.partner, 0.0) if self.partner is not None else 0.0)
+
+    def apply(self, faps: dict[int, float], value: float) -> None:
+        """Set this channel's FAPs in ``faps`` (the partner already final) from its value."""
+        own = value - (faps.get(self.partner, 0.0) if self.partner is not None else 0.0)
+        faps.update((n, float(own)) for n in self.faps)
 
     @property
     def low(self) -> float:
@@ -92,8 +120,8 @@ _COMPONENT_STEP = 4.0 / 127
 LAYOUTS: dict[int, tuple[Channel, ...]] = {
     1: (
         Channel("open_jaw", (3,), "MNS", 25, 10.0),
-        Channel("close_t_l_eyelid", (19,), "IRISD", 64, 8.0),
-        Channel("close_t_r_eyelid", (20,), "IRISD", 64, 8.0),
+        Channel("closure_l_eye", (19,), "IRISD", 64, 8.0, partner=21),
+        Channel("closure_r_eye", (20,), "IRISD", 64, 8.0, partner=22),
         Channel("yaw_eyeballs", (23, 24), "AU", 127, 640.0),
         Channel("pitch_eyeballs", (25, 26), "AU", 127, 512.0),
         Channel("component_1", (), "sigma", 127, _COMPONENT_STEP),
@@ -157,5 +185,6 @@ def describe_layouts() -> dict:
     """Every known layout as plain numbers (JSON-able), for a decoder in another language (the
     browser viewer): a channel's value is ``(code - zero) * step``, `MISSING` is not measured."""
     return {"missing": MISSING, "layouts": {str(n): [{"name": c.name, "faps": list(c.faps), "unit": c.unit,
-                                                      "zero": c.zero, "step": c.step} for c in channels]
+                                                      "zero": c.zero, "step": c.step, "partner": c.partner}
+                                                     for c in channels]
                                             for n, channels in LAYOUTS.items()}}

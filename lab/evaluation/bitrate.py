@@ -1,5 +1,6 @@
 """Experiment 6, bit rate and delay against MPEG-4 FAP coding: the standard's predictive and DCT
-coders and a PCA coder, each run on the measured FAPs, against this system's 9-byte frame."""
+coders and a PCA coder, each run on the measured FAPs, against this system's 9-byte frame and its
+layered (16-byte) stream (`lab.evaluation.residual_report`), each with its FAP fidelity."""
 
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from lab.evaluation.coding import CodingResult, rms_error
 from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.fap_sequence import CODED_FAPS, faps_from_measures, measures_from_faps
 from lab.evaluation.report import Section
+from lab.evaluation.residual_report import bitrate_row as layered_row, coded_median_r, rebuilt_sequences
 from lab.evaluation.system import fidelity, filter_probabilities
 
 log = logging.getLogger(__name__)
@@ -64,7 +66,7 @@ def _coder_row(ctx: Context, clips: dict, seqs: dict, label: str, coder) -> tupl
     packets = "per frame" if all(len(r.packet_bytes) == r.n_frames for r in results.values()) else (
         "per segment" if delay else "per clip")
     row = [label, bpf, bpf * 8, bpf * 8 * FPS_FOR_RATES / 1000, f"{largest} ({packets})", delay,
-           float(np.nanmean(errs)), corr, mad]
+           float(np.nanmean(errs)), corr, mad, coded_median_r(seqs, {n: r.decoded for n, r in results.items()})]
     return row, (bpf * 8 * FPS_FOR_RATES / 1000, mad, delay)
 
 
@@ -80,7 +82,9 @@ def _nine_byte_row(ctx: Context, clips: dict) -> tuple[list, float, int]:
     bpf = total / frames
     row = ["this system: 9-byte frame (6 probabilities + pose)", bpf, bpf * 8, bpf * 8 * FPS_FOR_RATES / 1000,
            "9 (per frame)", 0, "not comparable (FAPs re-synthesised)",
-           float(np.nanmean([c for c, _ in fids])), float(np.nanmean([m for _, m in fids]))]
+           float(np.nanmean([c for c, _ in fids])), float(np.nanmean([m for _, m in fids])),
+           coded_median_r({n: faps_from_measures(c.measures) for n, c in clips.items()},
+                          rebuilt_sequences(ctx, "nine_byte"))]
     return row, bpf, frames
 
 
@@ -103,7 +107,7 @@ def bitrate_section(ctx: Context) -> Section:
         try:
             row, point = _coder_row(ctx, clips, seqs, label, coder)
         except Unavailable as exc:
-            table.append([label, *(["n/a"] * 8)])
+            table.append([label, *(["n/a"] * 9)])
             s.text(f"{label}: not available: {exc}.")
             continue
         table.append(row)
@@ -114,6 +118,9 @@ def bitrate_section(ctx: Context) -> Section:
     verdict = _verdict(table, nine[8], bpf9)
     table.append(nine)
     points.append(("this system (9 B)", nine[3], nine[8], 0))
+    layered, layered_verdict = layered_row(ctx, seqs, table)
+    table.append(layered)
+    points.append(("layered (16 B)", layered[3], layered[8], 0))
     s.text(f"All {len(clips)} analysed clips ({frames} frames), the {len(CODED_FAPS)} FAPs the analyzer measures "
            f"({', '.join(map(str, CODED_FAPS))}).  Bytes are real: the arithmetic codewords the coders produced "
            "(per-frame presence flags included; no start codes or transport headers — the 9-byte frame has none "
@@ -125,8 +132,11 @@ def bitrate_section(ctx: Context) -> Section:
            "(like fap_quant, 1..31).")
     s.table(["coder", "bytes/frame", "bits/frame", "kbit/s @30 fps", "largest packet (bytes)", "delay (frames)",
              "FAP RMS error (FAPU)",
-             "fidelity corr", "fidelity MAD"], table)
-    s.text(verdict, "")
+             "fidelity corr", "fidelity MAD", "FAP fidelity: median r (moving FAPs)"], table)
+    s.text(verdict, "", layered_verdict, "",
+           "FAP fidelity = the issue-11 figure for every coder: per (clip, FAP that moves) the correlation of "
+           "the measured and the decoded FAP, median over them (section 7's definitions); the layered stream's "
+           "is held out (section 9).")
     s.text("Published anchors: MPEG-4 predictive + arithmetic coding ≈ 2 kbit/s for a face (all FAPs); "
            "DCT mode delay ≥ 16 frames; Lavagetto & Pockaj (2001) ≈ 70 bits/frame.  This system: 72 bits/frame "
            "= 2.16 kbit/s at 30 fps, fixed, with zero delay — its saving is not in bits against a good predictive "

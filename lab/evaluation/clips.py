@@ -32,8 +32,8 @@ log = logging.getLogger(__name__)
 
 DEMO_CLIP = ASSET_DIR / "single_face.mp4"
 ANALYZER_TIMEOUT_S = 600
-# Every clip is analysed as a layered session: its recording then holds the 9 bytes of each
-# frame and the residual layer after them (`lab.evaluation.layers` strips it for the 9-byte runs).
+# Every clip is analysed as a layered session: its recording holds each frame's 9 bytes (what a
+# 9-byte session sends: the layer never changes them) and the residual layer after them.
 CLIP_ARGS = ("--residual",)
 
 
@@ -227,3 +227,4 @@ def replay_to_csv(recording: Path, csv_path: Path, what: str, timeout_s: float =
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
         raise ClipUnavailable(f"{what}: `python -m synthesizer replay` failed (exit {proc.returncode}): {last}")
     return tmp.replace(csv_path)
+

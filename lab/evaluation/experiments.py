@@ -49,6 +49,12 @@ def temporal_section(ctx: Context) -> Section:
     return section(ctx)
 
 
+def residual_section(ctx: Context) -> Section:
+    from lab.evaluation.residual_report import residual_section as section
+
+    return section(ctx)
+
+
 EXPERIMENTS: tuple[tuple[str, Callable[[Context], Section]], ...] = (
     ("1. Temporal course of expressions (Figs. 13, 15, 16, 17, 20, 21)", temporal_course),
     ("2. Missing features (Fig. 14)", missing_features),
@@ -58,6 +64,7 @@ EXPERIMENTS: tuple[tuple[str, Callable[[Context], Section]], ...] = (
     ("6. Bit rate and delay against MPEG-4 FAP coding", bitrate_section),
     ("7. FAP fidelity: measured vs rebuilt FAPs", fap_fidelity_section),
     ("8. Time course: CK+ sequences and video_dev dynamics (Figs. 13, 15)", temporal_section),
+    ("9. The residual layer: jaw, lids and gaze (issue 11)", residual_section),
 )
 
 

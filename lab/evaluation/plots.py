@@ -222,3 +222,28 @@ def distribution_bars(path: Path, mean: np.ndarray, std: np.ndarray, title: str)
     ax.set_title(title)
     ax.legend()
     return _save(fig, path)
+
+
+def lid_traces(path: Path, series: Mapping[str, np.ndarray], shut: Mapping[int, np.ndarray], title: str) -> Path:
+    """Eyelid FAPs over frames, one panel per eye (series named 'FAP 19 ...' / 'FAP 20 ...'), the
+    frames where that eye is shut shaded."""
+    faps = sorted(shut)
+    fig, axes = plt.subplots(len(faps), 1, figsize=(10, 2.6 * len(faps)), sharex=True, squeeze=False)
+    styles = {"measured": ("0.15", "-", 2.0), "layered": ("tab:red", "--", 1.5), "9 bytes": ("tab:blue", ":", 1.5)}
+    for ax, fap in zip(axes[:, 0], faps):
+        mask = np.asarray(shut[fap], bool)
+        for t in np.flatnonzero(mask):
+            ax.axvspan(t - 0.5, t + 0.5, color="0.85", lw=0)
+        for name, values in series.items():
+            if not name.startswith(f"FAP {fap} "):
+                continue
+            colour, style, width = next(v for k, v in styles.items() if k in name)
+            ax.plot(np.arange(len(values)), values, style, color=colour, lw=width, label=name)
+        ax.axhline(1024, color="0.5", lw=0.8, ls="-.")
+        ax.set_ylabel("IRISD")
+        ax.legend(loc="upper left", fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("frame")
+    fig.suptitle(title)
+    fig.tight_layout()
+    return _save(fig, path)

@@ -48,11 +48,11 @@ SCORED = tuple(sorted(set(CODED_FAPS) | set(EYEBALL_FAPS)))  # every FAP the ana
 
 @dataclass(frozen=True)
 class ClipData:
-    """One clip's frames as the fit sees them (frames without a face are dropped)."""
+    """One clip's frames as the analyzer saw and sent them (every frame, in order)."""
 
     name: str
-    measured: list[dict[int, float | None]]  # signed FAPs and eyeball FAPs by number
-    frames: list  # the recorded `protocol.frame.Frame`s (9 bytes + the direct channels)
+    measured: list[dict[int, float | None] | None]  # signed FAPs and eyeball FAPs by number; None: no face
+    frames: list  # the recorded `protocol.frame.Frame`s (their 9 bytes are what the fit rebuilds from)
 
 
 def clip_data(clip: AnalysedClip) -> ClipData:
@@ -61,15 +61,12 @@ def clip_data(clip: AnalysedClip) -> ClipData:
     frames = read_recording(clip.recording).frames
     if len(frames) < clip.n_frames or any(f.residual is None for f in frames[:clip.n_frames]):
         raise ClipUnavailable(f"{clip.name}: the recording is not a layered session of the CSV's frames")
-    measured, kept = [], []
+    measured = []
     for t, m in enumerate(clip.measures):
         eyes = None if clip.eyeballs is None else {n: (None if np.isnan(v) else float(v))
                                                   for n, v in zip(EYEBALL_FAPS, clip.eyeballs[t])}
-        faps = signed_faps(m, eyes)
-        if faps is not None:
-            measured.append(faps)
-            kept.append(frames[t])
-    return ClipData(clip.name, measured, kept)
+        measured.append(signed_faps(m, eyes))
+    return ClipData(clip.name, measured, frames[:clip.n_frames])
 
 
 def _rows(data: ClipData, synth: FapSynthesizer):
@@ -77,8 +74,10 @@ def _rows(data: ClipData, synth: FapSynthesizer):
     encoder = ResidualEncoder(FapSynthesizer(synth.model.replace(residual=None)), DEFAULT_LAYOUT)
     direct, rebuilt, measured = [], [], []
     for faps, frame in zip(data.measured, data.frames):
+        sent = encoder.encode(faps, frame.encode()[:9])  # every frame: the encoder holds the gaze across them
+        if faps is None:
+            continue
         r = synth.fap_values(np.asarray(frame.probabilities))
-        sent = encoder.encode(faps, frame.encode()[:9])
         values = [v for c, v in zip(layout_channels(sent.layout), sent.values) if c.faps]
         direct.append(direct_vector(DEFAULT_LAYOUT, values, r))
         rebuilt.append([r.get(n, 0.0) for n in CORRECTED])
@@ -126,9 +125,13 @@ def replay_clip(data: ClipData, synth: FapSynthesizer, layered: bool = True) -> 
     return {n: np.array([r.get(n, 0.0) for r in rows]) for n in SCORED}
 
 
+def measured_faps(data: ClipData) -> dict[int, np.ndarray]:
+    """The analyzer's FAPs of the clip by number, (frames,) each, NaN where not measured."""
+    return {n: np.array([np.nan if f is None or f.get(n) is None else f[n] for f in data.measured]) for n in SCORED}
+
+
 def score(data: ClipData, synth: FapSynthesizer, layered: bool = True) -> ClipFidelity:
-    measured = {n: np.array([np.nan if f.get(n) is None else f[n] for f in data.measured]) for n in SCORED}
-    return clip_fidelity(data.name, measured, replay_clip(data, synth, layered))
+    return clip_fidelity(data.name, measured_faps(data), replay_clip(data, synth, layered))
 
 
 def load_clips(cache: Path, max_frames: int) -> dict[str, ClipData]:
@@ -145,25 +148,43 @@ def load_clips(cache: Path, max_frames: int) -> dict[str, ClipData]:
 
 @dataclass(frozen=True)
 class HeldOut:
-    """One clip three ways: a 9-byte session, the direct channels alone (no basis), and the
-    whole layer with a basis the clip was not in."""
+    """One clip three ways, each the FAPs (by number, (frames,) each) the synthesis end rebuilds:
+    a 9-byte session, the direct channels alone (no basis), and the whole layer with a basis
+    the clip was not in; ``measured``: the analyzer's."""
 
-    nine_byte: ClipFidelity
-    direct_only: ClipFidelity
-    layered: ClipFidelity
+    name: str
+    measured: dict[int, np.ndarray]
+    nine_byte_faps: dict[int, np.ndarray]
+    direct_faps: dict[int, np.ndarray]
+    layered_faps: dict[int, np.ndarray]
+
+    def scores(self, way: str) -> ClipFidelity:
+        return clip_fidelity(self.name, self.measured, getattr(self, f"{way}_faps"))
+
+    @property
+    def nine_byte(self) -> ClipFidelity:
+        return self.scores("nine_byte")
+
+    @property
+    def direct_only(self) -> ClipFidelity:
+        return self.scores("direct")
+
+    @property
+    def layered(self) -> ClipFidelity:
+        return self.scores("layered")
 
 
 def leave_one_out(clips: dict[str, ClipData], model=None) -> list[HeldOut]:
-    """Each video_dev clip scored with a basis fitted on the others; the demo clip with one fitted
-    on all of video_dev (it is never in a fit)."""
+    """Each video_dev clip with a basis fitted on the other video_dev clips; the demo clip with one
+    fitted on all of them (it is never in a fit)."""
     model = (model or load_default_model()).replace(residual=None)
     base = FapSynthesizer(model)
     train = {n: c for n, c in clips.items() if n != "demo"}
     out = []
     for name, data in clips.items():
         basis = fit_basis([c for n, c in train.items() if n != name], base)
-        out.append(HeldOut(score(data, base, layered=False), score(data, base),
-                           score(data, FapSynthesizer(model.replace(residual=basis)))))
+        out.append(HeldOut(name, measured_faps(data), replay_clip(data, base, layered=False), replay_clip(data, base),
+                           replay_clip(data, FapSynthesizer(model.replace(residual=basis)))))
     return out
 
 

@@ -48,11 +48,7 @@ def _direct(layout: int) -> tuple[Channel, ...]:
 def direct_vector(layout: int, values: Sequence[float | None], rebuilt: Mapping[int, float]) -> np.ndarray:
     """(d,) the direct channels' values (in layout order), the expression model's value of a
     channel's FAPs where the channel is missing (0 for the eyeballs, which it does not move)."""
-    out = []
-    for channel, v in zip(_direct(layout), values):
-        if v is None:
-            v = float(np.mean([rebuilt.get(n, 0.0) for n in channel.faps]))
-        out.append(v)
+    out = [channel.expected(rebuilt) if v is None else v for channel, v in zip(_direct(layout), values)]
     return np.asarray(out, dtype=np.float64)
 
 
@@ -131,11 +127,10 @@ class ResidualBasis:
         coords = np.array([0.0 if v is None else v for c, v in zip(channels, values) if not c.faps])
         direct = self.direct_values(direct_values, rebuilt)
         out = dict(rebuilt)
-        for channel, v in zip(_direct(self.layout), direct):
-            for n in channel.faps:
-                out[n] = float(v)
         corrected = self.predict(rebuilt, direct) + self.scale * (self.components @ (coords * self.component_scale))
         out.update(zip(self.faps, corrected.tolist()))
+        for channel, v in zip(_direct(self.layout), direct):  # after the partners (lower lids) are final
+            channel.apply(out, float(v))
         return out
 
     # ---- file ---------------------------------------------------------------------------
@@ -185,5 +180,5 @@ def apply_residual(rebuilt: Mapping[int, float], residual, basis: ResidualBasis 
     out = dict(rebuilt)
     for channel, v in zip(layout_channels(residual.layout), values):
         if channel.faps and v is not None:
-            out.update((n, float(v)) for n in channel.faps)
+            channel.apply(out, float(v))
     return out

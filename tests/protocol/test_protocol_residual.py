@@ -28,6 +28,22 @@ def test_layout_1_fits_the_budget_and_carries_jaw_lids_and_gaze():
     faps = [c.faps for c in CHANNELS]
     assert faps[:5] == [(3,), (19,), (20,), (23, 24), (25, 26)]
     assert [c.unit for c in CHANNELS[:5]] == ["MNS", "IRISD", "IRISD", "AU", "AU"]
+    assert [c.partner for c in CHANNELS[:5]] == [None, 21, 22, None, None]  # an eye's closure: both lids
+
+
+def test_an_eye_closure_carries_both_lids_and_gives_back_the_upper_one():
+    left = CHANNELS[1]
+    assert left.measured({19: 900.0, 21: 100.0}) == 1000.0  # the lids came 1000 IRISD together
+    assert left.measured({19: 900.0}) == 900.0 and left.measured({21: 100.0}) is None
+    assert left.expected({19: 40.0, 21: 10.0}) == 50.0
+    faps = {21: -60.0}  # the receiver's own lower lid
+    left.apply(faps, 1000.0)
+    assert faps == {21: -60.0, 19: 1060.0}  # the upper lid closes the rest of the way
+    gaze = CHANNELS[3]
+    assert gaze.measured({23: 1000.0, 24: 3000.0}) == 2000.0 and gaze.measured({24: 3000.0}) == 3000.0
+    faps = {}
+    gaze.apply(faps, 640.0)
+    assert faps == {23: 640.0, 24: 640.0}
 
 
 GOLDEN_VALUES = [500.0, 1024.0, None, math.radians(10) / 1e-5, -6400.0, 0.0, -4.0]

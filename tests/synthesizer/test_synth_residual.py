@@ -79,7 +79,8 @@ def test_a_layered_frame_is_drawn_with_the_layer_and_a_nine_byte_one_as_before()
     layered = Frame(p, 0, 0, 0, Residual.from_values(1, values))
     plain = Frame(p, 0, 0, 0)
     faps = animator.frame_fap_values(layered)
-    assert faps[3] == 120.0 and faps[19] == 1024.0 and faps[20] == 0.0  # the person's jaw and lids, not the model's
+    assert faps[3] == 120.0  # the person's jaw, not the model's
+    assert faps[19] + faps[21] == pytest.approx(1024.0) and faps[20] + faps[22] == pytest.approx(0.0)  # eyes as closed
     assert faps[23] == faps[24] == pytest.approx(math.radians(25) / AU, abs=320)
     assert animator.frame_fap_values(plain) == animator.fap_values(p)
     renderer = FrameRenderer(96, 72)

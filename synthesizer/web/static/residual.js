@@ -24,34 +24,40 @@ export function channelValues(codes, layout, spec) {
 }
 
 /** Map FAP -> value: the expression model's `rebuilt` FAPs with the frame's channels laid over them
- * (protocol.model.residual.apply_residual). */
+ * (protocol.model.residual.apply_residual; a channel with a partner carries FAPs + partner, e.g. an
+ * eye's closure = upper + lower lid, and sets its FAPs to the value less the partner). */
 export function applyResidual(rebuilt, codes, layout, spec) {
   const channels = spec.layouts[String(layout)];
   const values = channelValues(codes, layout, spec);
   const out = new Map(rebuilt);
+  const basis = spec.basis && spec.basis.layout === layout ? spec.basis : null;
   const direct = [];
   const coords = [];
   channels.forEach((c, i) => {
     const faps = c.faps ?? []; // a component's empty list does not survive the glTF's extras
-    if (faps.length) {
-      let v = values[i];
-      if (v === null) v = faps.reduce((s, n) => s + (rebuilt.get(n) ?? 0), 0) / faps.length;
-      direct.push(v);
-      if (values[i] !== null || spec.basis?.layout === layout) faps.forEach((n) => out.set(n, v));
-    } else {
+    if (!faps.length) {
       coords.push(values[i] ?? 0);
+      return;
     }
+    const partner = c.partner ?? null;
+    const expected = faps.reduce((s, n) => s + (rebuilt.get(n) ?? 0), 0) / faps.length
+      + (partner === null ? 0 : rebuilt.get(partner) ?? 0);
+    direct.push({ channel: c, faps, partner, value: values[i] ?? expected, measured: values[i] !== null });
   });
-  const basis = spec.basis;
-  if (!basis || basis.layout !== layout) return out;
-  const faps = Object.keys(basis.faps).map(Number).sort((a, b) => a - b);
-  faps.forEach((n) => {
-    const row = basis.faps[String(n)];
-    let v = (rebuilt.get(n) ?? 0) + row.mean;
-    row.gain.forEach((g, d) => { v += g * direct[d]; });
-    row.components.forEach((w, j) => { v += row.scale * w * coords[j] * basis.component_scale[j]; });
-    out.set(n, v);
-  });
+  if (basis) {
+    Object.keys(basis.faps).map(Number).sort((a, b) => a - b).forEach((n) => {
+      const row = basis.faps[String(n)];
+      let v = (rebuilt.get(n) ?? 0) + row.mean;
+      row.gain.forEach((g, d) => { v += g * direct[d].value; });
+      row.components.forEach((w, j) => { v += row.scale * w * coords[j] * basis.component_scale[j]; });
+      out.set(n, v);
+    });
+  }
+  for (const { faps, partner, value, measured } of direct) {
+    if (!basis && !measured) continue; // without a basis a missing channel leaves the model's FAPs
+    const own = value - (partner === null ? 0 : out.get(partner) ?? 0); // after the partner is final
+    faps.forEach((n) => out.set(n, own));
+  }
   return out;
 }
 
