@@ -49,8 +49,16 @@ def coded_median_r(measured: dict[str, np.ndarray], decoded: dict[str, np.ndarra
 
 
 def rebuilt_sequences(ctx: Context, way: str) -> dict[str, np.ndarray]:
-    """(frames, len(CODED_FAPS)) per clip: what the synthesis end rebuilds, ``way`` "nine_byte" or "layered"."""
-    return {n: np.column_stack([getattr(h, f"{way}_faps")[f] for f in CODED_FAPS]) for n, h in held_out(ctx).items()}
+    """(frames, len(CODED_FAPS)) per clip: what the synthesis end rebuilds, ``way`` "nine_byte" (the
+    expression model alone: no basis, so any number of clips) or "layered" (held out)."""
+    if way == "nine_byte":
+        from lab.model.residual import replay_clip
+        from protocol.model import FapSynthesizer
+        synth = FapSynthesizer(ctx.model().replace(residual=None))
+        runs = {n: replay_clip(clip_data(c), synth, layered=False) for n, c in ctx.clips().items()}
+    else:
+        runs = {n: h.layered_faps for n, h in held_out(ctx).items()}
+    return {n: np.column_stack([faps[f] for f in CODED_FAPS]) for n, faps in runs.items()}
 
 
 def stream_bytes(clip: AnalysedClip) -> int:
@@ -187,7 +195,11 @@ def bitrate_row(ctx: Context, seqs: dict[str, np.ndarray], table: list[list]) ->
     from lab.evaluation.system import fidelity, filter_probabilities
 
     clips = ctx.clips()
-    rebuilt = rebuilt_sequences(ctx, "layered")
+    try:
+        rebuilt = rebuilt_sequences(ctx, "layered")
+    except Unavailable as exc:  # too few clips to hold any out
+        return (["this system + residual layer (9 + 7 bytes; held out)", *(["n/a"] * 9)],
+                f"The layered stream's row needs held-out runs: {exc}.")
     frames = sum(c.n_frames for c in clips.values())
     bpf = sum(stream_bytes(c) * c.n_frames for c in clips.values()) / frames
     fids, errs = [], []
