@@ -105,3 +105,32 @@ def test_a_layered_recording_replays_with_the_layer_s_faps(tmp_path, fingerprint
     neutral_jaw = FaceAnimator().fap_values((1 / 6,) * 6)[3]
     assert [float(r["fap_3"]) for r in rows] == pytest.approx([0.0, 200.0, 400.0, 600.0, neutral_jaw], abs=1e-3)
     assert {"fap_23", "fap_26"} <= set(rows[0])
+
+
+def test_a_layered_session_live_and_its_recording_replayed_give_the_same_frames(server, fingerprint, tmp_path):
+    import socket
+
+    from protocol.header import Accept
+    from synth_helpers import read_reply, wait_for
+
+    port, stop, out = server
+    header = SessionHeader.with_residual(1, len(layout_channels(1)), fps=25.0, model_fingerprint=fingerprint,
+                                         session_name="layered")
+    sent = [Frame((0.1 + 0.15 * (i % 5), 0.1, 0.1, 0.1, 0.1, 0.2), 2 * i, -i, 0,
+                  Residual.from_values(1, [90.0 * i, 128.0 * i, None if i == 3 else 64.0 * i, 3000.0 * i - 9000,
+                                           -1500.0 * i, 0.5 * i - 1, None])) for i in range(8)]
+    wire = header.encode() + b"".join(f.encode() for f in sent)
+    with socket.create_connection(("127.0.0.1", port), timeout=20) as sock:
+        sock.sendall(header.encode())
+        assert read_reply(sock) == Accept()
+        sock.sendall(wire[len(header.encode()):])
+    assert wait_for(lambda: len(stop.server.results) >= 1)
+    live = stop.server.results[0]
+    assert live.ok and live.frames == len(sent), live.reason
+    recording = tmp_path / "layered.nb"
+    recording.write_bytes(wire)  # a recording is the wire bytes
+    render_recording(recording, tmp_path / "replay.mp4", width=160, height=120, csv_path=tmp_path / "replay.csv")
+    with open(live.csv, newline="") as f_live, open(tmp_path / "replay.csv", newline="") as f_replay:
+        live_rows, replay_rows = list(csv.DictReader(f_live)), list(csv.DictReader(f_replay))
+    assert live_rows == replay_rows and len(live_rows) == len(sent)
+    assert [float(r["fap_3"]) for r in live_rows] == pytest.approx([90.0 * i for i in range(8)], abs=1e-3)
