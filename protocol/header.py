@@ -345,6 +345,7 @@ class RejectCode(enum.IntEnum):
     BUSY = 5
     UNSUPPORTED_LAYOUT = 6
     AUTH = 7  # no token, or not the synthesizer's (`protocol.credentials`)
+    OUTPUT_UNAVAILABLE = 8  # the synthesizer cannot open the session's outputs (unwritable or full disk)
 
 
 _REJECT_CODES = frozenset(int(c) for c in RejectCode)

@@ -30,11 +30,12 @@ ENVIRONMENT = {
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(v) for v in text.lower().split("x"))
-        if w <= 0 or h <= 0 or w > 8192 or h > 8192:
+        if w <= 0 or h <= 0 or w > 8192 or h > 8192 or w % 2 or h % 2:
             raise ValueError
         return w, h
     except ValueError:
-        raise argparse.ArgumentTypeError(f"size must look like {defaults.SIZE}, got {text!r}") from None
+        raise argparse.ArgumentTypeError(f"size must look like {defaults.SIZE} (even sides: H.264 needs them), "
+                                         f"got {text!r}") from None
 
 
 def _host_port(flag: str):
@@ -89,6 +90,11 @@ def _port(text: str) -> int:
     return value
 
 
+def _seconds_or_never(text: str) -> float:
+    """A window in seconds, or 0 for none."""
+    return 0.0 if text.strip() in ("0", "0.0") else _seconds(text)
+
+
 def _write_stats(path: str | None, stats: dict) -> None:
     if path:
         write_stats_json(path, stats)
@@ -106,7 +112,8 @@ async def _serve(args) -> int:
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
                                preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers,
-                               web=args.web, arkit_csv=args.arkit_csv, vmc=args.vmc)
+                               web=args.web, arkit_csv=args.arkit_csv, vmc=args.vmc,
+                               render_workers=args.render_workers, stall_window=args.stall_window)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -165,7 +172,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--handshake-timeout", type=_seconds, default=defaults.HANDSHAKE_TIMEOUT_S,
                    help="seconds to send the session header")
     s.add_argument("--max-sessions", type=_at_least_one, default=defaults.MAX_SESSIONS,
-                   help=f"sessions rendered at once (default {defaults.MAX_SESSIONS})")
+                   help=f"sessions rendered at once (default {defaults.MAX_SESSIONS}; handshakes in progress "
+                        "do not count)")
+    s.add_argument("--stall-window", type=_seconds_or_never, default=5.0, metavar="SECONDS",
+                   help="a session whose peer sends under 10%% of its declared frame rate this long ends as "
+                        "stalled (default 5; 0: never)")
     s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
                    help="serve a live preview page on PORT")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
@@ -175,7 +186,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--arkit-csv", action="store_true",
                    help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
-                   help="render each session in its own process (default; sessions run in parallel) or thread")
+                   help="render in worker processes (default; they run in parallel) or threads of the server")
+    s.add_argument("--render-workers", type=_at_least_one, default=None, metavar="N",
+                   help="render workers, started with the server, each serving many sessions "
+                        "(default: one per core for processes, 1 for threads)")
     common(s)
 
     r = sub.add_parser("replay", help="render a recording to an MP4")

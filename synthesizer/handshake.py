@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from collections.abc import Callable
 
 from protocol.decoder import HeaderReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
@@ -51,14 +52,19 @@ async def _next_header(reader: asyncio.StreamReader, decoder: StreamDecoder, rea
 BUSY_REASON = "the synthesizer is at its session limit; try again later"
 
 
-def judge_header(header: SessionHeader, fingerprint: bytes, has_room: bool) -> Reply:
-    """Accept, or the Reject to answer: the protocol's verdict first, then the session limit."""
+def judge_header(header: SessionHeader, fingerprint: bytes, reserve: Callable[[], bool]) -> Reply:
+    """Accept, or the Reject to answer: the protocol's verdict first, then the session limit
+    (``reserve()`` takes a session slot if one is free; only a header that passed asks)."""
     reply = check_header(header, fingerprint)
     if isinstance(reply, Reject):
         return reply
-    if not has_room:
+    if not reserve():
         return Reject(RejectCode.BUSY, BUSY_REASON)
     return reply
+
+
+def outputs_unavailable(error: Exception) -> Reject:
+    return Reject.truncating(RejectCode.OUTPUT_UNAVAILABLE, f"the synthesizer cannot open its outputs: {error}")
 
 
 async def answer(writer: asyncio.StreamWriter, reply: Reply) -> None:

@@ -1,13 +1,15 @@
 """Render a recording (`protocol.recording`) to an MP4, frame for frame as a live session would.
 
 The recording is read in chunks (constant memory) and every frame goes through the same
-`render_worker.draw_frame` as a live session's.  A recording cut inside a frame renders every
+`engine.RenderEngine.render` as a live session's in its render worker, so the replay is
+pixel for pixel the live video.  A recording cut inside a frame renders every
 whole frame and reports the cut; bytes that break the format mid-file stop the replay there
 (everything before them is rendered and the video is closed properly) and are reported.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import time
 from pathlib import Path
@@ -17,10 +19,10 @@ from protocol.errors import RemoteProtocolError
 from protocol.recording import iter_recording
 
 from . import defaults
-from .pipeline import FaceAnimator, FrameRenderer
-from .render_worker import draw_frame
-from .results import SessionResult, aggregate_stats
-from .sinks import close_sinks, open_sinks
+from .engine import OutputSpec, RenderEngine, SessionFailed
+from .pipeline import FaceAnimator
+from .results import SessionResult, aggregate_stats, merge_stats
+from .sinks import SinkError
 
 log = logging.getLogger(__name__)
 
@@ -49,50 +51,69 @@ def render_recording(path: Path | str, out_mp4: Path | str, *, width: int = defa
     """Render ``path`` to ``out_mp4``; returns stats (``frames``, ``fps``, ``stage_ms``, plus
     ``truncated_bytes``, ``error`` and ``header_fps``)."""
     path = Path(path)
-    result = SessionResult(path.stem, str(path))
-    renderer: FrameRenderer | None = None
-    sinks: list = []
-    truncated, error, header_fps = 0, None, None
-    started = None
+    replay = _Replay(path, OutputSpec(Path(out_mp4), 0.0, Path(csv_path) if csv_path is not None else None,
+                                      Path(frames_dir) if frames_dir is not None else None,
+                                      arkit=Path(arkit_csv) if arkit_csv is not None else None), realtime)
     try:
-        events = _timed(iter_recording(path), result)
-        try:
-            for event in events:
-                if isinstance(event, HeaderReceived):
-                    header_fps = event.header.fps
-                    renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias,
-                                             animator=animator, timer=result.timer)
-                    sinks = open_sinks(out_mp4, header_fps, (width, height), csv_path=csv_path,
-                                       frames_dir=frames_dir, arkit_path=arkit_csv,
-                                       synthesizer=renderer.animator.synthesizer)
-                    result.mp4 = Path(out_mp4)
-                    result.csv = Path(csv_path) if csv_path is not None else None
-                    started = time.perf_counter()
-                elif isinstance(event, FrameReceived):
-                    if realtime and started is not None and header_fps:
-                        delay = started + event.index / header_fps - time.perf_counter()
-                        if delay > 0:
-                            time.sleep(delay)  # --realtime paces the replay at the header's rate
-                    draw_frame(renderer, sinks, event.index, event.frame, result)  # type: ignore[arg-type]
-                elif isinstance(event, StreamEnded):
-                    truncated = event.truncated_bytes
-        except FileNotFoundError:
-            raise ReplayError(f"{path}: no such recording") from None
-        except OSError as exc:
-            raise ReplayError(f"{path}: cannot read: {exc.strerror or exc}") from None
-        except RemoteProtocolError as exc:
-            if renderer is None:
-                raise ReplayError(f"{path}: not a ninebyte recording: {exc}") from None
-            error = str(exc)
-            log.warning("%s: stopped at bad bytes after %d frames: %s", path, result.frames, exc)
-        if renderer is None:
-            raise ReplayError(f"{path}: no complete session header ({truncated} bytes)")
-    finally:
-        close_sinks(sinks, str(path))
-        if renderer is not None:
-            renderer.close()
-    if truncated:
-        log.warning("%s: %d trailing bytes of an incomplete frame ignored", path, truncated)
-    stats = aggregate_stats([result])
-    stats.update(truncated_bytes=truncated, error=error, header_fps=header_fps, out=str(out_mp4))
+        replay.run(width, height, antialias, animator)
+    except FileNotFoundError:
+        raise ReplayError(f"{path}: no such recording") from None
+    except OSError as exc:
+        raise ReplayError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    if replay.truncated:
+        log.warning("%s: %d trailing bytes of an incomplete frame ignored", path, replay.truncated)
+    stats = aggregate_stats([replay.result])
+    stats.update(truncated_bytes=replay.truncated, error=replay.error, header_fps=replay.header_fps,
+                 out=str(out_mp4))
     return stats
+
+
+class _Replay:
+    """One recording's events through a `RenderEngine` (made at the header)."""
+
+    def __init__(self, path: Path, spec: OutputSpec, realtime: bool):
+        self.path, self.spec, self.realtime = path, spec, realtime
+        self.result = SessionResult(path.stem, str(path), mp4=spec.mp4, csv=spec.csv)
+        self.engine: RenderEngine | None = None
+        self.truncated, self.error, self.header_fps = 0, None, None
+        self._started = 0.0
+
+    def run(self, width: int, height: int, antialias: str, animator: FaceAnimator | None) -> None:
+        try:
+            for event in _timed(iter_recording(self.path), self.result):
+                if isinstance(event, HeaderReceived):
+                    self._open(event.header.fps, width, height, antialias, animator)
+                elif isinstance(event, FrameReceived):
+                    self._frame(event)
+                elif isinstance(event, StreamEnded):
+                    self.truncated = event.truncated_bytes
+        except RemoteProtocolError as exc:
+            if self.engine is None:
+                raise ReplayError(f"{self.path}: not a ninebyte recording: {exc}") from None
+            self.error = str(exc)
+            log.warning("%s: stopped at bad bytes after %d frames: %s", self.path, self.result.frames, exc)
+        except SessionFailed as exc:  # an output failed mid-way (e.g. the disk is full)
+            self.error = f"writing the outputs failed: {exc}"
+            log.error("%s: %s", self.path, self.error)
+        finally:
+            if self.engine is not None:
+                merge_stats(self.result, self.engine.close(self.path.stem))
+                self.engine.release()
+        if self.engine is None:
+            raise ReplayError(f"{self.path}: no complete session header ({self.truncated} bytes)")
+
+    def _open(self, fps: float, width: int, height: int, antialias: str, animator) -> None:
+        self.header_fps = fps
+        self.engine = RenderEngine(width, height, antialias, animator)
+        try:
+            self.engine.open(self.path.stem, dataclasses.replace(self.spec, fps=fps))
+        except SessionFailed as exc:
+            raise SinkError(str(exc)) from None  # an output, not the recording: one line from the CLI
+        self._started = time.perf_counter()
+
+    def _frame(self, event: FrameReceived) -> None:
+        if self.realtime and self.header_fps:
+            delay = self._started + event.index / self.header_fps - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)  # --realtime paces the replay at the header's rate
+        self.engine.render(self.path.stem, event.index, event.frame)

@@ -50,3 +50,15 @@ def aggregate_stats(results: list[SessionResult]) -> dict:
         "stage_ms": {s: round(timer.mean_ms().get(s, 0.0), 4) for s in STAGES},
         "sessions": [r.summary() for r in results],
     }
+
+
+def merge_stats(result: SessionResult, stats: dict) -> None:
+    """Fold a render worker's per-session stats (`engine.RenderEngine.close`) into ``result``."""
+    if not stats:
+        return
+    result.frames = stats.get("frames", result.frames)
+    result.first_frame_at, result.last_frame_at = stats.get("first"), stats.get("last")
+    timer = StageTimer()
+    timer.total.update(stats.get("total", {}))
+    timer.count.update(stats.get("count", {}))
+    result.timer.merge(timer)

@@ -20,17 +20,22 @@ import asyncio
 import logging
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 
 from . import defaults
 from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
+from .render_pool import RenderPool
 from .preview import PreviewServer
 from .results import SessionResult, aggregate_stats
 from .session import SessionConfig, run_session
+from .stall import STALL_WINDOW
 from .sinks import PreviewHub
 
 log = logging.getLogger(__name__)
+
+MAX_PENDING_PER_ADDRESS = 32  # handshakes in progress from one address; more are closed at once
 
 
 class SynthesizerServer:
@@ -40,26 +45,31 @@ class SynthesizerServer:
                  frames_dir: Path | str | None = None, max_sessions: int = defaults.MAX_SESSIONS,
                  preview_port: int | None = None, preview_host: str | None = None,
                  fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
-                 workers: str = "process", web: tuple[str, int] | None = None, arkit_csv: bool = False,
-                 vmc: tuple[str, int] | None = None):
+                 workers: str = "process", render_workers: int | None = None, stall_window: float = STALL_WINDOW,
+                 max_pending_per_address: int = MAX_PENDING_PER_ADDRESS, web: tuple[str, int] | None = None,
+                 arkit_csv: bool = False, vmc: tuple[str, int] | None = None):
         self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
-                                    Path(frames_dir) if frames_dir is not None else None, workers=workers,
+                                    Path(frames_dir) if frames_dir is not None else None, stall_window=stall_window,
                                     arkit_csv=arkit_csv, vmc=vmc)
         self.host, self.port = host, port
         self.max_sessions = max_sessions
+        self.max_pending_per_address = max_pending_per_address
         self.fingerprint = fingerprint if fingerprint is not None else default_fingerprint()
-        self.animator = animator or FaceAnimator()  # shared: read-only arrays, built once
+        # Render workers, started with the server: processes build their own face; threads may share one.
+        self.pool = RenderPool((width, height, antialias), render_workers, workers, animator)
+        self.animator = animator  # for the browser viewer's avatar (built when it is asked for)
+        self.events = SessionEvents()  # live sessions' header, frames and end, for the viewers
+        self.web = self._web_viewer(web) if web is not None else None
         self.preview_hub = PreviewHub() if preview_port is not None else None
         self.preview = PreviewServer(self.preview_hub, preview_host or host, preview_port) \
             if self.preview_hub is not None else None
-        self.events = SessionEvents()  # live sessions' header, frames and end, for the viewers
-        self.web = self._web_viewer(web) if web is not None else None
         self.results: list[SessionResult] = []
         self._tasks: set[asyncio.Task] = set()
         self._server: asyncio.base_events.Server | None = None
         self._counter = 0
         self._closed = False
-        self._live = 0
+        self._live = 0  # accepted sessions: those holding a slot (handshakes do not)
+        self._pending: Counter[str] = Counter()  # connections in the handshake, by peer address
         self._stopping: asyncio.Event | None = None
 
     @property
@@ -74,38 +84,53 @@ class SynthesizerServer:
         """The browser viewer, fed by `events`; its avatar is built from this server's own face and model."""
         from .gltf_export import build_glb
         from .web.server import WebViewer
-        a = self.animator
+        a = self.animator = self.animator or FaceAnimator()
         viewer = WebViewer(build_glb(a.face, a.rig, a.synthesizer, self.fingerprint), *web)
         self.events.add(viewer)
         return viewer
 
     async def start(self) -> None:
+        """Bind (a taken port fails here, at once), start the render workers and the preview,
+        then accept: the first session is answered without waiting for a worker."""
         self._stopping = asyncio.Event()
         self.config.out_dir.mkdir(parents=True, exist_ok=True)
         if self.web is not None:  # first: a viewer that cannot start (its files missing) stops us before we listen
             await self.web.start()
-        self._server = await asyncio.start_server(self._handle, self.host, self.port)
+        self._server = await asyncio.start_server(self._handle, self.host, self.port, start_serving=False)
         self.port = self._server.sockets[0].getsockname()[1]
-        if self.preview is not None:
-            await self.preview.start()
+        try:
+            await self.pool.start()
+            if self.preview is not None:
+                await self.preview.start()
+        except BaseException:
+            self._server.close()
+            await self.pool.close()
+            if self.web is not None:
+                await self.web.close()
+            raise
+        await self._server.start_serving()
         log.info("synthesizer listening on %s:%d, writing to %s", self.host, self.port, self.config.out_dir)
 
     async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
         task = asyncio.current_task()
         self._tasks.add(task)  # type: ignore[arg-type]
         self._counter += 1
-        busy = self._live >= self.max_sessions
-        self._live += 1
+        address = str((writer.get_extra_info("peername") or ("?",))[0])
+        slot = _Slot(self, address)
         try:
-            await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.animator,
-                              self.preview_hub, has_room=lambda: not busy, on_result=self.results.append,
+            if self._pending[address] > self.max_pending_per_address:
+                log.warning("%s: more than %d handshakes pending from this address; closing",
+                            address, self.max_pending_per_address)
+                return
+            await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.pool,
+                              self.preview_hub, reserve=slot.reserve, on_result=self.results.append,
                               stopping=self._stopping, events=self.events)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not
             log.exception("session handler crashed")
         finally:
-            self._live -= 1
+            slot.release()
             self._tasks.discard(task)  # type: ignore[arg-type]
             writer.close()
 
@@ -127,6 +152,7 @@ class SynthesizerServer:
             await asyncio.gather(*late, return_exceptions=True)
         if self._server is not None:
             await self._server.wait_closed()
+        await self.pool.close()
         if self.preview is not None:
             await self.preview.close()
         if self.web is not None:
@@ -143,6 +169,37 @@ class SynthesizerServer:
     def stats(self) -> dict:
         """``{"frames", "fps", "stage_ms", "sessions"}`` over every finished session."""
         return aggregate_stats(self.results)
+
+
+class _Slot:
+    """One connection's claim: a pending handshake from its address until `reserve` turns it
+    into one of the server's ``max_sessions`` session slots (or finds none free)."""
+
+    def __init__(self, server: SynthesizerServer, address: str):
+        self.server, self.address = server, address
+        self.pending, self.held = True, False
+        server._pending[address] += 1
+
+    def reserve(self) -> bool:
+        self._end_pending()
+        if self.server._live >= self.server.max_sessions:
+            return False
+        self.server._live += 1
+        self.held = True
+        return True
+
+    def _end_pending(self) -> None:
+        if self.pending:
+            self.pending = False
+            self.server._pending[self.address] -= 1
+            if not self.server._pending[self.address]:
+                del self.server._pending[self.address]
+
+    def release(self) -> None:
+        self._end_pending()
+        if self.held:
+            self.held = False
+            self.server._live -= 1
 
 
 def run_in_thread(out_dir: Path | str, host: str = "127.0.0.1", port: int = 0, **kwargs):

@@ -22,23 +22,24 @@ import re
 import time
 from collections import deque
 from collections.abc import Callable
-from concurrent.futures import Future
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.decoder import NEED_DATA, FrameReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
-from protocol.header import Reject, SessionHeader
+from protocol.header import Accept, Reject, SessionHeader
 
+from .handshake import HandshakeFailed, answer, describe, judge_header, outputs_unavailable, read_header
+from .pipeline import StageTimer
 from . import defaults
+from .engine import OutputSpec
 from .events import SessionEvents, SessionInfo
-from .handshake import HandshakeFailed, answer, describe, judge_header, read_header
-from .pipeline import FaceAnimator, StageTimer
-from .render_worker import RenderWorker
+from .render_pool import RenderPool, WorkerDied
+from .session_rendering import SessionRendering
 from .results import SessionResult
 from .session_state import EndReason, SessionLifecycle, State
 from .sinks import PreviewHub
+from .stall import STALL_WINDOW, StallMeter
 
 log = logging.getLogger(__name__)
 
@@ -53,10 +54,15 @@ class SessionConfig:
     handshake_timeout: float = defaults.HANDSHAKE_TIMEOUT_S
     frames_dir: Path | None = None  # PNGs under frames_dir/<session-id>/
     window: int = 8  # frames in flight between the socket and the renderer
+    stall_window: float = STALL_WINDOW  # s: a peer far below its declared rate this long is stalled (0: never)
     read_size: int = 1 << 16
-    workers: str = "process"  # "process": a render process per session; "thread": a thread
     arkit_csv: bool = False  # also OUT/<id>.arkit.csv: ARKit blendshape weights (`synthesizer.arkit`)
     vmc: tuple[str, int] | None = None  # also each frame to this VMC receiver (`synthesizer.vmc`)
+
+
+def output_paths(out_dir: Path, session_id: str) -> tuple[Path, Path]:
+    """Where a session's video and FAP CSV go: OUT/<id>.mp4 and OUT/<id>.faps.csv."""
+    return out_dir / f"{session_id}.mp4", out_dir / f"{session_id}.faps.csv"
 
 
 _NAME = re.compile(r"[^A-Za-z0-9_.-]+")
@@ -71,6 +77,7 @@ def session_id_for(name: str | None, counter: int) -> str:
 
 DRAIN_WAIT = 0.1  # s: at shutdown, a peer that sends nothing for this long is done
 DRAIN_LIMIT = 1.0  # s: and a peer that keeps sending gets this long after the stop, no more
+STALL_CHECK = 0.5  # s: how often a quiet socket's session is checked for a stall
 
 
 class _RenderFailed(Exception):
@@ -85,23 +92,25 @@ class LiveSession:
     """Serves one connection to its end (see the module docstring)."""
 
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
-                 fingerprint: bytes, counter: int, animator: FaceAnimator, preview: PreviewHub | None = None,
-                 has_room: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
+                 fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
+                 reserve: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
                  events: SessionEvents | None = None):
         self.reader, self.writer, self.config = reader, writer, config
         self.events = events or SessionEvents()  # who watches: opened, each frame's bytes, closed
-        self.fingerprint, self.counter, self.animator, self.preview = fingerprint, counter, animator, preview
-        self.has_room = has_room
+        self.fingerprint, self.counter, self.pool, self.preview = fingerprint, counter, pool, preview
+        self.reserve = reserve  # takes a session slot for an accepted header (False: none free)
         self.stopping = stopping or asyncio.Event()
         self.peer = "%s:%s" % (writer.get_extra_info("peername") or ("?", "?"))[:2]
         self.lifecycle = SessionLifecycle()
         self.decoder = StreamDecoder()
         self.decode_timer = StageTimer()
         self.result: SessionResult | None = None
-        self.worker: RenderWorker | None = None
-        self.pending: deque[Future] = deque()
+        self.rendering: SessionRendering | None = None
+        self.pending: deque[asyncio.Future] = deque()  # frames handed to the worker, oldest first
         self._read: asyncio.Future | None = None  # a socket read carried over into the drain
         self._drain_deadline = 0.0
+        self.stall: StallMeter | None = None  # from Accept on
+        self.fps = 0.0
         self.log: logging.LoggerAdapter | logging.Logger = log
 
     async def run(self, on_result=None) -> SessionResult | None:
@@ -120,19 +129,16 @@ class LiveSession:
 
     # ---- handshake --------------------------------------------------------------------
     async def _handshake(self) -> SessionHeader | None:
+        """The header, judged; None if the session is refused (answered and logged)."""
         try:
             header = await read_header(self.reader, self.decoder, self.config.read_size,
                                        self.config.handshake_timeout)
-            reply = judge_header(header, self.fingerprint, self.has_room())
-            await answer(self.writer, reply)
         except HandshakeFailed as exc:
             await self._refuse(exc.reply, str(exc), exc.level)
             return None
-        except ConnectionError as exc:
-            await self._refuse(None, f"connection lost during the handshake: {exc}", logging.INFO)
-            return None
+        reply = judge_header(header, self.fingerprint, self.reserve)
         if isinstance(reply, Reject):
-            await self._refuse(None, f"session rejected {describe(reply)}", logging.WARNING)
+            await self._refuse(reply, f"session rejected {describe(reply)}", logging.WARNING)
             return None
         self.lifecycle.advance(State.OPENING)
         return header
@@ -145,30 +151,37 @@ class LiveSession:
                 await answer(self.writer, reply)
             except ConnectionError:
                 pass
+        self.writer.close()
 
     async def _open(self, header: SessionHeader) -> bool:
-        """Start the session's worker and open its outputs; False (result recorded) if they cannot be."""
+        """Open the session's outputs, then answer: Accept, or Reject with the reason they cannot
+        be opened (the result records it).  False if the session does not go on."""
         sid = session_id_for(header.session_name, self.counter)
         self.result = SessionResult(sid, self.peer)
         self.log = logging.LoggerAdapter(log, {"session": sid})
-        self.log.info("session %s from %s: %.2f fps%s", sid, self.peer, header.fps,
-                      f", name {header.session_name!r}" if header.session_name else "")
-        self.worker = RenderWorker(self.result, self.config, header.fps, self.animator, self.preview)
+        mp4, csv = output_paths(self.config.out_dir, sid)
+        self.result.mp4, self.result.csv = mp4, csv
+        frames_dir = self.config.frames_dir / sid if self.config.frames_dir is not None else None
+        spec = OutputSpec(mp4, header.fps, csv, frames_dir, keep_images=self.preview is not None,
+                          arkit=mp4.with_suffix(".arkit.csv") if self.config.arkit_csv else None, vmc=self.config.vmc)
         try:
-            await self.worker.open()
-        except Exception as exc:
+            self.rendering = SessionRendering(self.pool.assign(), sid, spec, self.preview)
+            await self.rendering.open()
+        except Exception as exc:  # SessionFailed (the outputs), WorkerDied
             self.result.ok, self.result.reason = False, f"could not open outputs: {exc}"
-            self.log.error("%s: %s", sid, self.result.reason)
-            self.lifecycle.advance(State.REFUSED)
-            self.writer.close()
-            try:
-                await self.worker.close()
-            except Exception:
-                self.log.exception("%s: cleaning up after the failed open", sid)
+            await self._refuse(outputs_unavailable(exc), f"{sid}: {self.result.reason}", logging.ERROR)
             return False
         self.lifecycle.advance(State.STREAMING)
         # a watcher never sees the session's token (as a recording never holds it)
         self.events.opened(SessionInfo(sid, header.without_token(), header.without_token().encode(), self.peer))
+        self.stall = StallMeter(header.fps, self.config.stall_window)
+        self.fps = header.fps
+        self.log.info("session %s from %s: %.2f fps%s", sid, self.peer, header.fps,
+                      f", name {header.session_name!r}" if header.session_name else "")
+        try:
+            await answer(self.writer, Accept())
+        except ConnectionError as exc:
+            self.lifecycle.end(EndReason.VANISHED, f"{exc.__class__.__name__} before Accept")
         return True
 
     # ---- streaming --------------------------------------------------------------------
@@ -176,7 +189,7 @@ class LiveSession:
         """Stream until the session ends, then finish it; True if this task was cancelled."""
         cancelled = False
         try:
-            while await self._dispatch_events():
+            while self.lifecycle.state is not State.CLOSING and await self._dispatch_events():
                 chunk = await self._next_chunk()
                 if chunk is None:
                     break
@@ -186,8 +199,8 @@ class LiveSession:
         except ConnectionError as exc:
             self.lifecycle.end(EndReason.VANISHED, exc.__class__.__name__)
         except _RenderFailed as exc:
-            died = isinstance(exc.cause, BrokenProcessPool)
-            self.lifecycle.end(EndReason.WORKER_DIED if died else EndReason.RENDER_FAILED, repr(exc.cause))
+            died = isinstance(exc.cause, WorkerDied)
+            self.lifecycle.end(EndReason.WORKER_DIED if died else EndReason.RENDER_FAILED, str(exc.cause))
         except asyncio.CancelledError:
             self.lifecycle.end(EndReason.SHUTDOWN)
             cancelled = True
@@ -207,6 +220,8 @@ class LiveSession:
                 return True
             if isinstance(event, FrameReceived):
                 self.decode_timer.add("decode", time.perf_counter() - t0)
+                self.stall.received()
+                self.events.frame(self.result.session_id, event.index, event.raw)
                 await self._submit(event)
             elif isinstance(event, StreamEnded):
                 tail = event.truncated_bytes
@@ -215,14 +230,16 @@ class LiveSession:
                 return False
 
     async def _submit(self, event: FrameReceived) -> None:
-        self.events.frame(self.result.session_id, event.index, event.raw)
-        self.pending.append(self.worker.submit(event.index, event.frame))
+        self.pending.append(self.rendering.submit(event.index, event.frame))
         while len(self.pending) >= self.config.window:  # backpressure: stop reading the socket
             fut = self.pending.popleft()
+            t0 = time.monotonic()
             try:
-                await asyncio.wrap_future(fut)
+                await fut
+                self.stall.paused(time.monotonic() - t0)
             except asyncio.CancelledError:
-                self.pending.appendleft(fut)  # still the worker's: _finish waits for it
+                if not fut.done():
+                    self.pending.appendleft(fut)  # still the worker's: _finish waits for it
                 raise
             except Exception as exc:
                 raise _RenderFailed(exc) from None
@@ -237,23 +254,37 @@ class LiveSession:
         return await self._read_draining()
 
     async def _read_unless_stopped(self) -> bytes | None:
+        """The next chunk, or None when the session ends (idle, stalled) or the server stops."""
+        loop = asyncio.get_running_loop()
         read = asyncio.ensure_future(self.reader.read(self.config.read_size))
         stop = asyncio.ensure_future(self.stopping.wait())
+        failed = asyncio.ensure_future(self.rendering.failed.wait())
+        idle_until = loop.time() + self.config.idle_timeout
         try:
-            done, _ = await asyncio.wait({read, stop}, timeout=self.config.idle_timeout,
-                                         return_when=asyncio.FIRST_COMPLETED)
+            while True:
+                wait = min(idle_until - loop.time(), STALL_CHECK)
+                done, _ = await asyncio.wait({read, stop, failed}, timeout=max(wait, 0.0),
+                                             return_when=asyncio.FIRST_COMPLETED)
+                if failed in done:  # the worker died or this session's outputs failed
+                    raise _RenderFailed(self.rendering.failure)
+                if read in done:
+                    return read.result()
+                if stop in done:  # render what is already on its way, then end
+                    self._read, read = read, None
+                    self._drain_deadline = loop.time() + DRAIN_LIMIT
+                    self.lifecycle.advance(State.DRAINING)
+                    return None
+                if self.stall.stalled():
+                    self.lifecycle.end(EndReason.STALLED, self.stall.describe(self.fps))
+                    return None
+                if loop.time() >= idle_until:
+                    self.lifecycle.end(EndReason.IDLE, f"idle for {self.config.idle_timeout:g} s")
+                    return None
         finally:
             stop.cancel()
-        if read in done:
-            return read.result()
-        if stop in done:  # render what is already on its way, then end
-            self._read = read
-            self._drain_deadline = asyncio.get_running_loop().time() + DRAIN_LIMIT
-            self.lifecycle.advance(State.DRAINING)
-            return None
-        read.cancel()
-        self.lifecycle.end(EndReason.IDLE, f"idle for {self.config.idle_timeout:g} s")
-        return None
+            failed.cancel()
+            if read is not None and not read.done():
+                read.cancel()
 
     async def _read_draining(self) -> bytes | None:
         read, self._read = self._read or asyncio.ensure_future(self.reader.read(self.config.read_size)), None
@@ -273,7 +304,7 @@ class LiveSession:
         self.writer.close()
         cancelled = await self._settle_pending()
         try:
-            await asyncio.shield(self.worker.close())
+            await asyncio.shield(self.rendering.close(self.result))
         except asyncio.CancelledError:
             cancelled = True
         except Exception as exc:  # e.g. the render process died: report it, keep the server
@@ -291,37 +322,39 @@ class LiveSession:
         return cancelled
 
     async def _settle_pending(self) -> bool:
+        """Wait for every frame handed over (the worker renders them whatever happens to this
+        task, so the video stays whole); True if this task was cancelled meanwhile."""
         cancelled = False
         for fut in self.pending:
-            try:
-                await asyncio.shield(asyncio.wrap_future(fut))
-            except asyncio.CancelledError:
-                cancelled = True
+            while True:
                 try:
-                    fut.result()  # finish the frame already handed over, so the video stays whole
+                    await asyncio.shield(fut)
+                except asyncio.CancelledError:
+                    if fut.done():  # the frame's own future was cancelled (cannot happen)
+                        break
+                    cancelled = True
+                    continue
+                except WorkerDied as exc:
+                    self.lifecycle.end(EndReason.WORKER_DIED, str(exc))
                 except Exception as exc:
-                    self.lifecycle.end(EndReason.RENDER_FAILED, repr(exc))
-            except Exception as exc:
-                self.lifecycle.end(EndReason.RENDER_FAILED, repr(exc))
+                    self.lifecycle.end(EndReason.RENDER_FAILED, str(exc))
+                break
         self.pending.clear()
         return cancelled
 
 
 async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
-                      fingerprint: bytes, counter: int, animator: FaceAnimator, preview: PreviewHub | None = None,
-                      has_room: Callable[[], bool] = lambda: True, on_result=None,
+                      fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
+                      reserve: Callable[[], bool] = lambda: True, on_result=None,
                       stopping: asyncio.Event | None = None,
                       events: SessionEvents | None = None) -> SessionResult | None:
     """Serve one connection to its end; returns what happened (None if it was never accepted).
 
-    ``events`` hears the session open (once its outputs are open), every frame's wire bytes as
-    they are decoded, and its end (`synthesizer.events`).
-
     When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
     renders what has already arrived (a pause of ``DRAIN_WAIT``, or ``DRAIN_LIMIT`` after the
-    stop, ends it), then closes its outputs.
+    stop, ends it), then closes its outputs.  ``events`` hears the session open (once its
+    outputs are open), every frame's wire bytes as they are decoded, and its end (`synthesizer.events`).
     """
-    session = LiveSession(reader, writer, config, fingerprint, counter, animator, preview, has_room, stopping,
-                          events)
+    session = LiveSession(reader, writer, config, fingerprint, counter, pool, preview, reserve, stopping, events)
     return await session.run(on_result)
 

@@ -1,4 +1,5 @@
-"""Where rendered frames go: an MP4 file, PNG files, the FAP CSV, the ARKit CSV, the live preview.
+"""Where rendered frames go: a (fragmented, H.264) MP4 file, PNG files, the FAP CSV, the ARKit CSV,
+the live preview.
 
 Every sink has ``write(index, frame, rendered)`` (the received `protocol.frame.Frame` and
 the `pipeline.RenderedFrame` drawn from it) and ``close()`` (idempotent;
@@ -12,8 +13,10 @@ frames, the video never does).
 from __future__ import annotations
 
 import csv
+import functools
 import logging
 import threading
+from fractions import Fraction
 from pathlib import Path
 
 import cv2
@@ -32,25 +35,77 @@ class SinkError(RuntimeError):
 
 
 class Mp4Sink:
-    """MP4 (mp4v) via OpenCV; one video frame per written image."""
+    """Fragmented MP4 through PyAV (FFmpeg): H.264 (libx264) where FFmpeg has it, else MPEG-4 part 2.
+
+    Every frame is its own fragment, flushed to the OS as it is written: a video cut short by
+    a killed process, a full disk or a power cut still plays up to about its last frame (the
+    muxer writes a frame's fragment when the next frame arrives; an ordinary MP4 is unreadable
+    until its index is written at the end).  The encoder has
+    no look-ahead and one thread, so a frame's packet leaves with the frame, and the same
+    frames always give the same bytes (a replay is the live video exactly).
+    """
+
+    CONTAINER_OPTIONS = {"movflags": "empty_moov+default_base_moof+frag_every_frame", "flush_packets": "1"}
+    H264_OPTIONS = {"preset": "superfast", "tune": "zerolatency", "crf": "20"}
 
     def __init__(self, path: Path | str, fps: float, size: tuple[int, int]):
+        import av  # PyAV: FFmpeg's encoders and muxers
+
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.size = size
-        self._writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*"mp4v"), float(fps), size)
-        if not self._writer.isOpened():
-            raise SinkError(f"cannot open {self.path} for writing (OpenCV mp4v)")
+        if size[0] % 2 or size[1] % 2:
+            raise SinkError(f"{self.path}: a video's width and height must be even, not {size[0]}x{size[1]}")
+        try:
+            self._container = av.open(str(self.path), "w", format="mp4", options=self.CONTAINER_OPTIONS)
+        except OSError as exc:
+            raise SinkError(f"cannot open {self.path} for writing: {exc.strerror or exc}") from None
+        self._stream = self._add_stream(self._container, Fraction(round(fps * 100), 100), size)
+        self._av = av
         self.frames = 0
 
+    @classmethod
+    def _add_stream(cls, container, rate: Fraction, size: tuple[int, int]):
+        codec = video_codec()
+        stream = container.add_stream(codec, rate=rate)
+        stream.width, stream.height = size
+        stream.pix_fmt = "yuv420p"
+        stream.codec_context.thread_count = 1
+        if codec == "libx264":
+            stream.options = dict(cls.H264_OPTIONS)
+        else:
+            stream.codec_context.gop_size = max(1, int(rate))
+            stream.bit_rate = 4_000_000
+        return stream
+
     def write(self, index: int, frame, rendered) -> None:
-        self._writer.write(rendered.image)
+        picture = self._av.VideoFrame.from_ndarray(rendered.image, format="bgr24")
+        picture.pts = self.frames
+        try:
+            self._container.mux(self._stream.encode(picture))
+        except OSError as exc:  # a full disk, a vanished folder
+            raise SinkError(f"cannot write {self.path}: {exc.strerror or exc}") from None
         self.frames += 1
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.release()
-            self._writer = None
+        if self._container is None:
+            return
+        container, self._container = self._container, None
+        try:
+            container.mux(self._stream.encode(None))  # nothing is held back; flushes the encoder
+        finally:
+            container.close()
+
+
+@functools.lru_cache(maxsize=1)
+def video_codec() -> str:
+    """libx264 (what browsers play) if this FFmpeg build has it, else MPEG-4 part 2."""
+    import av
+    try:
+        av.codec.Codec("libx264", "w")
+        return "libx264"
+    except Exception:  # av.codec.codec.UnknownCodecError: an FFmpeg build without x264
+        return "mpeg4"
 
 
 class PngSink:

@@ -90,9 +90,9 @@ def _session_process(k: int, width: int, height: int, seconds: float, pace_fps: 
 def bench_sessions(sessions: int, width: int, height: int, seconds: float, pace_fps: float | None) -> list[float]:
     """Per-session achieved fps with ``sessions`` renderers at once, each in its own process as
     the server runs them (flat out, or paced at ``pace_fps``)."""
-    from synthesizer.render_worker import process_context
+    import multiprocessing
 
-    ctx = process_context()
+    ctx = multiprocessing.get_context("spawn")
     barrier = ctx.Barrier(sessions)
     rates = ctx.Array("d", sessions)
     procs = [ctx.Process(target=_session_process, args=(k, width, height, seconds, pace_fps, barrier, rates))

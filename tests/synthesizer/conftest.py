@@ -17,7 +17,7 @@ def server(tmp_path, request):
     from synthesizer.server import run_in_thread
     out = tmp_path / "out"
     port, stop = run_in_thread(out, port=0, width=160, height=120, idle_timeout=1.5, handshake_timeout=1.5,
-                               workers=request.param if hasattr(request, "param") else "thread")
+                               workers=request.param if hasattr(request, "param") else "thread", render_workers=1)
     stopped = {}
 
     def stop_once():

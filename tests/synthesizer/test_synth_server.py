@@ -139,26 +139,24 @@ def test_shutdown_closes_live_sessions_with_playable_outputs(server, fingerprint
 
 
 @pytest.mark.parametrize("server", ["process"], indirect=True)
-def test_a_dead_render_process_ends_its_session_and_the_server_serves_on(server, fingerprint):
+def test_a_dead_render_worker_ends_its_sessions_and_is_replaced(server, fingerprint):
     import os
     import signal
     port, stop, out = server
     sock, _ = open_session(port, fingerprint, name="doomed")
     sock.sendall(b"".join(frames(3)))
     assert wait_for(lambda: [sum(1 for _ in open(p)) for p in out.glob("*.faps.csv")] == [4])
-    # the session's render process: the one worker of its RenderWorker's process pool
-    import gc
-    workers = [o for o in gc.get_objects() if type(o).__name__ == "RenderWorker"
-               and o.result.session_id.endswith("doomed")]
-    pids = list(workers[0]._executor._processes)
-    assert len(pids) == 1
-    os.kill(pids[0], signal.SIGKILL)
-    sock.sendall(b"".join(frames(3)))
+    pool = stop.server.pool
+    serving = [w for w in pool.workers if any(sid.endswith("doomed") for sid in w.sessions)]
+    assert len(serving) == 1 and serving[0].pid in pool.pids()
+    os.kill(serving[0].pid, signal.SIGKILL)
     assert _finished(stop, 1)
     r = stop.server.results[0]
-    assert not r.ok and r.reason
+    assert not r.ok and r.reason.startswith("render worker died") and "SIGKILL" in r.reason, r.reason
     sock.close()
-    # and the next session is served as usual
+    # a fresh worker takes its place, and the next session is served as usual
+    assert wait_for(lambda: pool.replaced == 1 and len(pool.pids()) == pool.size)
+    assert serving[0].pid not in pool.pids()
     again, reply = open_session(port, fingerprint, name="after")
     assert reply == Accept()
     again.sendall(b"".join(frames(2)))
@@ -179,7 +177,7 @@ def test_shutdown_renders_what_has_already_arrived(server, fingerprint):
     assert video_frame_count(r.mp4) == 20
 
 
-def test_unwritable_output_folder_ends_the_session_with_a_reason(tmp_path, fingerprint):
+def test_outputs_that_cannot_be_opened_are_rejected_with_a_reason_before_any_frame(tmp_path, fingerprint):
     from synthesizer.server import run_in_thread
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -187,16 +185,76 @@ def test_unwritable_output_folder_ends_the_session_with_a_reason(tmp_path, finge
                                frames_dir=blocker / "pngs")  # PNGs cannot go under a file
     try:
         sock, reply = open_session(port, fingerprint, name="nowhere")
-        assert reply == Accept()
+        assert isinstance(reply, Reject) and reply.code == RejectCode.OUTPUT_UNAVAILABLE, reply
+        assert "cannot open its outputs" in reply.reason and "pngs" in reply.reason
         sock.settimeout(10)
         assert sock.recv(10) == b""  # the server hangs up
         sock.close()
         assert wait_for(lambda: stop.server.results)
         r = stop.server.results[0]
         assert not r.ok and "could not open outputs" in r.reason
-        # and it still serves
-        sock2, reply2 = open_session(port, fingerprint)
-        assert reply2 == Accept()
-        sock2.close()
+        assert stop.server._live == 0  # the refused session gave its slot back
+    finally:
+        stop()
+
+
+def _silent(port):
+    return socket.create_connection(("127.0.0.1", port), timeout=10)
+
+
+def test_pending_handshakes_take_no_session_slot_and_busy_is_answered(tmp_path, fingerprint):
+    from synthesizer.server import run_in_thread
+    port, stop = run_in_thread(tmp_path / "out", port=0, width=160, height=120, workers="thread",
+                               max_sessions=2, handshake_timeout=20)
+    quiet = [_silent(port) for _ in range(3)]  # connected, no header yet
+    socks = []
+    try:
+        assert wait_for(lambda: len(stop.server._tasks) == 3)
+        for name in ("first", "second"):
+            sock, reply = open_session(port, fingerprint, name=name)
+            socks.append(sock)
+            assert reply == Accept(), reply  # the 3 pending handshakes did not fill the 2 slots
+        sock, reply = open_session(port, fingerprint, name="third")
+        socks.append(sock)
+        assert isinstance(reply, Reject) and reply.code == RejectCode.BUSY and "limit" in reply.reason
+    finally:
+        for s in quiet + socks:
+            s.close()
+        stop()
+
+
+def test_a_silent_connection_is_closed_at_the_handshake_timeout(server):
+    port, stop, out = server
+    sock = _silent(port)
+    sock.settimeout(10)
+    assert sock.recv(10) == b""  # 1.5 s in the fixture: closed without a reply
+    sock.close()
+    assert not stop.server.results and not list(out.glob("*.mp4"))
+
+
+def test_a_peer_far_below_its_declared_rate_ends_as_stalled(tmp_path, fingerprint):
+    import time
+    from synthesizer.server import run_in_thread
+    port, stop = run_in_thread(tmp_path / "out", port=0, width=160, height=120, workers="thread",
+                               idle_timeout=5, stall_window=1.0)
+    try:
+        sock, reply = open_session(port, fingerprint, name="drip")  # declares 30 fps
+        assert reply == Accept()
+        started = time.monotonic()
+        drip = frames(20)
+        sent = 0
+        while not stop.server.results and time.monotonic() - started < 10:
+            try:
+                sock.sendall(drip[sent % 20])  # one frame every 0.6 s: 5% of 30 fps, never idle
+            except OSError:
+                break
+            sent += 1
+            time.sleep(0.6)  # the client's (deliberately slow) pace, not a wait for the server
+        assert wait_for(lambda: stop.server.results, 5)
+        r = stop.server.results[0]
+        assert not r.ok and r.reason.startswith("stalled") and "30 fps" in r.reason, r.reason
+        assert time.monotonic() - started < 4
+        assert video_frame_count(r.mp4) == r.frames >= 1
+        sock.close()
     finally:
         stop()

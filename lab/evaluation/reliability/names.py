@@ -2,7 +2,7 @@
 
 ``cases`` random names (printable and unprintable text, path separators, dot runs, absolute
 paths, very long names) go through the server's own naming (`session_id_for`,
-`render_worker.output_paths`); an escape is an output path whose resolved parent is not the
+`session.output_paths`); an escape is an output path whose resolved parent is not the
 output folder, or an id that is empty, ``.``/``..``, or holds a separator or NUL.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import random
 from pathlib import Path
 
-from synthesizer.render_worker import output_paths
+from synthesizer.session import output_paths
 from synthesizer.session import session_id_for
 
 _PIECES = ("..", ".", "/", "\\", "\x00", "~", "%2e%2e", "C:", "é", " ", "-", "_", "\u202e", "a", "Z", "9")

@@ -1,0 +1,127 @@
+"""One GL context serving many sessions: the render path every output shares.
+
+A `RenderEngine` owns one `FrameRenderer` (one GL context, its programs and buffers,
+made once) and, per session it serves, that session's sinks and counters.  Frames of
+different sessions are drawn one after another in the order they are handed in; each
+session's frames therefore reach its sinks in order.  Live sessions (in a render
+worker, `worker.py`) and ``replay`` both call `RenderEngine.render`, so a replay is
+pixel for pixel what the live session rendered.
+
+A failure that belongs to one session (its sink cannot write, the disk is full) ends
+that session only: its outputs are closed at once, its later frames are refused with
+the same reason, and the other sessions carry on.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .pipeline import FaceAnimator, FrameRenderer, RenderedFrame, StageTimer
+from .sinks import close_sinks, open_sinks
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    """Where one session's frames go (what a render worker is told when a session opens)."""
+
+    mp4: Path
+    fps: float
+    csv: Path | None = None
+    frames_dir: Path | None = None  # one PNG per frame
+    keep_images: bool = False  # hand every image back (the live preview wants them)
+    arkit: Path | None = None  # ARKit blendshape CSV (`synthesizer.arkit`)
+    vmc: tuple[str, int] | None = None  # send each frame to this VMC receiver (`synthesizer.vmc`)
+
+
+class SessionFailed(RuntimeError):
+    """This session's rendering or outputs failed; the message says how."""
+
+
+@dataclass
+class _Served:
+    spec: OutputSpec
+    sinks: list
+    timer: StageTimer = field(default_factory=StageTimer)
+    frames: int = 0
+    first: float | None = None
+    last: float | None = None
+    failure: str | None = None
+
+    def stats(self) -> dict:
+        return {"frames": self.frames, "first": self.first, "last": self.last, "total": dict(self.timer.total),
+                "count": dict(self.timer.count), "failure": self.failure}
+
+
+class RenderEngine:
+    """Renders frames of many sessions with one GL context; build and use it in one thread."""
+
+    def __init__(self, width: int, height: int, antialias: str = "fxaa", animator: FaceAnimator | None = None):
+        self.width, self.height = width, height
+        self.renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias, animator=animator)
+        self.sessions: dict[str, _Served] = {}
+
+    def open(self, sid: str, spec: OutputSpec) -> None:
+        """Open the session's outputs; `SessionFailed` (nothing left open) if they cannot be."""
+        if sid in self.sessions:
+            raise SessionFailed(f"session {sid} is already open")
+        try:
+            sinks = open_sinks(spec.mp4, spec.fps, (self.width, self.height), csv_path=spec.csv,
+                               frames_dir=spec.frames_dir, arkit_path=spec.arkit, vmc=spec.vmc,
+                               synthesizer=self.renderer.animator.synthesizer)
+        except Exception as exc:
+            raise SessionFailed(str(exc)) from None
+        self.sessions[sid] = _Served(spec, sinks)
+
+    def render(self, sid: str, index: int, frame) -> RenderedFrame:
+        """Draw frame ``index`` of session ``sid`` and write it to the session's sinks."""
+        served = self.sessions.get(sid)
+        if served is None:
+            raise SessionFailed(f"session {sid} is not open")
+        if served.failure is not None:
+            raise SessionFailed(served.failure)
+        t0 = time.perf_counter()
+        if served.first is None:
+            served.first = t0
+        self.renderer.timer = served.timer
+        try:
+            rendered = self.renderer.render_frame(frame)
+            t1 = time.perf_counter()
+            for sink in served.sinks:
+                sink.write(index, frame, rendered)
+        except Exception as exc:  # this session's failure: close its outputs now, keep the others
+            served.failure = f"{type(exc).__name__}: {exc}"
+            log.error("%s: frame %d failed: %s", sid, index, served.failure)
+            self._close_sinks(sid, served)
+            raise SessionFailed(served.failure) from None
+        t2 = time.perf_counter()
+        served.timer.add("write", t2 - t1)
+        served.frames += 1
+        served.last = t2
+        return rendered
+
+    def close(self, sid: str) -> dict:
+        """Close the session's outputs (the video is finished and playable); its stats."""
+        served = self.sessions.pop(sid, None)
+        if served is None:
+            return {}
+        self._close_sinks(sid, served)
+        return served.stats()
+
+    @staticmethod
+    def _close_sinks(sid: str, served: _Served) -> None:
+        close_sinks(served.sinks, sid)
+        served.sinks = []
+
+    def close_all(self) -> None:
+        for sid in list(self.sessions):
+            self.close(sid)
+
+    def release(self) -> None:
+        """Close every session still open, then free the GL context."""
+        self.close_all()
+        self.renderer.close()

@@ -1,0 +1,81 @@
+"""One live session's side of its render worker: open, frames in order, close, and the preview.
+
+The first frame that fails (the session's outputs, or its worker died) sets ``failed``,
+which the session's read loop waits on next to the socket: a session whose worker died
+ends at once, not when it next has a frame to hand over.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import time
+
+from .engine import OutputSpec
+from .render_pool import WorkerDied, WorkerHandle
+from .results import SessionResult, merge_stats
+from .sinks import PreviewHub
+
+OPEN_TIMEOUT = 10.0  # s: a worker that takes longer to open a session's outputs is not answering
+
+
+class SessionRendering:
+    def __init__(self, worker: WorkerHandle, sid: str, spec: OutputSpec, preview: PreviewHub | None = None):
+        self.worker, self.sid, self.spec, self.preview = worker, sid, spec, preview
+        self._open = False
+        self.failed = asyncio.Event()
+        self.failure: BaseException | None = None
+        self.written = 0  # frames the worker confirmed (what the video holds if its stats are lost)
+        self._first: float | None = None
+        self._last: float | None = None
+
+    async def open(self) -> None:
+        """Open the outputs on the worker; `engine.SessionFailed` / `WorkerDied` if they cannot be."""
+        try:
+            await asyncio.wait_for(self.worker.open(self.sid, self.spec), OPEN_TIMEOUT)
+        except (TimeoutError, asyncio.TimeoutError):
+            raise WorkerDied(f"render worker {self.worker.pid or self.worker.number} did not answer "
+                             f"in {OPEN_TIMEOUT:g} s") from None
+        self._open = True
+        lost = self.worker.lost(self.sid)
+        if lost is not None:
+            lost.add_done_callback(self._lost)
+        if self.preview is not None:
+            self.preview.open(self.sid)
+
+    def submit(self, index: int, frame) -> asyncio.Future:
+        if self._first is None:
+            self._first = time.perf_counter()
+        fut = self.worker.submit(self.sid, index, frame)
+        fut.add_done_callback(lambda done: self._settled(index, done))
+        return fut
+
+    def _lost(self, lost: asyncio.Future) -> None:
+        if not lost.cancelled() and lost.exception() is not None and self.failure is None:
+            self.failure = lost.exception()
+            self.failed.set()
+
+    def _settled(self, index: int, done: asyncio.Future) -> None:
+        if done.cancelled():
+            return
+        if done.exception() is not None:
+            if self.failure is None:
+                self.failure = done.exception()
+                self.failed.set()
+            return
+        self.written += 1
+        self._last = time.perf_counter()
+        if self.preview is not None and done.result() is not None:
+            self.preview.publish(self.sid, index, done.result())
+
+    async def close(self, result: SessionResult) -> None:
+        """Close the outputs (the video finished) and fold the worker's counts into ``result``."""
+        try:
+            if self._open:
+                stats = await self.worker.close(self.sid)
+                if not stats:  # the worker is gone with its counts: what it confirmed
+                    stats = {"frames": self.written, "first": self._first, "last": self._last}
+                merge_stats(result, stats)
+        finally:
+            self._open = False
+            if self.preview is not None:
+                self.preview.close(self.sid)

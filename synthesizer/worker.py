@@ -1,0 +1,87 @@
+"""A render worker: one `RenderEngine` (one GL context) serving the sessions assigned to it.
+
+The worker runs `serve`: it takes messages in order and answers each::
+
+    ("open", sid, OutputSpec)        -> ("opened", sid, error or None)
+    ("frame", sid, index, Frame)     -> ("done", sid, index, image or None, error or None)
+    ("close", sid)                   -> ("closed", sid, stats)
+    ("stop",) or end of input        -> every session still open is closed, then the worker ends
+
+It starts with ("ready", None) once its GL context is made, or ("failed", reason).
+In a process (`process_main`, the server's default: moderngl holds the GIL while GL
+works, so only processes render in parallel) the messages travel over a pipe; the
+worker ignores SIGINT and SIGTERM (the server decides when sessions end and closes
+their videos properly) and, when the pipe closes because the server died, it closes
+every video it holds and exits: no render worker outlives its server.
+"""
+
+from __future__ import annotations
+
+import logging
+import signal
+from collections.abc import Callable
+
+from .engine import RenderEngine, SessionFailed
+
+log = logging.getLogger(__name__)
+
+
+def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], engine_args: tuple,
+          animator=None) -> None:
+    """The worker loop: messages from ``receive`` (None: the input ended) until stopped."""
+    try:
+        engine = RenderEngine(*engine_args, animator=animator)
+    except Exception as exc:
+        send(("failed", f"{type(exc).__name__}: {exc}"))
+        return
+    send(("ready", None))
+    try:
+        while (message := receive()) is not None and message[0] != "stop":
+            send(_handle(engine, message))
+    finally:
+        engine.release()  # closes every session still open: their videos stay playable
+
+
+def _handle(engine: RenderEngine, message: tuple) -> tuple:
+    kind, sid = message[0], message[1]
+    if kind == "frame":
+        index, frame = message[2], message[3]
+        try:
+            rendered = engine.render(sid, index, frame)
+        except SessionFailed as exc:
+            return ("done", sid, index, None, str(exc))
+        except Exception as exc:  # not this session's fault alone: say so, keep serving
+            log.exception("%s: rendering frame %d failed", sid, index)
+            return ("done", sid, index, None, f"{type(exc).__name__}: {exc}")
+        keep = engine.sessions[sid].spec.keep_images
+        return ("done", sid, index, rendered.image if keep else None, None)
+    if kind == "open":
+        try:
+            engine.open(sid, message[2])
+        except SessionFailed as exc:
+            return ("opened", sid, str(exc))
+        return ("opened", sid, None)
+    if kind == "close":
+        return ("closed", sid, engine.close(sid))
+    return ("error", sid, f"unknown message {kind!r}")
+
+
+def process_main(conn, engine_args: tuple) -> None:
+    """Entry point of a render worker process (spawned by the server; ``conn`` its pipe end)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+
+    def receive():
+        try:
+            return conn.recv()
+        except (EOFError, OSError):  # the server is gone
+            return None
+
+    def send(message: tuple) -> None:
+        try:
+            conn.send(message)
+        except (BrokenPipeError, OSError):
+            pass  # the server is gone; the loop ends at the next receive
+
+    serve(receive, send, engine_args)

@@ -1,0 +1,49 @@
+"""StallMeter on a fake clock: far below the declared rate is stalled; our own backpressure is not."""
+
+from __future__ import annotations
+
+from synthesizer.stall import StallMeter
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def _feed(meter, clock, fps, seconds):
+    for _ in range(int(fps * seconds)):
+        clock.t += 1 / fps
+        meter.received()
+
+
+def test_a_peer_at_its_rate_or_half_of_it_is_not_stalled_and_a_drip_is():
+    clock = Clock()
+    meter = StallMeter(30.0, window=5.0, clock=clock)
+    _feed(meter, clock, 30, 6)
+    _feed(meter, clock, 15, 6)  # a camera at half its rate: slow, not stalled
+    assert not meter.stalled()
+    _feed(meter, clock, 0.5, 4)  # then one frame every 2 s
+    assert not meter.stalled()  # the window still holds the earlier frames
+    _feed(meter, clock, 0.5, 4)
+    assert meter.stalled()
+
+
+def test_time_the_server_spent_not_reading_is_not_the_peers():
+    clock = Clock()
+    meter = StallMeter(30.0, window=2.0, clock=clock)
+    _feed(meter, clock, 30, 3)
+    clock.t += 10.0  # the renderer was behind: the server read nothing for 10 s
+    meter.paused(10.0)
+    assert not meter.stalled()
+    clock.t += 2.5
+    assert meter.stalled()
+
+
+def test_a_rate_too_low_to_judge_is_left_to_the_idle_timeout():
+    clock = Clock()
+    meter = StallMeter(0.1, window=5.0, clock=clock)
+    clock.t += 100
+    assert not meter.enabled and not meter.stalled()
