@@ -25,6 +25,7 @@ class SessionRendering:
         self.failed = asyncio.Event()
         self.failure: BaseException | None = None
         self.written = 0  # frames the worker confirmed (what the video holds if its stats are lost)
+        self.max_gap = 0.0  # s: the longest wait between two confirmed frames (a stall others caused)
         self._first: float | None = None
         self._last: float | None = None
 
@@ -63,7 +64,10 @@ class SessionRendering:
                 self.failed.set()
             return
         self.written += 1
-        self._last = time.perf_counter()
+        now = time.perf_counter()
+        if self._last is not None:
+            self.max_gap = max(self.max_gap, now - self._last)
+        self._last = now
         if self.preview is not None and done.result() is not None:
             self.preview.publish(self.sid, index, done.result())
 
@@ -75,6 +79,7 @@ class SessionRendering:
                 if not stats:  # the worker is gone with its counts: what it confirmed
                     stats = {"frames": self.written, "first": self._first, "last": self._last}
                 merge_stats(result, stats)
+                result.max_gap_ms = 1000.0 * self.max_gap
         finally:
             self._open = False
             if self.preview is not None:

@@ -2,9 +2,11 @@
 
 * one session at 640x480: rendered-and-read-back frames per second (target >= 100), per
   anti-aliasing mode;
-* 8 simultaneous sessions at 320x240, a render process (and GL context) each, as the server
-  runs them: their total rate flat out (target >= 240 = 8 x 30 fps) and, paced at 30 fps
-  each, the rate each keeps;
+* ``replay`` of a long recording at 640x480, encoding included, against render + readback
+  alone measured in the same run (target >= 0.9 x; bar >= 100 fps);
+* the live server (`synthesizer_live`): PSS of its process tree with 8 live 320x240 sessions
+  (target <= 600 MB) and per extra session (<= 30 MB), 16 at 160x120 keeping up, and a paced
+  session's largest gap between rendered frames while 15 sessions start (<= 60 ms);
 * BN + deformation per frame (target <= 1 ms), with the head rotation and normals apart.
 
 Timings are wall-clock medians of a few repeats; other work on the machine shows up in them.
@@ -15,6 +17,7 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -70,44 +73,66 @@ def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str
         r.close()
 
 
-def _session_process(k: int, width: int, height: int, seconds: float, pace_fps: float | None, barrier, rates) -> None:
-    r = FrameRenderer(width, height)
-    p, pose = _inputs(64, seed=k)
-    r.render(p[0], *pose[0])  # start-up (model, GL context, shaders) before the clock starts
-    barrier.wait()
-    n, t0 = 0, time.perf_counter()
-    while (now := time.perf_counter()) - t0 < seconds:
-        if pace_fps:
-            due = t0 + n / pace_fps
-            if due > now:
-                time.sleep(due - now)
-        r.render(p[n % 64], *pose[n % 64])
-        n += 1
-    rates[k] = n / (time.perf_counter() - t0)
-    r.close()
+def bench_replay(animator: FaceAnimator, frames: int, fingerprint: bytes, folder: Path) -> dict:
+    """``replay`` of a ``frames``-long recording at 640x480 (default FXAA), encoding included."""
+    from protocol.frame import encode_frame
+    from protocol.header import SessionHeader
+    from protocol.recording import RecordingWriter
+    from synthesizer.replay import render_recording
+
+    p, pose = _inputs(frames, seed=3)
+    recording = folder / "bench.nb"
+    with RecordingWriter(recording, SessionHeader(30.0, fingerprint, session_name="bench")) as w:
+        for i in range(frames):
+            w.write_frame(encode_frame(p[i], *pose[i]))
+    stats = render_recording(recording, folder / "bench.mp4", width=640, height=480, animator=animator)
+    return {"frames": stats["frames"], "fps": stats["fps"], "stage_ms": stats["stage_ms"]}
 
 
-def bench_sessions(sessions: int, width: int, height: int, seconds: float, pace_fps: float | None) -> list[float]:
-    """Per-session achieved fps with ``sessions`` renderers at once, each in its own process as
-    the server runs them (flat out, or paced at ``pace_fps``)."""
-    import multiprocessing
+def _load() -> str:
+    try:
+        return " ".join(open("/proc/loadavg").read().split()[:3])
+    except OSError:
+        return "?"
 
-    ctx = multiprocessing.get_context("spawn")
-    barrier = ctx.Barrier(sessions)
-    rates = ctx.Array("d", sessions)
-    procs = [ctx.Process(target=_session_process, args=(k, width, height, seconds, pace_fps, barrier, rates))
-             for k in range(sessions)]
-    for proc in procs:
-        proc.start()
-    for proc in procs:
-        proc.join()
-    return list(rates)
+
+def _bench_outputs(animator: FaceAnimator, out: dict, args) -> dict:
+    """Replay against its floor (measured just before), then the live server's figures."""
+    import tempfile
+
+    from lab.bench import synthesizer_live as live
+    from synthesizer.pipeline import default_fingerprint
+
+    fp, figures = default_fingerprint(), {}
+    with tempfile.TemporaryDirectory() as tmp:
+        floor = bench_single(animator, 640, 480, "fxaa", args.seconds)[0]
+        replay = bench_replay(animator, args.replay_frames, fp, Path(tmp))
+        figures["replay_640x480"] = {**replay, "floor_fps": floor, "ratio": replay["fps"] / floor, "load": _load()}
+        print(f"replay 640x480 fxaa, encoding included: {replay['fps']:.1f} fps vs render + readback alone "
+              f"{floor:.1f} fps (floor, same run): {replay['fps'] / floor:.2f} x (target >= 0.9; bar >= 100 fps, "
+              f"goal >= 150) [load {_load()}]")
+        for n, size in ((args.sessions, "320x240"), (16, "160x120")):
+            m = live.bench_memory_and_keep_up(Path(tmp) / f"live{n}", fp, n, size, args.live_seconds)
+            figures[f"live_{n}x{size}"] = {**m, "load": _load()}
+            fps = m["rendered_fps_each"]
+            print(f"{n} live sessions {size} paced at 30 fps: server tree PSS {m['pss_live_mb']:.0f} MB "
+                  f"(idle {m['pss_idle_mb']:.0f}; target <= 600 for 8 at 320x240), one more session "
+                  f"+{m['pss_per_extra_session_mb']:.1f} MB (target <= 30); each rendered {min(fps):.1f}.."
+                  f"{max(fps):.1f} fps, every frame rendered: {m['every_frame_rendered']}"
+                  + (f"; errors {m['errors']}" if m["errors"] else "") + f" [load {_load()}]")
+        g = live.bench_burst_gap(Path(tmp) / "burst", fp, 15, "320x240", args.live_seconds)
+        figures["burst_gap"] = {**g, "load": _load()}
+        print(f"a paced 30-fps session while 15 sessions start: largest gap between rendered frames "
+              f"{g['largest_gap_ms']} ms (target <= 60; 33 is the pace itself) [load {_load()}]")
+    return figures
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lab.bench.synthesizer", description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=3.0, help="per measurement")
     parser.add_argument("--sessions", type=int, default=8)
+    parser.add_argument("--replay-frames", type=int, default=900, help="length of the replayed recording")
+    parser.add_argument("--live-seconds", type=float, default=9.0, help="each live-server measurement")
     parser.add_argument("--json", default=None, help="also write the figures here")
     args = parser.parse_args(argv)
     animator = FaceAnimator()
@@ -131,13 +156,7 @@ def main(argv: list[str] | None = None) -> int:
             out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
             print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
                   f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
-    flat = bench_sessions(args.sessions, 320, 240, args.seconds, None)
-    paced = bench_sessions(args.sessions, 320, 240, args.seconds, 30.0)
-    out[f"{args.sessions}_sessions_320x240"] = {"flat_out_total_fps": sum(flat), "flat_out_each": flat,
-                                               "paced_30fps_each": paced}
-    print(f"{args.sessions} sessions 320x240 flat out: {sum(flat):.1f} fps total "
-          f"(target >= {30 * args.sessions}); each {min(flat):.1f}..{max(flat):.1f}")
-    print(f"{args.sessions} sessions 320x240 paced at 30 fps: each keeps {min(paced):.1f}..{max(paced):.1f} fps")
+    out.update(_bench_outputs(animator, out, args))
     if args.json:
         write_stats_json(args.json, out)
     return 0

@@ -1,0 +1,141 @@
+"""Live-server figures for ``python -m lab.bench.synthesizer``: the real ``synthesizer serve``
+as a child process, real sockets on 127.0.0.1, clients paced at 30 fps.
+
+* memory: PSS (``/proc/PID/smaps_rollup``) of the server's whole process tree with N live
+  sessions, and per extra session;
+* keep-up: every session's rendered rate and frames (each frame of each session rendered);
+* stalls: the largest gap between two rendered frames of a paced session while a burst of
+  sessions starts (the server's own per-session ``max_gap_ms``).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from protocol.asset_dir import PROJECT_ROOT
+from protocol.frame import encode_frame
+from protocol.header import Accept, SessionHeader, decode_reply
+
+import numpy as np
+
+
+def tree_pss_mb(pid: int) -> float:
+    """PSS of ``pid`` and all its descendants, MB (shared pages split among their sharers)."""
+    total_kb, todo = 0, [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines():
+                if line.startswith("Pss:"):
+                    total_kb += int(line.split()[1])
+            for task in Path(f"/proc/{p}/task").iterdir():
+                todo.extend(int(c) for c in (task / "children").read_text().split())
+        except OSError:
+            continue
+    return total_kb / 1024
+
+
+class PacedClient(threading.Thread):
+    """One session sending ``fps`` frames per second for ``seconds`` (a head turning, expressions moving)."""
+
+    def __init__(self, port: int, fingerprint: bytes, name: str, fps: float, seconds: float, seed: int):
+        super().__init__(daemon=True)
+        self.port, self.fingerprint, self.name, self.fps, self.seconds = port, fingerprint, name, fps, seconds
+        rng = np.random.default_rng(seed)
+        self.frames = [encode_frame(p, *pose) for p, pose in
+                       zip(rng.dirichlet(np.ones(6) * 0.5, 90), rng.uniform(-25, 25, (90, 3)))]
+        self.sent, self.error = 0, None
+
+    def run(self) -> None:
+        import socket
+        try:
+            with socket.create_connection(("127.0.0.1", self.port), timeout=30) as sock:
+                sock.sendall(SessionHeader(self.fps, self.fingerprint, session_name=self.name).encode())
+                reply = decode_reply(sock.recv(4096))
+                if reply != Accept():
+                    raise RuntimeError(f"{self.name}: {reply}")
+                t0 = time.perf_counter()
+                while (n := self.sent) < self.fps * self.seconds:
+                    delay = t0 + n / self.fps - time.perf_counter()
+                    if delay > 0:
+                        time.sleep(delay)  # the client's pace
+                    sock.sendall(self.frames[n % len(self.frames)])
+                    self.sent += 1
+        except Exception as exc:  # reported with the figures
+            self.error = repr(exc)
+
+
+class Server:
+    """``python -m synthesizer serve`` as a child process writing its stats JSON at the end."""
+
+    def __init__(self, out: Path, size: str, extra: tuple[str, ...] = ()):
+        self.stats_path = out / "stats.json"
+        self.proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
+                                      "--out", str(out / "sessions"), "--size", size, "--max-sessions", "64",
+                                      "--stats-json", str(self.stats_path), *extra],
+                                     cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        line = self.proc.stdout.readline()
+        match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
+        if not match:
+            self.proc.kill()
+            raise RuntimeError(f"the synthesizer did not start: {line!r}")
+        self.port = int(match.group(1))
+
+    def stop(self) -> dict:
+        self.proc.send_signal(signal.SIGINT)
+        self.proc.communicate(timeout=120)
+        return json.loads(self.stats_path.read_text())
+
+
+def _sessions(server: Server, fingerprint: bytes, n: int, prefix: str, seconds: float, seed: int = 0):
+    clients = [PacedClient(server.port, fingerprint, f"{prefix}{k}", 30.0, seconds, seed + k) for k in range(n)]
+    for c in clients:
+        c.start()
+    return clients
+
+
+def bench_memory_and_keep_up(out: Path, fingerprint: bytes, sessions: int, size: str, seconds: float) -> dict:
+    """PSS with ``sessions`` live paced sessions, then with one more; each session's rendered rate."""
+    server = Server(out, size)
+    try:
+        idle = tree_pss_mb(server.proc.pid)
+        clients = _sessions(server, fingerprint, sessions, "s", seconds)
+        time.sleep(min(seconds / 2, 4.0))  # all live and rendering
+        live = tree_pss_mb(server.proc.pid)
+        extra = _sessions(server, fingerprint, 1, "extra", seconds / 2, seed=100)
+        time.sleep(min(seconds / 4, 2.0))
+        plus_one = tree_pss_mb(server.proc.pid)
+        for c in clients + extra:
+            c.join()
+    finally:
+        stats = server.stop()
+    sent = {c.name: c.sent for c in clients + extra}
+    per = [s for s in stats["sessions"]]
+    return {"size": size, "sessions": sessions, "pss_idle_mb": idle, "pss_live_mb": live,
+            "pss_per_extra_session_mb": plus_one - live,
+            "every_frame_rendered": all(s["frames"] == sent.get(s["session"].rsplit("-", 1)[-1], -1) for s in per),
+            "rendered_fps_each": sorted(s["fps"] for s in per if "extra" not in s["session"]),
+            "errors": [c.error for c in clients + extra if c.error]}
+
+
+def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, seconds: float) -> dict:
+    """A paced 30-fps session's largest gap between rendered frames while ``burst`` sessions start at once."""
+    server = Server(out, size)
+    try:
+        paced = _sessions(server, fingerprint, 1, "paced", seconds, seed=7)
+        time.sleep(seconds / 3)
+        crowd = _sessions(server, fingerprint, burst, "burst", seconds / 3, seed=20)
+        for c in paced + crowd:
+            c.join()
+    finally:
+        stats = server.stop()
+    mine = [s for s in stats["sessions"] if s["session"].endswith("paced0")]
+    return {"size": size, "burst": burst, "largest_gap_ms": mine[0]["max_gap_ms"] if mine else None,
+            "errors": [c.error for c in paced + crowd if c.error]}
