@@ -147,18 +147,7 @@ async def _serve(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m synthesizer", description="ninebyte synthesizer")
-    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    def common(p):
-        p.add_argument("--size", type=_size, default=env_default("NINEBYTE_SIZE", defaults.SIZE),
-                       help=f"output WxH (default {defaults.SIZE})")
-        p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default=defaults.ANTIALIAS)
-        p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
-        p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
-
+def _serve_parser(sub, common) -> None:
     s = sub.add_parser("serve", help="accept sessions over TCP, render each to DIR/<session>.mp4 + .faps.csv",
                        epilog="environment variables (defaults for the flags): "
                               + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
@@ -191,6 +180,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="render workers, started with the server, each serving many sessions "
                         "(default: one per core for processes, 1 for threads)")
     common(s)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m synthesizer", description="ninebyte synthesizer")
+    parser.add_argument("-v", "--verbose", action="store_true", help="debug logging")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("--size", type=_size, default=env_default("NINEBYTE_SIZE", defaults.SIZE),
+                       help=f"output WxH (default {defaults.SIZE})")
+        p.add_argument("--antialias", choices=("fxaa", "msaa", "none"), default=defaults.ANTIALIAS)
+        p.add_argument("--frames", type=Path, default=None, help="also write PNG frames under this folder")
+        p.add_argument("--stats-json", default=None, help="write frames/fps/stage_ms to this JSON file")
+
+    _serve_parser(sub, common)
 
     r = sub.add_parser("replay", help="render a recording to an MP4")
     r.add_argument("recording", type=Path)

@@ -82,11 +82,13 @@ def bench_replay(animator: FaceAnimator, frames: int, fingerprint: bytes, folder
 
     p, pose = _inputs(frames, seed=3)
     recording = folder / "bench.nb"
-    with RecordingWriter(recording, SessionHeader(30.0, fingerprint, session_name="bench")) as w:
+    with RecordingWriter(recording, SessionHeader(30.0, fingerprint, session_name="bench"), overwrite=True) as w:
         for i in range(frames):
             w.write_frame(encode_frame(p[i], *pose[i]))
+    c0 = time.process_time()
     stats = render_recording(recording, folder / "bench.mp4", width=640, height=480, animator=animator)
-    return {"frames": stats["frames"], "fps": stats["fps"], "stage_ms": stats["stage_ms"]}
+    cpu_ms = 1000 * (time.process_time() - c0) / max(stats["frames"], 1)  # all threads, llvmpipe's and x264's
+    return {"frames": stats["frames"], "fps": stats["fps"], "cpu_ms": cpu_ms, "stage_ms": stats["stage_ms"]}
 
 
 def _load() -> str:
@@ -105,12 +107,13 @@ def _bench_outputs(animator: FaceAnimator, out: dict, args) -> dict:
 
     fp, figures = default_fingerprint(), {}
     with tempfile.TemporaryDirectory() as tmp:
-        floor = bench_single(animator, 640, 480, "fxaa", args.seconds)[0]
+        floor, floor_cpu = bench_single(animator, 640, 480, "fxaa", args.seconds)
         replay = bench_replay(animator, args.replay_frames, fp, Path(tmp))
-        figures["replay_640x480"] = {**replay, "floor_fps": floor, "ratio": replay["fps"] / floor, "load": _load()}
+        figures["replay_640x480"] = {**replay, "floor_fps": floor, "floor_cpu_ms": floor_cpu,
+                                     "ratio": replay["fps"] / floor, "load": _load()}
         print(f"replay 640x480 fxaa, encoding included: {replay['fps']:.1f} fps vs render + readback alone "
               f"{floor:.1f} fps (floor, same run): {replay['fps'] / floor:.2f} x (target >= 0.9; bar >= 100 fps, "
-              f"goal >= 150) [load {_load()}]")
+              f"goal >= 150); CPU {replay['cpu_ms']:.1f} vs {floor_cpu:.1f} ms/frame [load {_load()}]")
         for n, size in ((args.sessions, "320x240"), (16, "160x120")):
             m = live.bench_memory_and_keep_up(Path(tmp) / f"live{n}", fp, n, size, args.live_seconds)
             figures[f"live_{n}x{size}"] = {**m, "load": _load()}
