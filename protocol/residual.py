@@ -16,9 +16,9 @@ Layout 1 (k = 7, 16 bytes a frame), chosen by measurement on video_dev (protocol
 ====  ==================  ============  =====  =====  =======================================
 byte  channel             unit          zero   step   range
 ====  ==================  ============  =====  =====  =======================================
-9     FAP 3 open_jaw      MNS           25     10     -250 .. 2290
-10    left eye closure    IRISD         64     8      -512 .. 1520, FAPs 19 + 21
-11    right eye closure   IRISD         64     8      -512 .. 1520, FAPs 20 + 22
+9     FAP 3 open_jaw      MNS           50     10     -500 .. 2040
+10    left eye closure    IRISD         81     8      -648 .. 1384, FAPs 19 + 21
+11    right eye closure   IRISD         81     8      -648 .. 1384, FAPs 20 + 22
 12    FAPs 23/24 yaw      AU (1e-5 rad) 127    640    ±81280 AU = ±46.6°, both eyeballs
 13    FAPs 25/26 pitch    AU            127    512    ±65024 AU = ±37.3°, both eyeballs
 14    component 1         σ of the      127    4/127  ±4 σ
@@ -119,9 +119,9 @@ _COMPONENT_STEP = 4.0 / 127
 
 LAYOUTS: dict[int, tuple[Channel, ...]] = {
     1: (
-        Channel("open_jaw", (3,), "MNS", 25, 10.0),
-        Channel("closure_l_eye", (19,), "IRISD", 64, 8.0, partner=21),
-        Channel("closure_r_eye", (20,), "IRISD", 64, 8.0, partner=22),
+        Channel("open_jaw", (3,), "MNS", 50, 10.0),
+        Channel("closure_l_eye", (19,), "IRISD", 81, 8.0, partner=21),
+        Channel("closure_r_eye", (20,), "IRISD", 81, 8.0, partner=22),
         Channel("yaw_eyeballs", (23, 24), "AU", 127, 640.0),
         Channel("pitch_eyeballs", (25, 26), "AU", 127, 512.0),
         Channel("component_1", (), "sigma", 127, _COMPONENT_STEP),

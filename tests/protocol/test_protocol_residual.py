@@ -47,7 +47,7 @@ def test_an_eye_closure_carries_both_lids_and_gives_back_the_upper_one():
 
 
 GOLDEN_VALUES = [500.0, 1024.0, None, math.radians(10) / 1e-5, -6400.0, 0.0, -4.0]
-GOLDEN_RESIDUAL_HEX = "4b" "c0" "ff" "9a" "73" "7f" "00"
+GOLDEN_RESIDUAL_HEX = "64" "d1" "ff" "9a" "73" "7f" "00"
 GOLDEN_FRAME = Frame((0.5, 0.1, 0.1, 0.1, 0.1, 0.1), 12.0, -5.0, 1.0, Residual.from_values(1, GOLDEN_VALUES))
 GOLDEN_FRAME_HEX = "7f1a1a1a1919" "11f901" + GOLDEN_RESIDUAL_HEX
 
@@ -55,7 +55,7 @@ GOLDEN_FRAME_HEX = "7f1a1a1a1919" "11f901" + GOLDEN_RESIDUAL_HEX
 def test_golden_residual_and_frame_bytes():
     residual = Residual.from_values(1, GOLDEN_VALUES)
     assert residual.codes.hex() == GOLDEN_RESIDUAL_HEX
-    # jaw 500 MNS = code 25 + 50; the lid at 1024 IRISD = 64 + 128; 10° of yaw rounds to 27 steps of 640 AU;
+    # jaw 500 MNS = code 50 + 50; a shut eye, 1024 IRISD = 81 + 128; 10° of yaw rounds to 27 steps of 640 AU;
     # -12.5 pitch steps round half up to -12; the last component sits at the bottom of its ±4 σ.
     assert residual.values == (500.0, 1024.0, None, 27 * 640.0, -12 * 512.0, 0.0, -4.0)
     raw = bytes.fromhex(GOLDEN_FRAME_HEX)
@@ -67,8 +67,8 @@ def test_golden_residual_and_frame_bytes():
 
 def test_values_clamp_to_the_channel_range_and_none_is_missing():
     jaw = CHANNELS[0]
-    assert jaw.encode(1e9) == 254 and jaw.decode(254) == jaw.high == 2290.0
-    assert jaw.encode(-1e9) == 0 and jaw.decode(0) == jaw.low == -250.0
+    assert jaw.encode(1e9) == 254 and jaw.decode(254) == jaw.high == 2040.0
+    assert jaw.encode(-1e9) == 0 and jaw.decode(0) == jaw.low == -500.0
     assert jaw.encode(None) == MISSING and jaw.decode(MISSING) is None
     for bad in (float("nan"), float("inf"), "3"):
         with pytest.raises(LocalProtocolError):
