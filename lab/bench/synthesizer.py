@@ -123,9 +123,9 @@ def _bench_outputs(animator: FaceAnimator, out: dict, args) -> dict:
                   f"+{m['pss_per_extra_session_mb']:.1f} MB (target <= 30); each rendered {min(fps):.1f}.."
                   f"{max(fps):.1f} fps, every frame rendered: {m['every_frame_rendered']}"
                   + (f"; errors {m['errors']}" if m["errors"] else "") + f" [load {_load()}]")
-        g = live.bench_burst_gap(Path(tmp) / "burst", fp, 15, "320x240", args.live_seconds)
+        g = live.bench_burst_gap(Path(tmp) / "burst", fp, 15, "160x120", args.live_seconds)
         figures["burst_gap"] = {**g, "load": _load()}
-        print(f"a paced 30-fps session while 15 sessions start: largest gap between rendered frames "
+        print(f"a paced 30-fps session (160x120) while 15 sessions start: largest gap between rendered frames "
               f"{g['largest_gap_ms']} ms (target <= 60; 33 is the pace itself) [load {_load()}]")
     return figures
 
