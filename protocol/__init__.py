@@ -1,8 +1,10 @@
 """ninebyte protocol: what the analyzer and the synthesizer agree on.
 
 Pure code: no network, no learning.  The only I/O is file I/O: the recording adapter
-(`recording`), the statistics file (`stats_json`), and reading the package's own tables and
-model files and the fetched landmarker bundle (`asset_dir`, `canonical_face`).  It holds the MPEG-4 vocabulary
+(`recording`), the statistics file (`stats_json`), the token file (`credentials`: the session's
+shared secret) and the TLS certificate files (`tls`: the one place both ends make their
+`ssl.SSLContext`), and reading the package's own tables and model files and the fetched
+landmarker bundle (`asset_dir`, `canonical_face`).  It holds the MPEG-4 vocabulary
 (`vocabulary`, `facs`, `feature_points`), the 9-byte frame (`frame`), the session header
 (`header`), a stream decoder that takes bytes and yields events (`decoder`), typed errors
 (`errors`), the head-pose convention (`pose_convention`), the coupled expression model's

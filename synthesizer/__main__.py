@@ -24,6 +24,7 @@ ENVIRONMENT = {
     "NINEBYTE_LISTEN": "--listen", "NINEBYTE_OUT": "--out", "NINEBYTE_PREVIEW": "--preview",
     "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout", "NINEBYTE_WEB": "--web",
     "NINEBYTE_VMC": "--vmc",
+    "NINEBYTE_TOKEN_FILE": "--token-file", "NINEBYTE_TLS_CERT": "--tls-cert", "NINEBYTE_TLS_KEY": "--tls-key",
 }
 
 
@@ -80,16 +81,6 @@ def _at_least_one(text: str) -> int:
     return value
 
 
-def _port(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if not 0 <= value <= 65535:
-        raise argparse.ArgumentTypeError(f"must be a port number 0..65535 (0: any free port), got {text!r}")
-    return value
-
-
 def _seconds_or_never(text: str) -> float:
     """A window in seconds, or 0 for none."""
     return 0.0 if text.strip() in ("0", "0.0") else _seconds(text)
@@ -105,33 +96,54 @@ def _print_summary(kind: str, stats: dict) -> None:
     print(f"{kind}: {stats['frames']} frames, {stats['fps']:.1f} fps rendering; ms/frame: {stage}")
 
 
-async def _serve(args) -> int:
+async def _start_server(args):
+    """The started server, or the exit status after one line on stderr (bad credentials, a refused
+    open door, a taken port, an output folder that cannot be made, the viewer's files missing)."""
+    from protocol.credentials import CredentialsError
+
+    from .access import Access, OpenDoorRefused
     from .server import SynthesizerServer
+    from .web.files import WebAssetsMissing
     host, port = args.listen
+    try:
+        access = Access.from_files(args.token_file, args.tls_cert, args.tls_key)
+    except CredentialsError as exc:
+        print(f"synthesizer serve: {exc}", file=sys.stderr)
+        return 2
+    preview_host, preview_port = args.preview or (None, None)
     server = SynthesizerServer(args.out, host, port, width=args.size[0], height=args.size[1],
                                antialias=args.antialias, idle_timeout=args.idle_timeout,
                                handshake_timeout=args.handshake_timeout, frames_dir=args.frames,
-                               preview_port=args.preview, max_sessions=args.max_sessions, workers=args.workers,
-                               web=args.web, arkit_csv=args.arkit_csv, vmc=args.vmc,
-                               render_workers=args.render_workers, stall_window=args.stall_window)
+                               preview_port=preview_port, preview_host=preview_host, max_sessions=args.max_sessions,
+                               workers=args.workers, web=args.web, arkit_csv=args.arkit_csv, vmc=args.vmc,
+                               render_workers=args.render_workers, stall_window=args.stall_window, access=access)
     try:
         args.out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         print(f"cannot create the output folder {args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
-    from .web.files import WebAssetsMissing
     try:
         await server.start()
     except OSError as exc:
         print(f"cannot listen on {host}:{port}: {exc.strerror or exc}", file=sys.stderr)
         await server.close()
         return 2
-    except WebAssetsMissing as exc:
-        print(f"synthesizer serve --web: {exc}", file=sys.stderr)
+    except (WebAssetsMissing, OpenDoorRefused) as exc:
+        flag = " --web" if isinstance(exc, WebAssetsMissing) else ""
+        print(f"synthesizer serve{flag}: {exc}", file=sys.stderr)
         return 2
-    print(f"synthesizer listening on {host}:{server.port}, writing to {args.out}"
-          + (f"; preview at http://{host}:{server.preview_port}/" if server.preview_port else "")
-          + (f"; browser viewer at http://{args.web[0]}:{server.web_port}/" if server.web_port else ""), flush=True)
+    return server
+
+
+async def _serve(args) -> int:
+    server = await _start_server(args)
+    if isinstance(server, int):
+        return server
+    http = "https" if server.access.tls else "http"
+    print(f"synthesizer listening on {server.host}:{server.port}{' (TLS)' if server.access.tls else ''}, "
+          f"writing to {args.out}"
+          + (f"; preview at {http}://{server.preview.host}:{server.preview_port}/" if server.preview_port else "")
+          + (f"; browser viewer at {http}://{args.web[0]}:{server.web_port}/" if server.web_port else ""), flush=True)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
@@ -166,14 +178,23 @@ def _serve_parser(sub, common) -> None:
     s.add_argument("--stall-window", type=_seconds_or_never, default=5.0, metavar="SECONDS",
                    help="a session whose peer sends under 10%% of its declared frame rate this long ends as "
                         "stalled (default 5; 0: never)")
-    s.add_argument("--preview", type=_port, default=env_default("NINEBYTE_PREVIEW"), metavar="PORT",
-                   help="serve a live preview page on PORT")
+    s.add_argument("--preview", type=_host_port("--preview"), default=env_default("NINEBYTE_PREVIEW"),
+                   metavar="[HOST:]PORT", help="serve a live preview page on PORT (host 127.0.0.1 unless given; "
+                                               "beyond loopback it asks for the token)")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
     s.add_argument("--vmc", type=_vmc_address, default=env_default("NINEBYTE_VMC"), metavar="HOST:PORT",
                    help="send each live frame's blendshapes and head to a VMC receiver over OSC (VSeeFace: port 39539)")
     s.add_argument("--arkit-csv", action="store_true",
                    help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
+    sec = s.add_argument_group("access (beyond loopback a token is required)")
+    sec.add_argument("--token-file", metavar="FILE", default=env_default("NINEBYTE_TOKEN_FILE"),
+                     help="require this shared secret in every session header (and on the preview/viewer "
+                          "beyond loopback)")
+    sec.add_argument("--tls-cert", metavar="FILE", default=env_default("NINEBYTE_TLS_CERT"),
+                     help="serve TLS with this certificate chain (PEM)")
+    sec.add_argument("--tls-key", metavar="FILE", default=env_default("NINEBYTE_TLS_KEY"),
+                     help="the certificate's private key (PEM; default: in --tls-cert)")
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render in worker processes (default; they run in parallel) or threads of the server")
     s.add_argument("--render-workers", type=_at_least_one, default=None, metavar="N",

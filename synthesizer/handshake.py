@@ -1,8 +1,9 @@
 """The session handshake: read the header (with a deadline), judge it, answer it.
 
-`judge_header` is the one place a header is checked before a session is accepted:
-protocol checks (magic, version, model fingerprint) and then the server's own policy
-(its session limit).  Credentials, when the server gets them, are checked here too.
+`judge_header` is the one place a header is checked before a session is accepted: its
+credentials first (the token, when the server requires one: a stranger learns nothing else),
+then the protocol checks (magic, version, model fingerprint), then the server's own policy
+(its session limit).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import asyncio
 import logging
 from collections.abc import Callable
 
+from protocol.credentials import auth_failure
 from protocol.decoder import HeaderReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
 from protocol.header import Reject, RejectCode, Reply, SessionHeader, check_header, reject_for
@@ -52,9 +54,13 @@ async def _next_header(reader: asyncio.StreamReader, decoder: StreamDecoder, rea
 BUSY_REASON = "the synthesizer is at its session limit; try again later"
 
 
-def judge_header(header: SessionHeader, fingerprint: bytes, reserve: Callable[[], bool]) -> Reply:
-    """Accept, or the Reject to answer: the protocol's verdict first, then the session limit
-    (``reserve()`` takes a session slot if one is free; only a header that passed asks)."""
+def judge_header(header: SessionHeader, fingerprint: bytes, reserve: Callable[[], bool],
+                 token: str | None = None) -> Reply:
+    """Accept, or the Reject to answer: the token first (``token`` None: none required), then the
+    protocol's verdict, then the session limit (``reserve()`` takes a session slot if one is free;
+    only a header that passed asks)."""
+    if (why := auth_failure(token, header.token)) is not None:
+        return Reject(RejectCode.AUTH, why)
     reply = check_header(header, fingerprint)
     if isinstance(reply, Reject):
         return reply

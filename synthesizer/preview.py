@@ -5,7 +5,9 @@ session's current frame as MJPEG (``multipart/x-mixed-replace``), which any brow
 Routes: ``/`` the page (it polls ``/sessions.json`` and adds an ``<img>`` per live
 session), ``/sessions.json``, ``/stream/<session-id>`` the MJPEG stream, ``/frame/<id>.jpg``
 the newest frame once.  A viewer only ever gets the newest frame (a slow one skips);
-JPEG encoding runs in the default executor, off the event loop.
+JPEG encoding runs in the default executor, off the event loop.  Given a ``token`` (the
+server does so when the preview listens beyond loopback, `synthesizer.access`), every request
+must carry it (HTTP Basic: any user name, the token as the password); given ``tls``, it is HTTPS.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from urllib.parse import unquote
 
 import cv2
 
+from .access import BASIC_CHALLENGE, http_authorized
 from .sinks import PreviewHub
 
 log = logging.getLogger(__name__)
@@ -51,8 +54,9 @@ refresh(); setInterval(refresh, 1000);
 
 class PreviewServer:
     def __init__(self, hub: PreviewHub, host: str = "127.0.0.1", port: int = 0, max_fps: float = 30.0,
-                 jpeg_quality: int = 80):
+                 jpeg_quality: int = 80, token: str | None = None, tls=None):
         self.hub, self.host, self.port = hub, host, port
+        self._token, self._tls = token, tls  # what every request must carry (None: nothing); ssl.SSLContext
         self.min_interval = 1.0 / max_fps
         self.jpeg_quality = jpeg_quality
         self._server: asyncio.base_events.Server | None = None
@@ -63,9 +67,9 @@ class PreviewServer:
     async def start(self) -> None:
         self._loop = asyncio.get_running_loop()
         self.hub.add_listener(self._on_publish)
-        self._server = await asyncio.start_server(self._handle, self.host, self.port)
+        self._server = await asyncio.start_server(self._handle, self.host, self.port, ssl=self._tls)
         self.port = self._server.sockets[0].getsockname()[1]
-        log.info("preview on http://%s:%d/", self.host, self.port)
+        log.info("preview on %s://%s:%d/", "https" if self._tls else "http", self.host, self.port)
 
     def _on_publish(self, session_id: str) -> None:  # called from render threads
         loop = self._loop
@@ -93,6 +97,9 @@ class PreviewServer:
         try:
             request = await asyncio.wait_for(reader.readuntil(b"\r\n\r\n"), 10)
             line = request.split(b"\r\n", 1)[0].decode("latin-1").split()
+            if not http_authorized(self._token, _header(request, "authorization")):
+                await self._reply(writer, 401, "text/plain", b"this preview needs the synthesizer's token\n")
+                return
             if len(line) < 2 or line[0] not in ("GET", "HEAD"):
                 await self._reply(writer, 405, "text/plain", b"only GET\n")
                 return
@@ -121,9 +128,10 @@ class PreviewServer:
             writer.close()
 
     async def _reply(self, writer, status: int, content_type: str, body: bytes) -> None:
-        reason = {200: "OK", 404: "Not Found", 405: "Method Not Allowed"}[status]
+        reason = {200: "OK", 401: "Unauthorized", 404: "Not Found", 405: "Method Not Allowed"}[status]
+        challenge = f"WWW-Authenticate: {BASIC_CHALLENGE}\r\n" if status == 401 else ""
         writer.write(f"HTTP/1.1 {status} {reason}\r\nContent-Type: {content_type}\r\nContent-Length: {len(body)}\r\n"
-                     f"Cache-Control: no-store\r\nConnection: close\r\n\r\n".encode() + body)
+                     f"{challenge}Cache-Control: no-store\r\nConnection: close\r\n\r\n".encode() + body)
         await writer.drain()
 
     async def _jpeg(self, image) -> bytes:
@@ -166,3 +174,12 @@ class PreviewServer:
                     pass
         finally:
             self._events.discard(event)
+
+
+def _header(request: bytes, name: str) -> str | None:
+    """The value of header ``name`` (lower case) in a raw HTTP request head, or None."""
+    for line in request.split(b"\r\n")[1:]:
+        key, sep, value = line.partition(b":")
+        if sep and key.strip().lower() == name.encode():
+            return value.strip().decode("latin-1")
+    return None

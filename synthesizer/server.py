@@ -24,6 +24,7 @@ from collections import Counter
 from pathlib import Path
 
 from . import defaults
+from .access import Access, OpenDoorRefused, clear_text_warning, is_loopback, refusal
 from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
 from .render_pool import RenderPool
@@ -47,7 +48,8 @@ class SynthesizerServer:
                  fingerprint: bytes | None = None, animator: FaceAnimator | None = None,
                  workers: str = "process", render_workers: int | None = None, stall_window: float = STALL_WINDOW,
                  max_pending_per_address: int = MAX_PENDING_PER_ADDRESS, web: tuple[str, int] | None = None,
-                 arkit_csv: bool = False, vmc: tuple[str, int] | None = None):
+                 arkit_csv: bool = False, vmc: tuple[str, int] | None = None, access: Access = Access()):
+        self.access = access  # the token the session port requires, its TLS (both optional)
         self.config = SessionConfig(Path(out_dir), width, height, antialias, idle_timeout, handshake_timeout,
                                     Path(frames_dir) if frames_dir is not None else None, stall_window=stall_window,
                                     arkit_csv=arkit_csv, vmc=vmc)
@@ -61,8 +63,9 @@ class SynthesizerServer:
         self.events = SessionEvents()  # live sessions' header, frames and end, for the viewers
         self.web = self._web_viewer(web) if web is not None else None
         self.preview_hub = PreviewHub() if preview_port is not None else None
-        self.preview = PreviewServer(self.preview_hub, preview_host or host, preview_port) \
-            if self.preview_hub is not None else None
+        preview_host = preview_host or defaults.HOST  # the preview binds loopback unless told otherwise
+        self.preview = PreviewServer(self.preview_hub, preview_host, preview_port, token=_beyond(preview_host, access),
+                                     tls=access.tls) if self.preview_hub is not None else None
         self.results: list[SessionResult] = []
         self._tasks: set[asyncio.Task] = set()
         self._server: asyncio.base_events.Server | None = None
@@ -85,18 +88,35 @@ class SynthesizerServer:
         from .gltf_export import build_glb
         from .web.server import WebViewer
         a = self.animator = self.animator or FaceAnimator()
-        viewer = WebViewer(build_glb(a.face, a.rig, a.synthesizer, self.fingerprint), *web)
+        viewer = WebViewer(build_glb(a.face, a.rig, a.synthesizer, self.fingerprint), *web,
+                           token=_beyond(web[0], self.access), tls=self.access.tls)
         self.events.add(viewer)
         return viewer
 
+    def listeners(self) -> dict[str, str]:
+        """Each listener's flag and the host it binds (what the open-doors policy looks at)."""
+        hosts = {"--listen": self.host}
+        if self.preview is not None:
+            hosts["--preview"] = self.preview.host
+        if self.web is not None:
+            hosts["--web"] = self.web.host
+        return hosts
+
     async def start(self) -> None:
-        """Bind (a taken port fails here, at once), start the render workers and the preview,
-        then accept: the first session is answered without waiting for a worker."""
+        """Refuse an open door (`OpenDoorRefused`: a listener beyond loopback without a token), bind
+        (a taken port fails here, at once), start the render workers and the preview, then accept:
+        the first session is answered without waiting for a worker."""
+        if (why := refusal(self.listeners(), self.access)) is not None:
+            raise OpenDoorRefused(why)
+        if (warning := clear_text_warning(self.listeners(), self.access)) is not None:
+            log.warning("%s", warning)
         self._stopping = asyncio.Event()
         self.config.out_dir.mkdir(parents=True, exist_ok=True)
         if self.web is not None:  # first: a viewer that cannot start (its files missing) stops us before we listen
             await self.web.start()
-        self._server = await asyncio.start_server(self._handle, self.host, self.port, start_serving=False)
+        tls = {} if self.access.tls is None else {  # the TLS handshake gets the header's deadline
+            "ssl": self.access.tls, "ssl_handshake_timeout": self.config.handshake_timeout}
+        self._server = await asyncio.start_server(self._handle, self.host, self.port, start_serving=False, **tls)
         self.port = self._server.sockets[0].getsockname()[1]
         try:
             await self.pool.start()
@@ -124,7 +144,7 @@ class SynthesizerServer:
                 return
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.pool,
                               self.preview_hub, reserve=slot.reserve, on_result=self.results.append,
-                              stopping=self._stopping, events=self.events)
+                              stopping=self._stopping, events=self.events, token=self.access.token)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not
@@ -169,6 +189,11 @@ class SynthesizerServer:
     def stats(self) -> dict:
         """``{"frames", "fps", "stage_ms", "sessions"}`` over every finished session."""
         return aggregate_stats(self.results)
+
+
+def _beyond(host: str, access: Access) -> str | None:
+    """The token an HTTP listener on ``host`` asks for: the server's, unless it listens on loopback only."""
+    return None if is_loopback(host) else access.token
 
 
 class _Slot:

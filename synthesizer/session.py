@@ -94,8 +94,9 @@ class LiveSession:
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                  fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
                  reserve: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
-                 events: SessionEvents | None = None):
+                 events: SessionEvents | None = None, token: str | None = None):
         self.reader, self.writer, self.config = reader, writer, config
+        self._token = token  # the header must carry it (None: no token required)
         self.events = events or SessionEvents()  # who watches: opened, each frame's bytes, closed
         self.fingerprint, self.counter, self.pool, self.preview = fingerprint, counter, pool, preview
         self.reserve = reserve  # takes a session slot for an accepted header (False: none free)
@@ -136,7 +137,7 @@ class LiveSession:
         except HandshakeFailed as exc:
             await self._refuse(exc.reply, str(exc), exc.level)
             return None
-        reply = judge_header(header, self.fingerprint, self.reserve)
+        reply = judge_header(header, self.fingerprint, self.reserve, self._token)
         if isinstance(reply, Reject):
             await self._refuse(reply, f"session rejected {describe(reply)}", logging.WARNING)
             return None
@@ -347,7 +348,7 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
                       fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
                       reserve: Callable[[], bool] = lambda: True, on_result=None,
                       stopping: asyncio.Event | None = None,
-                      events: SessionEvents | None = None) -> SessionResult | None:
+                      events: SessionEvents | None = None, token: str | None = None) -> SessionResult | None:
     """Serve one connection to its end; returns what happened (None if it was never accepted).
 
     When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
@@ -355,6 +356,7 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
     stop, ends it), then closes its outputs.  ``events`` hears the session open (once its
     outputs are open), every frame's wire bytes as they are decoded, and its end (`synthesizer.events`).
     """
-    session = LiveSession(reader, writer, config, fingerprint, counter, pool, preview, reserve, stopping, events)
+    session = LiveSession(reader, writer, config, fingerprint, counter, pool, preview, reserve, stopping, events,
+                          token)
     return await session.run(on_result)
 

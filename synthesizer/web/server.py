@@ -38,6 +38,7 @@ from websockets.datastructures import Headers
 from websockets.exceptions import ConnectionClosed
 from websockets.http11 import Request, Response
 
+from ..access import BASIC_CHALLENGE, http_authorized
 from ..events import SessionInfo
 from .files import Files, check_installed
 
@@ -106,8 +107,11 @@ class WebViewer:
     """Serves the viewer page on HOST:PORT (0: any free port; `port` tells which after `start`)."""
 
     def __init__(self, avatar_glb: bytes, host: str = "127.0.0.1", port: int = 0, *, backlog: int = 30,
-                 max_viewers: int = 256):
+                 max_viewers: int = 256, token: str | None = None, tls=None):
         self.host, self.port = host, port
+        # Beyond loopback the server gives its token: every request (the page, /ws) must carry it
+        # (HTTP Basic, `synthesizer.access`); tls (an ssl.SSLContext) makes it https/wss.
+        self._token, self._tls = token, tls
         self.backlog, self.max_viewers = backlog, max_viewers
         self.files = Files({AVATAR_PATH: (avatar_glb, "model/gltf-binary")})
         self._live: dict[str, _Live] = {}
@@ -118,9 +122,9 @@ class WebViewer:
     async def start(self) -> None:
         check_installed()
         self._server = await serve(self._handle, self.host, self.port, process_request=self._http,
-                                   compression=None, max_size=4096, open_timeout=10)
+                                   compression=None, max_size=4096, open_timeout=10, ssl=self._tls)
         self.port = self._server.sockets[0].getsockname()[1]
-        log.info("web viewer on http://%s:%d/", self.host, self.port)
+        log.info("web viewer on %s://%s:%d/", "https" if self._tls else "http", self.host, self.port)
 
     async def close(self) -> None:
         if self._server is not None:
@@ -162,6 +166,10 @@ class WebViewer:
 
     # --- HTTP ------------------------------------------------------------------------------
     def _http(self, connection: ServerConnection, request: Request) -> Response | None:
+        if not http_authorized(self._token, request.headers.get("Authorization")):
+            refused = connection.respond(HTTPStatus.UNAUTHORIZED, "this viewer needs the synthesizer's token\n")
+            refused.headers["WWW-Authenticate"] = BASIC_CHALLENGE
+            return refused
         path = urlsplit(request.path).path
         if path == "/ws":
             return None  # the WebSocket handshake goes on

@@ -76,7 +76,8 @@ def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeyp
     args = synthesizer_parser().parse_args(["serve"])
     assert args.listen == ("0.0.0.0", int(synth_env["NINEBYTE_LISTEN"].rsplit(":", 1)[1]))
     assert str(args.out) == synth_env["NINEBYTE_OUT"]
-    assert args.preview == int(synth_env["NINEBYTE_PREVIEW"])
+    assert args.preview == ("0.0.0.0", int(synth_env["NINEBYTE_PREVIEW"].rsplit(":", 1)[1]))
+    assert args.token_file == synth_env["NINEBYTE_TOKEN_FILE"]
 
     analyzer_env = compose["services"]["analyzer"]["environment"]
     for k, v in analyzer_env.items():
@@ -85,5 +86,24 @@ def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeyp
     assert args.source == analyzer_env["NINEBYTE_SOURCE"]
     assert args.connect == analyzer_env["NINEBYTE_CONNECT"]
     assert args.record == analyzer_env["NINEBYTE_RECORD"]
+    assert args.token_file == analyzer_env["NINEBYTE_TOKEN_FILE"]
     # and a flag still wins over its variable
     assert analyzer_parser().parse_args(["--connect", "elsewhere:1"]).connect == "elsewhere:1"
+
+
+def test_the_services_share_the_token_the_open_synthesizer_requires(compose):
+    """The synthesizer listens beyond loopback inside its container: without the token it would refuse
+    to start; both services read the same secret file."""
+    from synthesizer.access import Access, refusal
+
+    services = compose["services"]
+    synth_env = services["synthesizer"]["environment"]
+    listeners = {"--listen": synth_env["NINEBYTE_LISTEN"].rsplit(":", 1)[0],
+                 "--preview": synth_env["NINEBYTE_PREVIEW"].rsplit(":", 1)[0]}
+    assert refusal(listeners, Access()) is not None  # the door is open beyond loopback ...
+    secret = compose["secrets"]["ninebyte_token"]["file"]
+    for name in ("synthesizer", "analyzer"):  # ... and both ends hold the same key to it
+        svc = services[name]
+        assert "ninebyte_token" in svc["secrets"]
+        assert svc["environment"]["NINEBYTE_TOKEN_FILE"] == "/run/secrets/ninebyte_token"
+    assert secret.startswith("./out/")  # out/ is ignored by git: the token is never committed
