@@ -114,12 +114,16 @@ def _frame_strip(ctx: Context, name: str, shut: dict[int, np.ndarray]) -> list[t
     from synthesizer.pipeline import FrameRenderer
     clip = ctx.clips()[name]
     frames = read_recording(clip.recording).frames
+    h = held_out(ctx)[name]
+    closure = {fap: np.nan_to_num(h.measured[fap] + h.measured[fap + 2], nan=0.0) for fap in (19, 20)}
     left, right = shut[19], shut[20]
-    picks = []
-    for label, mask in (("wink (one eye shut)", left ^ right), ("both shut", left & right), ("open", ~(left | right))):
+    picks = []  # the clearest frame of each kind: the widest wink, the tightest shut, the most open
+    for label, mask, score in (("wink (one eye shut)", left ^ right, np.abs(closure[19] - closure[20])),
+                               ("both shut", left & right, np.minimum(closure[19], closure[20])),
+                               ("open", ~(left | right), -np.maximum(closure[19], closure[20]))):
         idx = np.flatnonzero(mask)
         if len(idx):
-            picks.append((label, int(idx[len(idx) // 2])))
+            picks.append((label, int(idx[np.argmax(score[idx])])))
     cap = cv2.VideoCapture(str(clip.path))
     video = {}
     for t in range(max(t for _, t in picks) + 1):
