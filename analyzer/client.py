@@ -33,7 +33,7 @@ from dataclasses import dataclass, field
 
 from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
 from protocol.errors import ProtocolError
-from protocol.header import Accept, Reject, RejectCode
+from protocol.reply import Accept, Reject, RejectCode
 
 log = logging.getLogger(__name__)
 

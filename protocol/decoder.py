@@ -34,7 +34,8 @@ from dataclasses import dataclass
 
 from .errors import LocalProtocolError, RemoteProtocolError
 from .frame import Frame, decode_frame
-from .header import MAX_HEADER_SIZE, MAX_REPLY_SIZE, Accept, Reject, SessionHeader, parse_header, parse_reply
+from .header import MAX_HEADER_SIZE, SessionHeader, parse_header
+from .reply import MAX_REPLY_SIZE, Accept, Reject, parse_reply
 
 __all__ = [
     "NEED_DATA", "HeaderReceived", "FrameReceived", "StreamEnded", "StreamEvent", "ReplyEvent",
@@ -174,7 +175,7 @@ class StreamDecoder(_BufferedDecoder):
     """Decodes the analyzer's stream: one `HeaderReceived`, then `FrameReceived` events.
 
     The header's structure is checked here (magic, lengths, field values); whether
-    its version and model are acceptable is `header.check_header`'s call.
+    its version and model are acceptable is `reply.check_header`'s call.
     """
 
     _initial_state = _State.EXPECT_HEADER

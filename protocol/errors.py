@@ -36,7 +36,7 @@ class RemoteProtocolError(ProtocolError):
         reason: short text without the offset.
         kind: machine-readable tag: ``"bad_magic"`` when the stream does not begin
             with the expected magic (not a ninebyte peer at all), else ``"malformed"``.
-            `protocol.header.reject_for` maps it onto a reply code.
+            `protocol.reply.reject_for` maps it onto a reply code.
         source: optional name of where the bytes came from (a file path), put in
             front of the message.
     """

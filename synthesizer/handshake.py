@@ -15,7 +15,8 @@ from collections.abc import Callable
 from protocol.credentials import auth_failure
 from protocol.decoder import HeaderReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
-from protocol.header import Reject, RejectCode, Reply, SessionHeader, check_header, reject_for
+from protocol.header import SessionHeader
+from protocol.reply import Reject, RejectCode, Reply, check_header, reject_for
 
 log = logging.getLogger(__name__)
 

@@ -27,7 +27,8 @@ from pathlib import Path
 
 from protocol.decoder import NEED_DATA, FrameReceived, StreamDecoder, StreamEnded
 from protocol.errors import RemoteProtocolError
-from protocol.header import Accept, Reject, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject
 
 from .handshake import HandshakeFailed, answer, describe, judge_header, outputs_unavailable, read_header
 from .pipeline import StageTimer

@@ -4,7 +4,7 @@ The floor is the landmarker alone: MediaPipe's FaceLandmarker as the pipeline ru
 `analyzer.pipeline.video_tracker`: VIDEO mode, same outputs, same threads), fed the same frames,
 already decoded and converted, one after the other.  The analyzer is the whole daemon on the
 file: decode -> track -> pose -> FAPs -> DBN -> 9-byte frames sent over TCP to a local sink that
-accepts the session (protocol.header.check_header) and drains it.  Floor and analyzer are
+accepts the session (protocol.reply.check_header) and drains it.  Floor and analyzer are
 measured in the same run, interleaved (``--rounds`` pairs, the order alternating), and each
 round prints both; the summary line per clip is the median of the rounds' ratios.
 
@@ -62,7 +62,7 @@ class SinkServer:
 
     def _serve(self, conn: socket.socket) -> None:
         from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, StreamDecoder
-        from protocol.header import check_header
+        from protocol.reply import check_header
 
         decoder = StreamDecoder()
         with conn:

@@ -21,7 +21,8 @@ from pathlib import Path
 
 from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
-from protocol.header import Accept, SessionHeader, decode_reply
+from protocol.header import SessionHeader
+from protocol.reply import Accept, decode_reply
 
 import numpy as np
 

@@ -73,10 +73,10 @@ class Session:
 
 
 class FrameServer:
-    """A tiny synthesizer: checks the header with protocol.header.check_header, replies, counts frames.
+    """A tiny synthesizer: checks the header with protocol.reply.check_header, replies, counts frames.
 
     ``close_after`` closes a session (and stops listening) once it has that many frames,
-    to exercise the analyzer's reconnect; ``reject`` (a `protocol.header.Reject`) answers
+    to exercise the analyzer's reconnect; ``reject`` (a `protocol.reply.Reject`) answers
     every header with it instead (a full server: BUSY).
     """
 
@@ -118,7 +118,7 @@ class FrameServer:
 
     def _serve(self, conn: socket.socket) -> None:
         from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, StreamDecoder, StreamEnded
-        from protocol.header import Accept, check_header
+        from protocol.reply import Accept, check_header
 
         session = Session()
         self.sessions.append(session)

@@ -8,7 +8,8 @@ import pytest
 from analyzer.client import StreamClient
 from analyzer.daemon import Analyzer, AnalyzerConfig
 from protocol.frame import FRAME_SIZE, encode_frame
-from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 from analyzer_helpers import asset, wait_for
 
 

@@ -15,7 +15,7 @@ import pytest
 from analyzer.sources import read_video_frames
 from protocol.decoder import NEED_DATA, FrameReceived, HeaderReceived, ReplyDecoder, StreamDecoder, StreamEnded, iter_events
 from protocol.frame import FRAME_SIZE
-from protocol.header import Accept
+from protocol.reply import Accept
 from protocol.model import FapSynthesizer, load_default_model
 from protocol.recording import read_recording
 from protocol.vocabulary import EXPRESSIONS

@@ -13,7 +13,8 @@ from protocol.decoder import (
 )
 from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.frame import FRAME_SIZE, encode_frame
-from protocol.header import MAX_HEADER_SIZE, Accept, Reject, RejectCode, SessionHeader
+from protocol.header import MAX_HEADER_SIZE, SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 
 HEADER = SessionHeader(fps=30, model_fingerprint=bytes(range(32)), session_name="t", frame_size=(64, 48),
                        extra_fields=((77, b"future"),))

@@ -9,9 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from protocol.errors import LocalProtocolError, RemoteProtocolError
-from protocol.header import (
-    HEADER_FIXED_SIZE, MAX_OPTIONAL_BLOCK, Accept, FieldType, Reject, RejectCode, SessionHeader, check_header,
-    decode_reply, parse_header, parse_reply, reject_for,
+from protocol.header import HEADER_FIXED_SIZE, MAX_OPTIONAL_BLOCK, FieldType, SessionHeader, parse_header
+from protocol.reply import (
+    Accept, Reject, RejectCode, check_header, decode_reply, parse_reply, reject_for,
 )
 
 FP = bytes(range(32))
@@ -217,3 +217,11 @@ def test_reject_validates_itself():
     with pytest.raises(LocalProtocolError):
         Reject(RejectCode.BUSY, "x" * 1025)
     assert len(Reject.truncating(RejectCode.BUSY, "ü" * 1000).reason.encode()) <= 1024
+
+
+def test_names_that_moved_to_reply_still_resolve_from_header():
+    import protocol.header as header
+    import protocol.reply as reply
+    assert header.Reject is reply.Reject and header.check_header is reply.check_header
+    with pytest.raises(AttributeError):
+        header.no_such_name  # noqa: B018

@@ -12,7 +12,8 @@ from hypothesis import strategies as st
 from protocol.decoder import FrameReceived, HeaderReceived, StreamDecoder, StreamEnded
 from protocol.errors import LocalProtocolError, RemoteProtocolError
 from protocol.frame import FRAME_SIZE, Frame, decode_frame, encode_frame
-from protocol.header import FLAG_RESIDUAL, Accept, Reject, RejectCode, SessionHeader, check_header
+from protocol.header import FLAG_RESIDUAL, SessionHeader
+from protocol.reply import Accept, Reject, RejectCode, check_header
 from protocol.recording import RecordingWriter, read_recording
 from protocol.residual import LAYOUTS, MAX_RESIDUAL_BYTES, MISSING, Residual, layout_channels
 

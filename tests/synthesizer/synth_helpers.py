@@ -9,7 +9,8 @@ from pathlib import Path
 import numpy as np
 
 from protocol.frame import encode_frame
-from protocol.header import SessionHeader, decode_reply
+from protocol.header import SessionHeader
+from protocol.reply import decode_reply
 
 
 def wait_for(predicate, timeout: float = 20.0, interval: float = 0.01) -> bool:

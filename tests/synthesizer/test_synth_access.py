@@ -14,7 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 from synthesizer.access import Access, OpenDoorRefused, http_authorized, is_loopback, refusal
 from synthesizer.server import SynthesizerServer, run_in_thread
 from synthesizer.session import output_paths, session_id_for

@@ -8,7 +8,8 @@ import socket
 
 import pytest
 
-from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 from synthesizer.server import run_in_thread
 
 from synth_helpers import frames, open_session, wait_for

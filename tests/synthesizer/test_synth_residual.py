@@ -110,7 +110,7 @@ def test_a_layered_recording_replays_with_the_layer_s_faps(tmp_path, fingerprint
 def test_a_layered_session_live_and_its_recording_replayed_give_the_same_frames(server, fingerprint, tmp_path):
     import socket
 
-    from protocol.header import Accept
+    from protocol.reply import Accept
     from synth_helpers import read_reply, wait_for
 
     port, stop, out = server

@@ -10,7 +10,8 @@ import struct
 import pytest
 
 from protocol.frame import FRAME_SIZE
-from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 from synthesizer.sinks import FAP_COLUMNS
 
 from synth_helpers import frames, open_session, read_reply, video_frame_count, wait_for

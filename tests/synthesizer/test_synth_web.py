@@ -14,7 +14,7 @@ import pytest
 
 from protocol.frame import decode_frame, encode_frame
 from protocol.header import SessionHeader
-from protocol.header import Accept
+from protocol.reply import Accept
 from synth_helpers import open_session, read_reply, wait_for
 from synthesizer.web import files
 from synthesizer.web.server import _Viewer

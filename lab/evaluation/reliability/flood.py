@@ -19,7 +19,8 @@ from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from protocol.header import Accept, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept
 
 from .processes import Server, fingerprint, frame_bytes, frame_times, largest_gap_ms, open_session, stream_paced
 

@@ -19,7 +19,8 @@ from dataclasses import dataclass, field
 from protocol.decoder import NEED_DATA, ReplyDecoder, StreamDecoder
 from protocol.errors import RemoteProtocolError
 from protocol.frame import encode_frame
-from protocol.header import Accept, Reject, RejectCode, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept, Reject, RejectCode
 
 _FIELD_TYPES = (1, 2, 3, 4, 5, 6, 99, 200)
 

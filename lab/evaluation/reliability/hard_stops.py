@@ -21,7 +21,7 @@ import threading
 import time
 from pathlib import Path
 
-from protocol.header import Accept
+from protocol.reply import Accept
 
 from .processes import (
     Server, csv_rows, fingerprint, open_session, playable_frames, processes_in_group, session_files, stream_paced,

@@ -17,7 +17,8 @@ import threading
 import time
 from pathlib import Path
 
-from protocol.header import Accept, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept
 
 from .processes import Server, fingerprint, frame_bytes, open_session
 

@@ -16,7 +16,8 @@ from pathlib import Path
 
 from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
-from protocol.header import SessionHeader, decode_reply
+from protocol.header import SessionHeader
+from protocol.reply import decode_reply
 
 SIZE = "160x120"  # small frames: the probes measure the server, not the renderer
 

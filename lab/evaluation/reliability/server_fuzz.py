@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from protocol.decoder import StreamDecoder
-from protocol.header import Accept
+from protocol.reply import Accept
 
 from .fuzz import make_case
 from .processes import Server, fingerprint, open_session
