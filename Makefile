@@ -72,6 +72,7 @@ live: setup
 bench: setup
 	$(PY) -m lab.bench.model
 	$(PY) -m lab.bench.analyzer
+	$(PY) -m lab.bench.landmarker
 	$(PY) -m lab.bench.synthesizer
 	$(PY) -m lab.bench.web_viewers --tabs 8
 

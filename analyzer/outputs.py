@@ -149,6 +149,7 @@ class StageStats:
         self.first_captured: float | None = None
         self.last_done: float | None = None
         self.latencies_ms: list[float] = []  # capture -> frame bytes handed to the wire sinks
+        self.intervals_ms: list[float] = []  # between consecutive results: the pace, without the stalls
 
     def add(self, r, done: float, output_ms: float = 0.0) -> None:
         """Count one result; ``output_ms``: time the outputs took (added to its "send" stage)."""
@@ -161,6 +162,8 @@ class StageStats:
             self.ms["send"].append(output_ms)
         if self.first_captured is None or r.captured < self.first_captured:
             self.first_captured = r.captured
+        if self.last_done is not None:
+            self.intervals_ms.append((done - self.last_done) * 1000.0)
         self.last_done = done
         self.latencies_ms.append((done - r.captured) * 1000.0)
 
@@ -182,6 +185,7 @@ class StageStats:
             "fps": round(self.fps, 2),
             "stage_ms": self.medians(),
             "latency_ms": round(statistics.median(self.latencies_ms), 3) if self.latencies_ms else None,
+            "interval_ms": round(statistics.median(self.intervals_ms), 3) if self.intervals_ms else None,
         }
         out.update(extra or {})
         return out

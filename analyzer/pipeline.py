@@ -182,16 +182,25 @@ class FrameMeasurer:
                            self.neutral_kind if neutral is not None else "")
 
 
-def _tracked(frames, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None):
+def _landmarked(frames, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None):
+    """(frame, the landmarker's result, input size, ms) per frame: the landmarker's thread's work."""
     n = 0
     for frame in frames:
         if (stop is not None and stop.is_set()) or (max_frames is not None and n >= max_frames):
             break
         t0 = time.perf_counter()
         prepared = frame.prepared if frame.prepared is not None else tracker.prepare(frame.image)
-        det = tracker.detect(prepared, frame.timestamp_s)
-        yield frame, det, (time.perf_counter() - t0) * 1000.0
+        result = tracker.landmark(prepared, frame.timestamp_s)
+        yield frame, result, prepared.size, (time.perf_counter() - t0) * 1000.0
         n += 1
+
+
+def _detections(landmarked):
+    """(frame, detection, track_ms): the results as arrays, made in the caller's thread."""
+    for frame, result, size, ms in landmarked:
+        t0 = time.perf_counter()
+        det = FaceTracker.detection(result, size)
+        yield frame, det, ms + (time.perf_counter() - t0) * 1000.0
 
 
 @contextlib.contextmanager
@@ -206,10 +215,10 @@ def _tracking(src: Source, tracker: FaceTracker, stop: threading.Event | None, m
     last, after the thread that calls it has ended.
     """
     frames = threaded_frames(src, prepare=tracker.prepare)
-    tracked = _tracked(frames, tracker, stop, max_frames)
-    worker = Prefetcher(tracked, depth=2, name="track") if ahead else None
+    landmarked = _landmarked(frames, tracker, stop, max_frames)
+    worker = Prefetcher(landmarked, depth=2, name="track") if ahead else None
     try:
-        yield worker if worker is not None else tracked
+        yield _detections(worker if worker is not None else landmarked)
     finally:
         ended = worker.close(timeout_s=10.0) if worker is not None else True
         frames.close()

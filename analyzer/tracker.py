@@ -104,8 +104,9 @@ class TrackerInput:
 class FaceTracker:
     """A FaceLandmarker owned for a session; close it explicitly (or use `with`).
 
-    ``track(bgr)`` is ``detect(prepare(bgr))``: `prepare` (colour conversion, downscaling of
-    huge frames) needs no landmarker and may run in another thread, such as the decoder's.
+    ``track(bgr)`` is ``detect(prepare(bgr))``, and ``detect`` is ``detection(landmark(...))``:
+    `prepare` (colour conversion, downscaling of huge frames) and `detection` (the result as
+    arrays) need no landmarker, so they may run in other threads than the landmarker's.
     ``landmarker`` is MediaPipe's own object, for measuring it alone (`lab.bench.analyzer`).
     """
 
@@ -155,6 +156,10 @@ class FaceTracker:
 
     def detect(self, prepared: TrackerInput, timestamp_s: float = 0.0) -> Detection | None:
         """Landmarks of the face in a prepared frame, or None when there is no face."""
+        return self.detection(self.landmark(prepared, timestamp_s), prepared.size)
+
+    def landmark(self, prepared: TrackerInput, timestamp_s: float = 0.0):
+        """The landmarker's own result for a prepared frame (`detection` turns it into arrays)."""
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
             if self.video:
@@ -164,9 +169,14 @@ class FaceTracker:
             else:
                 result = self.landmarker.detect(prepared.image)
         self._first = False
+        return result
+
+    @staticmethod
+    def detection(result, size: tuple[int, int]) -> Detection | None:
+        """A `Detection` from the landmarker's result for a (W, H) frame, or None when it found no face."""
         if not result.face_landmarks:
             return None
-        w, h = prepared.size
+        w, h = size
         norm = np.array([(p.x, p.y, p.z) for p in result.face_landmarks[0]], dtype=np.float64)
         px = norm * np.array([w, h, w], dtype=np.float64)
         shapes = None

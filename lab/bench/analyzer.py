@@ -6,7 +6,8 @@ already decoded and converted, one after the other.  The analyzer is the whole d
 file: decode -> track -> pose -> FAPs -> DBN -> 9-byte frames sent over TCP to a local sink that
 accepts the session (protocol.reply.check_header) and drains it.  Floor and analyzer are
 measured in the same run, interleaved (``--rounds`` pairs, the order alternating), and each
-round prints both; the summary line per clip is the median of the rounds' ratios.
+round prints both; the summary per clip is the median of the rounds' ratios and the best
+analyzer round over the best floor round.
 
 * as fast as possible (a file): frames per second (start-up excluded) and per-stage medians;
 * as a live source (the same file paced at its frame rate, newest-frame-only capture, i.e.
@@ -39,6 +40,7 @@ import numpy as np
 from analyzer.daemon import Analyzer, AnalyzerConfig
 from analyzer.pipeline import load_expression_filter, video_tracker
 from analyzer.sources import read_video_frames
+from lab.bench.thread_cpu import ThreadCpu
 from lab.shared_data import SHARED_DATA
 
 
@@ -100,17 +102,20 @@ def generated_clip(path: Path, frames: int) -> Path:
 
 
 def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) -> dict:
-    """The landmarker alone on `frames` (BGR): frames per second over the loop, median ms per call."""
+    """The landmarker alone on `frames` (BGR): frames per second over the loop, median ms per call,
+    CPU ms per frame (every thread: MediaPipe's graph runs on its own)."""
     with video_tracker(blendshapes) as tracker:
         images = [tracker.prepare(f).image for f in frames]  # conversion is not the landmarker's
         calls = []
-        start = time.perf_counter()
-        for i, image in enumerate(images):
-            t0 = time.perf_counter()
-            tracker.landmarker.detect_for_video(image, int(round(i * 1000.0 / fps)))
-            calls.append((time.perf_counter() - t0) * 1000.0)
-        wall = time.perf_counter() - start
-    return {"fps": len(images) / wall, "median_ms": statistics.median(calls)}
+        with ThreadCpu() as cpu:
+            start = time.perf_counter()
+            for i, image in enumerate(images):
+                t0 = time.perf_counter()
+                tracker.landmarker.detect_for_video(image, int(round(i * 1000.0 / fps)))
+                calls.append((time.perf_counter() - t0) * 1000.0)
+            wall = time.perf_counter() - start
+    return {"fps": len(images) / wall, "median_ms": statistics.median(calls),
+            "cpu_ms": 1000.0 * sum(cpu.by_role.values()) / len(images)}
 
 
 def analyzer_run(clip: Path, sink: SinkServer, realtime: bool, max_frames: int | None) -> dict:
@@ -130,8 +135,13 @@ def load() -> str:
     return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
 
 
-def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_frames: int | None) -> float:
-    """Interleaved rounds of floor and analyzer on one clip; prints each; returns the median ratio."""
+def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_frames: int | None) -> dict:
+    """Interleaved rounds of floor and analyzer on one clip; prints each and a summary.
+
+    Three summaries, since other load comes and goes: the median of the rounds' ratios; the
+    best analyzer round over the best floor round (each at its least disturbed); and the
+    landmarker's median call over the analyzer's median interval between results (the pace
+    without the stalls other processes cause).  On a quiet machine the three agree."""
     frames = read_video_frames(clip)[:max_frames]
     h, w = frames[0].shape[:2]
     cap = cv2.VideoCapture(str(clip))
@@ -139,20 +149,27 @@ def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_fram
     cap.release()
     blendshapes = AnalyzerConfig(source="").blendshapes
     print(f"{label} {w}x{h}, {len(frames)} frames ({load()})")
-    ratios = []
+    floors, analyzers = [], []
     for r in range(rounds):
         runs = [lambda: landmarker_floor(frames, fps, blendshapes),
                 lambda: analyzer_run(clip, sink, False, max_frames)]
         first, second = runs if r % 2 == 0 else runs[::-1]
         a, b = first(), second()
         floor, stats = (a, b) if r % 2 == 0 else (b, a)
-        ratios.append(stats["fps"] / floor["fps"])
-        print(f"  round {r + 1}: floor {floor['fps']:6.1f} fps (median call {floor['median_ms']:.2f} ms) | "
-              f"analyzer {stats['fps']:6.1f} fps = {ratios[-1]:.3f} x floor")
+        floors.append(floor)
+        analyzers.append(stats)
+        print(f"  round {r + 1}: floor {floor['fps']:6.1f} fps, median call {floor['median_ms']:5.2f} ms | "
+              f"analyzer {stats['fps']:6.1f} fps, median interval {stats['interval_ms']:5.2f} ms | "
+              f"{stats['fps'] / floor['fps']:.3f} x floor, {floor['median_ms'] / stats['interval_ms']:.3f} by medians")
     print(f"  last analyzer run: {describe(stats)}")
-    median = statistics.median(ratios)
-    print(f"  => {label}: analyzer {median:.3f} x the landmarker's floor (median of {rounds} rounds)")
-    return median
+    median = statistics.median(s["fps"] / f["fps"] for f, s in zip(floors, analyzers))
+    best_floor, best = max(f["fps"] for f in floors), max(s["fps"] for s in analyzers)
+    paced = statistics.median(f["median_ms"] for f in floors) / statistics.median(s["interval_ms"] for s in analyzers)
+    print(f"  => {label}: analyzer {median:.3f} x the landmarker's floor (median of {rounds} rounds); "
+          f"best rounds: analyzer {best:.1f} fps / floor {best_floor:.1f} fps = {best / best_floor:.3f}; "
+          f"by median call / median interval: {paced:.3f}")
+    cpu_accounting(label, clip, sink, statistics.median(f["cpu_ms"] for f in floors), len(frames))
+    return {"median_ratio": median, "best_fps": best, "best_floor_fps": best_floor, "paced_ratio": paced}
 
 
 def live_latency(label: str, clip: Path, sink: SinkServer, max_frames: int | None) -> None:
@@ -160,6 +177,30 @@ def live_latency(label: str, clip: Path, sink: SinkServer, max_frames: int | Non
     net = live["network"]
     print(f"  {label} live (paced at its fps, newest-frame capture): capture-to-send latency "
           f"median {net['latency_ms']:.1f} ms, capture drops {live['dropped_capture']}, fps {live['fps']:.1f}")
+
+
+def cpu_accounting(label: str, clip: Path, sink: SinkServer, floor_cpu_ms: float, n: int) -> None:
+    """Where the analyzer's CPU time goes per frame, by thread, in the steady state (a run of all
+    `n` frames less a run of the first 10: start-up cancels), against the floor's; and the pace
+    that leaves on two otherwise idle cores: the landmarker's thread cannot go faster than its own
+    work, the process not faster than its total work over two cores."""
+    if n <= 20 or not ThreadCpu().available:
+        return
+    runs = []
+    for frames in (10, n):
+        with ThreadCpu() as cpu:
+            analyzer_run(clip, sink, False, frames)
+        runs.append({k: v for k, v in cpu.by_role.items() if not k.startswith("Thread-")})  # the sink's
+    roles = sorted(set(runs[0]) | set(runs[1]))
+    per = {r: 1000.0 * (runs[1].get(r, 0.0) - runs[0].get(r, 0.0)) / (n - 10) for r in roles}
+    # the landmarker's side: the thread that calls it, MediaPipe's graph threads, and the
+    # one-thread executor through which MediaPipe's Python API makes every C call
+    landmarker = sum(v for r, v in per.items() if r in ("track", "drishti") or r.startswith("ThreadPoolExecutor"))
+    total = sum(per.values())
+    pace = max(landmarker, total / 2.0)
+    shown = ", ".join(f"{r} {v:.2f}" for r, v in sorted(per.items(), key=lambda kv: -kv[1]) if abs(v) >= 0.05)
+    print(f"  {label} CPU ms per frame: floor {floor_cpu_ms:.2f} | analyzer {total:.2f} ({shown}); "
+          f"on two idle cores: {pace:.2f} ms a frame = {floor_cpu_ms / pace:.3f} x floor (estimate)")
 
 
 def clips_to_measure(args, tmp: Path) -> list[tuple[str, Path]]:
@@ -182,7 +223,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable; default: see above)")
     p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
     p.add_argument("--max-frames", type=int, default=None)
-    p.add_argument("--rounds", type=int, default=3, help="floor/analyzer pairs per clip")
+    p.add_argument("--rounds", type=int, default=7, help="floor/analyzer pairs per clip")
     p.add_argument("--no-live", action="store_true", help="skip the live-latency runs")
     args = p.parse_args(argv)
     logging.basicConfig(level="ERROR")

@@ -13,7 +13,7 @@ with other processes' load, wall time does.  It answers, per clip:
   one core whatever its thread count; this build offers no thread-count option);
 * image size and colour conversion: the BGR->RGB conversion and the mediapipe.Image copy
   per frame (`analyzer.tracker.FaceTracker.prepare`), which the pipeline does in its decode
-  thread, against the landmarker call itself.
+  thread, against the landmarker call itself; and decoding, in that same thread.
 
 Clips as `lab.bench.analyzer` (the bench clip, the demo clip, video_dev's s18 and d0) or ``--clip``.
 """
@@ -74,17 +74,36 @@ def time_prepare(frames: list[np.ndarray]) -> tuple[float, list]:
     return statistics.median(cpu), images
 
 
+def time_decode(clip: Path, max_frames: int | None) -> float:
+    """Median CPU ms (all threads: FFmpeg decodes on threads of its own) to decode one frame."""
+    import cv2
+
+    cap = cv2.VideoCapture(str(clip), cv2.CAP_FFMPEG)
+    cpu = []
+    try:
+        while max_frames is None or len(cpu) < max_frames:
+            c0 = time.process_time()
+            ok, _ = cap.read()
+            if not ok:
+                break
+            cpu.append((time.process_time() - c0) * 1000.0)
+    finally:
+        cap.release()
+    return statistics.median(cpu)
+
+
 def measure_clip(label: str, clip: Path, rounds: int, max_frames: int | None) -> None:
     import cv2
 
     frames = read_video_frames(clip)[:max_frames]
+    decode_ms = time_decode(clip, max_frames)
     cap = cv2.VideoCapture(str(clip))
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
     cap.release()
     h, w = frames[0].shape[:2]
     prepare_ms, images = time_prepare(frames)
-    print(f"{label} {w}x{h}, {len(frames)} frames ({load()}); prepare (BGR->RGB, mediapipe.Image) "
-          f"{prepare_ms:.2f} ms CPU per frame")
+    print(f"{label} {w}x{h}, {len(frames)} frames ({load()}); CPU per frame: decode {decode_ms:.2f} ms, "
+          f"prepare (BGR->RGB, mediapipe.Image) {prepare_ms:.2f} ms")
     runs: dict[str, list[dict]] = {name: [] for name, _ in CONFIGS}
     for r in range(rounds):
         order = CONFIGS if r % 2 == 0 else CONFIGS[::-1]
