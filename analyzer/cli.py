@@ -44,6 +44,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("source", nargs="?", default=env_default("NINEBYTE_SOURCE"),
                    help="/dev/videoN or a camera index, a video file, an image, or a folder of images")
+    for add_group in (_output_flags, _security_flags, _source_flags, _neutral_flags, _misc_flags):
+        add_group(p)
+    return p
+
+
+def _output_flags(p: argparse.ArgumentParser) -> None:
     out = p.add_argument_group("outputs")
     out.add_argument("--connect", metavar="HOST:PORT", default=env_default("NINEBYTE_CONNECT"),
                      help="stream the session to a synthesizer (reconnects with backoff)")
@@ -55,12 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
     out.add_argument("--csv", metavar="FILE", default=env_default("NINEBYTE_CSV"), help="one row per frame")
     out.add_argument("--stats-json", metavar="FILE", default=env_default("NINEBYTE_STATS_JSON"),
                      help="frames, frames_with_face, fps, stage_ms as JSON")
+
+
+def _security_flags(p: argparse.ArgumentParser) -> None:
     sec = p.add_argument_group("security (--connect)")
     sec.add_argument("--token-file", metavar="FILE", default=env_default("NINEBYTE_TOKEN_FILE"),
                      help="the synthesizer's shared secret, sent in the session header (never in the recording)")
     sec.add_argument("--tls", action="store_true", help="connect with TLS, checking the synthesizer's certificate")
     sec.add_argument("--tls-ca", metavar="FILE", default=env_default("NINEBYTE_TLS_CA"),
                      help="trust this CA or self-signed certificate for the synthesizer (implies --tls)")
+
+
+def _source_flags(p: argparse.ArgumentParser) -> None:
     src = p.add_argument_group("source")
     src.add_argument("--realtime", action="store_true", help="pace a file at its frame rate (drop when behind)")
     src.add_argument("--fps", type=float, help="frame rate override (files: media time; cameras: requested)")
@@ -69,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     src.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
     src.add_argument("--stills", action="store_true",
                      help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
+
+
+def _neutral_flags(p: argparse.ArgumentParser) -> None:
     neu = p.add_argument_group("neutral face (FAPUs and FAP zero points)")
     neu.add_argument("--neutral", metavar="session|first-frames|generic|IMAGE_OR_VIDEO",
                      default=env_default("NINEBYTE_NEUTRAL"),
@@ -81,6 +96,9 @@ def build_parser() -> argparse.ArgumentParser:
     neu.add_argument("--neutral-from-labels", metavar="TSV",
                      help="stills: pair each photo with its performer's neutral photos (columns path, performer, posed_label)")
     neu.add_argument("--neutral-map", metavar="TSV", help="stills: explicit pairs (columns source, neutral)")
+
+
+def _misc_flags(p: argparse.ArgumentParser) -> None:
     misc = p.add_argument_group("misc")
     misc.add_argument("--session-name", default=env_default("NINEBYTE_SESSION_NAME"), help="name sent in the session header")
     misc.add_argument("--pose-points", choices=POSE_POINT_SETS, default=DEFAULT_POSE_POINTS,
@@ -99,7 +117,6 @@ def build_parser() -> argparse.ArgumentParser:
     misc.add_argument("--quiet", action="store_true", help="no progress bar, warnings only")
     misc.add_argument("--log-level", default=env_default("NINEBYTE_LOG_LEVEL", "INFO"),
                       choices=["DEBUG", "INFO", "WARNING", "ERROR"])
-    return p
 
 
 def main(argv: list[str] | None = None) -> int:
