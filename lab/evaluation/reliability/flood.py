@@ -6,7 +6,8 @@ request; 20 bytes of a header and then silence (held until the server drops it);
 header with the wrong model fingerprint; a whole valid header, three frames, close.  The
 paced session (30 fps) runs through it; its frames' write times (one PNG each) give the
 largest gap between rendered frames.  Memory (PSS) and file descriptors are those of the
-server's whole process group.
+server's whole process group.  `run_session_burst` is the gentler case of issue 12's item 6:
+fifteen honest sessions starting at once beside the paced one.
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from pathlib import Path
 from protocol.header import SessionHeader
 from protocol.reply import Accept
 
-from .processes import Server, fingerprint, frame_bytes, frame_times, largest_gap_ms, open_session, stream_paced
+from .processes import Server, fingerprint, frame_bytes, open_session, stream_paced
 
 KINDS = ("close", "garbage", "http", "partial-header", "wrong-model", "valid-then-close")
 
@@ -64,7 +65,7 @@ def _settle(server: Server, fds: int, processes: int, timeout: float) -> float:
 
 def _wait_frames(server: Server, count: int, timeout: float) -> None:
     deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline and len(frame_times(server.frames, "paced")) < count:
+    while time.monotonic() < deadline and server.rendered("paced") < count:
         time.sleep(0.1)
 
 
@@ -123,14 +124,49 @@ def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: flo
         alive = server.proc.poll() is None
         probe, probe_reply = open_session(server.port, fp, "after-flood")
         probe.close()
-        times = frame_times(server.frames, "paced")
-        first = bursts[0]
-        in_flood = [t for t in times if first["started"] - 0.5 <= t <= first["started"] + first["seconds"] + 5.0]
-        return {
+        result = {
             "connections": connections, "rounds": rounds, "kinds": list(KINDS), "idle": idle, "before": before,
             "bursts": bursts, "server_alive": alive, "accepted_after": isinstance(probe_reply, Accept),
-            "paced_frames_rendered": len(times), "paced_frames_sent": sent[0] if sent else None,
-            "largest_gap_ms": largest_gap_ms(times), "largest_gap_during_flood_ms": largest_gap_ms(in_flood),
+            "paced_frames_sent": sent[0] if sent else None,
         }
     finally:
         server.stop()
+    paced_stats = server.session_stats("paced") or {}
+    result["paced_frames_rendered"] = paced_stats.get("frames")
+    result["largest_gap_ms"] = paced_stats.get("max_gap_ms")
+    return result
+
+
+def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> dict:
+    """Issue 12's item 6 case: ``sessions`` honest paced sessions start at once while one paced
+    session renders; its largest gap between rendered frames during their start."""
+    fp = fingerprint()
+    server = Server.start(out)
+    try:
+        time.sleep(1.0)
+        sock, reply = open_session(server.port, fp, "paced")
+        if not isinstance(reply, Accept):
+            return {"error": f"the paced session was not accepted: {reply}"}
+        stop = threading.Event()
+        paced = threading.Thread(target=stream_paced, args=(sock, 30 * 600), kwargs={"stop": stop}, daemon=True)
+        paced.start()
+        _wait_frames(server, 60, 120)
+
+        def one(i: int) -> bool:
+            s, r = open_session(server.port, fp, f"burst{i}")
+            try:
+                return isinstance(r, Accept) and stream_paced(s, int(seconds * 30)) == int(seconds * 30)
+            finally:
+                s.close()
+
+        with ThreadPoolExecutor(sessions) as pool:
+            accepted = sum(pool.map(one, range(sessions)))
+        time.sleep(1.0)
+        stop.set()
+        paced.join(30)
+        sock.close()
+    finally:
+        server.stop()
+    paced_stats = server.session_stats("paced") or {}
+    return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": paced_stats.get("max_gap_ms"),
+            "seconds": seconds}

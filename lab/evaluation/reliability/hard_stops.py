@@ -28,6 +28,7 @@ from .processes import (
 )
 
 MODES = ("kill -9", "SIGTERM to the group", "disk full")
+LINGER_S = 10.0  # what still runs this long after its server died has outlived it
 
 
 def _mount_tmpfs(path: Path, kib: int) -> bool:
@@ -85,7 +86,7 @@ def run_hard_stop(out: Path, mode: str, frames_before: int = 90, tmpfs_kib: int 
         else:
             how = f"RLIMIT_FSIZE of {tmpfs_kib} KiB per file (no right to mount a tmpfs)"
             preexec = _file_size_limit(tmpfs_kib * 1024)
-    server = Server.start(root, sessions=sessions, png_frames=False, preexec=preexec)
+    server = Server.start(root, sessions=sessions, preexec=preexec)
     try:
         return _stop_mid_session(server, sessions, mode, fp, frames_before, how)
     finally:
@@ -124,9 +125,12 @@ def _stop_mid_session(server: Server, sessions: Path, mode: str, fp: bytes, fram
             os.killpg(server.proc.pid, signal.SIGTERM)
         server.proc.wait(60)
         stop.set()
-        time.sleep(3.0)  # what is still alive now has outlived its server
+        t0 = time.monotonic()  # the workers close their videos, then exit: give them LINGER_S
+        while processes_in_group(server.proc.pid) and time.monotonic() - t0 < LINGER_S:
+            time.sleep(0.1)
         result["render_processes_before"] = len(children)
         result["left_running"] = len(processes_in_group(server.proc.pid))
+        result["gone_after_s"] = round(time.monotonic() - t0, 1)
     sock.close()
     video, csv = session_files(sessions)
     result["frames_rendered"] = csv_rows(csv)

@@ -70,7 +70,7 @@ def time_to_accept(port: int, fp: bytes, give_up_s: float) -> tuple[float | None
 
 def run_lockout(out: Path, kind: str, reconnect: bool, count: int = 16, give_up_s: float = 30.0) -> dict:
     fp = fingerprint()
-    server = Server.start(out / f"{kind}-{'reconnecting' if reconnect else 'once'}", png_frames=False)
+    server = Server.start(out / f"{kind}-{'reconnecting' if reconnect else 'once'}")
     stop = threading.Event()
     drippers = [threading.Thread(target=_drip, args=(kind, server.port, fp, stop, f"drip{i}", reconnect),
                                  daemon=True) for i in range(count)]

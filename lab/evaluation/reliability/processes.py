@@ -34,19 +34,19 @@ class Server:
     proc: subprocess.Popen
     port: int
     out: Path
-    frames: Path
+    sessions: Path
     log: Path
 
     @classmethod
-    def start(cls, out: Path, *flags: str, sessions: Path | None = None, png_frames: bool = True,
-              timeout: float = 120.0, preexec=None) -> "Server":
-        """Start one in ``out`` (sessions in ``sessions``, default out/sessions; with
-        ``png_frames`` a PNG per rendered frame under out/frames, which `frame_times` reads)."""
+    def start(cls, out: Path, *flags: str, sessions: Path | None = None, timeout: float = 120.0,
+              preexec=None) -> "Server":
+        """Start one in ``out`` (sessions in ``sessions``, default out/sessions); at its stop it
+        writes out/stats.json (every session's frames, reason and largest frame gap)."""
         out.mkdir(parents=True, exist_ok=True)
-        frames, log = out / "frames", out / "server.log"
-        cmd = [sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
-               "--out", str(sessions or out / "sessions"), "--size", SIZE,
-               *(["--frames", str(frames)] if png_frames else []), *flags]
+        log, stats = out / "server.log", out / "stats.json"
+        sessions = sessions or out / "sessions"
+        cmd = [sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0", "--out", str(sessions),
+               "--size", SIZE, "--stats-json", str(stats), *flags]
         env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
 
         def setup() -> None:
@@ -62,7 +62,20 @@ class Server:
             proc.kill()
             raise RuntimeError(f"the server did not start: {line!r}; see {log}")
         threading.Thread(target=proc.stdout.read, daemon=True).start()  # never let its stdout fill up
-        return cls(proc, int(match.group(1)), out, frames, log)
+        return cls(proc, int(match.group(1)), out, sessions, log)
+
+    def rendered(self, name: str) -> int:
+        """Frames of session ``name`` rendered and written so far (rows of its FAP CSV)."""
+        return csv_rows(next(iter(sorted(self.sessions.glob(f"*-{name}.faps.csv"))), None))
+
+    def session_stats(self, name: str) -> dict | None:
+        """What the stopped server said of session ``name`` (frames, reason, max_gap_ms)."""
+        import json
+        try:
+            stats = json.loads((self.out / "stats.json").read_text())
+        except (OSError, ValueError):
+            return None
+        return next((s for s in stats.get("sessions", []) if s["session"].endswith(f"-{name}")), None)
 
     def group(self) -> list[int]:
         """Every live process of the server's group (the server and its render processes)."""
@@ -169,20 +182,6 @@ def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: thre
         except OSError:
             return i
     return frames
-
-
-def frame_times(frames_dir: Path, session_name: str) -> list[float]:
-    """When each frame of a session was written (its PNG's mtime, s), in frame order."""
-    folders = [d for d in frames_dir.glob(f"*-{session_name}") if d.is_dir()]
-    if not folders:
-        return []
-    return [p.stat().st_mtime_ns / 1e9 for p in sorted(folders[0].glob("*.png"))]
-
-
-def largest_gap_ms(times: list[float]) -> float | None:
-    if len(times) < 2:
-        return None
-    return max(b - a for a, b in zip(times, times[1:])) * 1000
 
 
 def playable_frames(path: Path) -> int:

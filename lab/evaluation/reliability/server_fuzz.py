@@ -43,7 +43,7 @@ def run_server_fuzz(out: Path, cases: int = 300, seed: int = 7) -> dict:
             if data.startswith(b"9BYT") and len(data) >= 40 and rng.random() < 0.5:
                 data = data[:8] + fp + data[40:]
             streams.append(data)
-    server = Server.start(out, png_frames=False)
+    server = Server.start(out)
     t0 = time.perf_counter()
     try:
         with ThreadPoolExecutor(8) as pool:

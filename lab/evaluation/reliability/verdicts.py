@@ -56,7 +56,7 @@ def names_rows(r: dict) -> list[Row]:
 def flood_rows(f: dict) -> list[Row]:
     if "error" in f:
         return [Row("flood", "paced session", "accepted", f["error"], False)]
-    gap = f["largest_gap_during_flood_ms"]
+    gap = f["largest_gap_ms"]
     b, bursts = f["before"], f["bursts"]
     last = bursts[-1]["after"]
     grew = [bursts[i]["after"]["mib"] - bursts[i - 1]["after"]["mib"] for i in range(1, len(bursts))]
@@ -78,12 +78,22 @@ def flood_rows(f: dict) -> list[Row]:
             f"after <= before + {FD_SLACK}", f"{b['fds']} ({b['processes']}); "
             + ", ".join(f"{x['after']['fds']} ({x['after']['processes']}) settled in {x['settle_seconds']:.0f} s"
                         for x in bursts), last["fds"] <= b["fds"] + FD_SLACK),
-        Row("flood", "paced 30-fps session: largest gap between rendered frames during the first burst",
-            f"<= {GAP_TARGET_MS:.0f} ms", "n/a" if gap is None else f"{gap:.0f} ms (whole session {f['largest_gap_ms']:.0f} ms)",
+        Row("flood", "paced 30-fps session through both bursts: largest gap between rendered frames "
+            "(the server's max_gap_ms)", f"<= {GAP_TARGET_MS:.0f} ms", "n/a" if gap is None else f"{gap:.0f} ms",
             gap is not None and gap <= GAP_TARGET_MS),
         Row("flood", "paced session: frames rendered / sent", "all",
             f"{f['paced_frames_rendered']} / {f['paced_frames_sent']}", f["paced_frames_rendered"] == f["paced_frames_sent"]),
     ]
+
+
+def burst_rows(r: dict) -> list[Row]:
+    if "error" in r:
+        return [Row("flood", "paced session", "accepted", r["error"], False)]
+    gap = r["largest_gap_ms"]
+    return [Row("flood", f"paced 30-fps session: largest gap between rendered frames while {r['sessions']} honest "
+                "sessions start at once (issue 12, item 6; the server's max_gap_ms)", f"<= {GAP_TARGET_MS:.0f} ms",
+                ("n/a" if gap is None else f"{gap:.0f} ms") + f" ({r['accepted']} of {r['sessions']} accepted)",
+                gap is not None and gap <= GAP_TARGET_MS)]
 
 
 def lockout_rows(results: list[dict]) -> list[Row]:
@@ -110,7 +120,9 @@ def hard_stop_rows(results: list[dict]) -> list[Row]:
         ok = rendered > 0 and playable >= rendered - PLAYABLE_SLACK
         measured = f"{playable} of {rendered} rendered frames playable"
         if "left_running" in r:
-            measured += f"; {r['left_running']} of {r['render_processes_before']} child processes left running"
+            measured += (f"; {r['left_running']} of {r['render_processes_before']} child processes left running"
+                         + (f" {r.get('gone_after_s', 0):.0f} s after" if r["left_running"] else
+                            f" (all gone {r.get('gone_after_s', 0):.1f} s after)"))
             ok = ok and r["left_running"] == 0
         if "answers_after" in r:
             measured += f"; {r['how']}; server {'answers' if r['answers_after'] else 'does NOT answer'} new sessions"

@@ -8,7 +8,7 @@ import pytest
 
 from lab.evaluation.reliability import fuzz
 from lab.evaluation.reliability.bad_inputs import Case, Outcome, error_lines, huge_png
-from lab.evaluation.reliability.processes import largest_gap_ms, playable_frames
+from lab.evaluation.reliability.processes import playable_frames
 from lab.evaluation.reliability.verdicts import flood_rows, hard_stop_rows
 from protocol.asset_dir import asset_path
 from protocol.decoder import StreamDecoder
@@ -87,11 +87,6 @@ def test_playable_frames_counts_what_a_player_decodes(tmp_path):
     assert playable_frames(tmp_path / "absent.mp4") == 0
 
 
-def test_largest_gap():
-    assert largest_gap_ms([0.0, 0.033, 0.1, 0.133]) == pytest.approx(67, abs=0.5)
-    assert largest_gap_ms([1.0]) is None
-
-
 def test_rows_fail_when_the_figures_miss_their_targets():
     kill = {"mode": "kill -9", "frames_rendered": 90, "frames_playable": 0, "left_running": 2,
             "render_processes_before": 3}
@@ -101,10 +96,11 @@ def test_rows_fail_when_the_figures_miss_their_targets():
     burst = {"seconds": 1.0, "peak": m, "after": m, "settle_seconds": 2.0, "client_failures": 0}
     flood = {"connections": 1000, "server_alive": True, "accepted_after": True, "idle": m, "before": m,
              "bursts": [burst, dict(burst, after={"mib": 100.0, "fds": 41, "processes": 3})],
-             "largest_gap_during_flood_ms": 170.0, "largest_gap_ms": 170.0, "paced_frames_rendered": 300,
+             "largest_gap_ms": 170.0, "paced_frames_rendered": 300,
              "paced_frames_sent": 300}
     verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
-    assert not verdicts["paced 30-fps session"] and all(v for k, v in verdicts.items() if k != "paced 30-fps session")
+    gap = next(k for k in verdicts if k.startswith("paced 30-fps session through"))
+    assert not verdicts[gap] and all(v for k, v in verdicts.items() if k != gap)
     flood["bursts"][1]["after"] = {"mib": 180.0, "fds": 90, "processes": 3}  # a leak: grows with each burst
     verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
     assert not verdicts["server memory, PSS of its process group (MiB)"]
