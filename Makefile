@@ -9,16 +9,17 @@ MEDIAPIPE := $(shell sed -n 's/^\# no-deps: //p' requirements.lock)
 # The venv is rebuilt when the lock changes (the stamp's name carries the lock's hash).
 LOCK_HASH := $(shell sha256sum requirements.lock | cut -c1-12)
 STAMP  := $(VENV)/.installed-$(LOCK_HASH)
-# The browser viewer's npm packages (three.js; the glTF validator for the tests), from their lockfile.
+# The browser viewer's npm packages (three.js, nats.ws; the glTF validator for the tests), from their lockfile.
 WEB    := synthesizer/web
 WEB_STAMP := $(WEB)/node_modules/.installed-$(shell sha256sum $(WEB)/package-lock.json | cut -c1-12)
-DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium
+DEBS   := libegl1 libgl1 libgles2 libgl1-mesa-dri chromium nats-server
 
 .PHONY: setup system-deps venv runtime-venv assets web-deps test demo live bench experiments reliability clean
 
 setup: system-deps venv assets web-deps
 
-# Debian packages for headless GL (EGL on Mesa llvmpipe), mediapipe (GLES) and browser tests.
+# Debian packages for headless GL (EGL on Mesa llvmpipe), mediapipe (GLES), browser tests and the
+# NATS broker the broker tests start on loopback ports (nats-server 2.9: it has a WebSocket listener).
 system-deps:
 	@missing=""; for p in $(DEBS); do dpkg -s $$p >/dev/null 2>&1 || missing="$$missing $$p"; done; \
 	if [ -n "$$missing" ]; then \
@@ -75,6 +76,7 @@ bench: setup
 	$(PY) -m lab.bench.landmarker
 	$(PY) -m lab.bench.synthesizer
 	$(PY) -m lab.bench.web_viewers --tabs 8
+	$(PY) -m lab.bench.broker
 
 experiments: setup
 	$(PY) -m lab.evaluation --out out/experiments

@@ -20,6 +20,7 @@ from protocol.environment import env_default
 ENVIRONMENT = {
     "NINEBYTE_SOURCE": "source",
     "NINEBYTE_CONNECT": "connect",
+    "NINEBYTE_PUBLISH": "publish",
     "NINEBYTE_RECORD": "record",
     "NINEBYTE_CSV": "csv",
     "NINEBYTE_STATS_JSON": "stats_json",
@@ -53,8 +54,12 @@ def _output_flags(p: argparse.ArgumentParser) -> None:
     out = p.add_argument_group("outputs")
     out.add_argument("--connect", metavar="HOST:PORT", default=env_default("NINEBYTE_CONNECT"),
                      help="stream the session to a synthesizer (reconnects with backoff)")
+    out.add_argument("--publish", metavar="nats://HOST:PORT", default=env_default("NINEBYTE_PUBLISH"),
+                     help="publish the session through a NATS broker (tls://HOST:PORT for TLS), to whichever "
+                          "synthesizer of the broker's queue group takes it; a lost broker or synthesizer starts a "
+                          "fresh session (the token file is the broker's token)")
     out.add_argument("--wait-connect", type=float, default=None, metavar="SECONDS",
-                     help="with --connect: wait up to SECONDS for the synthesizer before the first frame "
+                     help="with --connect or --publish: wait up to SECONDS for the synthesizer before the first frame "
                           "(default: 5 for files and stills, 0 for live sources)")
     out.add_argument("--record", metavar="FILE", default=env_default("NINEBYTE_RECORD"),
                      help="write the same bytes to a recording (.nb), flushed per frame")
@@ -64,7 +69,7 @@ def _output_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _security_flags(p: argparse.ArgumentParser) -> None:
-    sec = p.add_argument_group("security (--connect)")
+    sec = p.add_argument_group("security (--connect, --publish)")
     sec.add_argument("--token-file", metavar="FILE", default=env_default("NINEBYTE_TOKEN_FILE"),
                      help="the synthesizer's shared secret, sent in the session header (never in the recording)")
     sec.add_argument("--tls", action="store_true", help="connect with TLS, checking the synthesizer's certificate")
@@ -132,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     from analyzer.daemon import Analyzer, AnalyzerConfig
 
     config = AnalyzerConfig(
-        source=args.source, connect=args.connect, record=args.record, csv=args.csv, stats_json=args.stats_json,
+        source=args.source, connect=args.connect, publish=args.publish, record=args.record, csv=args.csv, stats_json=args.stats_json,
         stills=args.stills, neutral=args.neutral, neutral_frames=args.neutral_frames,
         neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,

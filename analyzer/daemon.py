@@ -49,6 +49,7 @@ class AnalyzerConfig:
 
     source: str
     connect: str | None = None
+    publish: str | None = None  # nats://HOST:PORT: the session through a broker (`analyzer.publisher`)
     record: str | None = None
     csv: str | None = None
     stats_json: str | None = None
@@ -82,9 +83,11 @@ class AnalyzerConfig:
 
     def check(self) -> None:
         """A `ConfigError` naming the flag for any value that cannot work (nothing is opened yet)."""
-        if (self.connect or self.record) and not self.use_model:
-            raise ConfigError("--connect and --record send 9-byte frames, which need the expression model "
+        if (self.connect or self.publish or self.record) and not self.use_model:
+            raise ConfigError("--connect, --publish and --record send 9-byte frames, which need the expression model "
                               "(drop --no-model)")
+        if self.connect and self.publish:
+            raise ConfigError("--connect and --publish both send the session: give one of them")
         if self.fps is not None and not (math.isfinite(self.fps) and self.fps > 0):
             raise ConfigError(f"--fps must be a positive number of frames per second, got {self.fps:g}")
         for flag, value in (("--max-frames", self.max_frames), ("--neutral-frames", self.neutral_frames),
@@ -142,7 +145,7 @@ class Analyzer:
     def run(self) -> dict:
         cfg = self.config
         cfg.check()
-        endpoint = _endpoint(cfg.connect)
+        endpoint = _endpoint(cfg.connect) or _broker(cfg.publish)
         self._token, self._tls = _credentials(cfg)
         source = open_source(cfg.source, realtime=cfg.realtime, fps=cfg.fps, width=cfg.width, height=cfg.height)
         try:  # whatever fails before the outputs open, the source (a camera, a decoder) is released
@@ -196,23 +199,34 @@ class Analyzer:
         if cfg.record:
             outputs.wire.append(RecordingSink(cfg.record, session.header, overwrite=cfg.overwrite))
         if endpoint:
+            self.client = self._client(endpoint, session).start()
+            outputs.wire.append(self.client)
+            wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
+            if wait > 0 and not self.client.wait_streaming(wait) and self.client.fatal is None:
+                log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect or endpoint, wait)
+        if cfg.progress and not cfg.quiet and not source.live:
+            total = source.frame_count
+            if cfg.max_frames is not None and total is not None:
+                total = min(total, cfg.max_frames)
+            outputs.rows.append(ProgressBar(total, Path(str(source.name)).name))
+
+    def _client(self, endpoint, session: _Session):
+        """The session's network sink: a TCP client (`--connect`) or a broker publisher (`--publish`)."""
+        cfg = self.config
+        if isinstance(endpoint, tuple):
             from dataclasses import replace
 
             from analyzer.client import StreamClient
 
             # The token goes on the wire only: the recording above holds the header without it.
             wire_header = replace(session.header, token=self._token).encode()
-            self.client = StreamClient(*endpoint, wire_header, queue_size=cfg.queue_size,
-                                       backoff_max_s=cfg.backoff_max_s, tls=self._tls).start()
-            outputs.wire.append(self.client)
-            wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
-            if wait > 0 and not self.client.wait_streaming(wait) and self.client.fatal is None:
-                log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect, wait)
-        if cfg.progress and not cfg.quiet and not source.live:
-            total = source.frame_count
-            if cfg.max_frames is not None and total is not None:
-                total = min(total, cfg.max_frames)
-            outputs.rows.append(ProgressBar(total, Path(str(source.name)).name))
+            return StreamClient(*endpoint, wire_header, queue_size=cfg.queue_size,
+                                backoff_max_s=cfg.backoff_max_s, tls=self._tls)
+        from analyzer.publisher import BrokerPublisher
+
+        # Through a broker the token is the broker's credential, never in the header.
+        return BrokerPublisher(endpoint, session.header, token=self._token, tls=self._tls,
+                               queue_size=cfg.queue_size, backoff_max_s=cfg.backoff_max_s)
 
     def _results(self, source: Source, session: _Session):
         cfg = self.config
@@ -243,6 +257,8 @@ class Analyzer:
                                 "latency_ms": median(cs.latencies_ms)}
             if self.client.fatal:
                 extra["network"]["fatal"] = self.client.fatal
+            if getattr(self.client, "session_ids", None) is not None:  # through a broker: each session's id
+                extra["network"]["session_ids"] = list(self.client.session_ids)
             self.stream_failure = self.client.failure()
             self.summary += f" sent={cs.sent} net_dropped={cs.dropped}"
         self.stats_dict = stats.as_dict(extra)
@@ -258,6 +274,16 @@ def _endpoint(connect: str | None) -> tuple[str, int] | None:
         return parse_host_port(connect)
     except ValueError as exc:
         raise ConfigError(f"--connect: {exc}") from None
+
+
+def _broker(publish: str | None):
+    if not publish:
+        return None
+    from protocol.broker import parse_broker_url
+    try:
+        return parse_broker_url(publish)
+    except ValueError as exc:
+        raise ConfigError(f"--publish: {exc}") from None
 
 
 def _credentials(cfg: AnalyzerConfig):

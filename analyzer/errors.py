@@ -8,7 +8,7 @@ traceback for these.  Exit status of ``python -m analyzer``:
 2  a bad flag or environment variable (`ConfigError`), a recording that exists under --no-overwrite
 3  the source cannot be opened or read (`SourceError`)
 4  no neutral face where one was asked for (`NeutralError`)
-5  --connect: the session was not streamed (`StreamError`): the synthesizer refused it for
+5  --connect/--publish: the session was not streamed (`StreamError`): the synthesizer refused it for
    good, or no frame reached one (every answer BUSY, or none listening); the analysis, the
    recording and the CSV are complete all the same
 """

@@ -25,6 +25,7 @@ ENVIRONMENT = {
     "NINEBYTE_SIZE": "--size", "NINEBYTE_IDLE_TIMEOUT": "--idle-timeout", "NINEBYTE_WEB": "--web",
     "NINEBYTE_VMC": "--vmc",
     "NINEBYTE_TOKEN_FILE": "--token-file", "NINEBYTE_TLS_CERT": "--tls-cert", "NINEBYTE_TLS_KEY": "--tls-key",
+    "NINEBYTE_NATS": "--nats", "NINEBYTE_NATS_TOKEN_FILE": "--nats-token-file", "NINEBYTE_NATS_TLS_CA": "--nats-tls-ca",
 }
 
 
@@ -96,6 +97,46 @@ def _print_summary(kind: str, stats: dict) -> None:
     print(f"{kind}: {stats['frames']} frames, {stats['fps']:.1f} fps rendering; ms/frame: {stage}")
 
 
+def _broker_url(text: str):
+    from protocol.broker import parse_broker_url
+    try:
+        return parse_broker_url(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _broker_credentials(args):
+    """(token, TLS context) for the broker connection, or the exit status after one line."""
+    from protocol.credentials import CredentialsError, load_token
+    from protocol.tls import client_context
+    try:
+        token = load_token(args.nats_token_file) if args.nats_token_file else None
+        tls = client_context(args.nats_tls_ca) if args.nats_tls_ca else None
+    except CredentialsError as exc:
+        print(f"synthesizer serve --nats: {str(exc).replace('--tls-ca', '--nats-tls-ca', 1)}", file=sys.stderr)
+        return 2
+    return token, tls
+
+
+async def _start_broker(server, args, credentials):
+    """Take sessions from the broker (`synthesizer.broker`): the intake, or the fatal reason in one line."""
+    import os
+    import socket
+
+    from .broker import BrokerIntake, BrokerRefused, LiveDirectory
+    token, tls = credentials
+    name = f"{socket.gethostname()}:{os.getpid()}"
+    intake = BrokerIntake(server, args.nats, token=token, tls=tls, name=f"ninebyte synthesizer {name}")
+    live = LiveDirectory(intake, renderer=name)
+    server.events.add(live)
+    try:
+        await intake.start()
+    except BrokerRefused as exc:
+        return f"synthesizer serve --nats: {exc}"
+    intake.spawn(live.start())
+    return intake
+
+
 async def _start_server(args):
     """The started server, or the exit status after one line on stderr (bad credentials, a refused
     open door, a taken port, an output folder that cannot be made, the viewer's files missing)."""
@@ -104,7 +145,8 @@ async def _start_server(args):
     from .access import Access, OpenDoorRefused
     from .server import SynthesizerServer
     from .web.files import WebAssetsMissing
-    host, port = args.listen
+    # With --nats the TCP listener is there only when asked for (two synthesizers on one host).
+    host, port = args.listen or ((None, None) if args.nats else (defaults.HOST, defaults.PORT))
     try:
         access = Access.from_files(args.token_file, args.tls_cert, args.tls_key)
     except CredentialsError as exc:
@@ -135,22 +177,41 @@ async def _start_server(args):
     return server
 
 
+def _serving_line(server, args, intake) -> str:
+    http = "https" if server.access.tls else "http"
+    ways = ([f"listening on {server.host}:{server.port}{' (TLS)' if server.access.tls else ''}"]
+            if server.port is not None else []) + ([f"taking sessions from the broker at {args.nats}"] if intake else [])
+    return (f"synthesizer {' and '.join(ways)}, writing to {args.out}"
+            + (f"; preview at {http}://{server.preview.host}:{server.preview_port}/" if server.preview_port else "")
+            + (f"; browser viewer at {http}://{args.web[0]}:{server.web_port}/" if server.web_port else ""))
+
+
 async def _serve(args) -> int:
+    credentials = _broker_credentials(args) if args.nats else None
+    if isinstance(credentials, int):
+        return credentials
     server = await _start_server(args)
     if isinstance(server, int):
         return server
-    http = "https" if server.access.tls else "http"
-    print(f"synthesizer listening on {server.host}:{server.port}{' (TLS)' if server.access.tls else ''}, "
-          f"writing to {args.out}"
-          + (f"; preview at {http}://{server.preview.host}:{server.preview_port}/" if server.preview_port else "")
-          + (f"; browser viewer at {http}://{args.web[0]}:{server.web_port}/" if server.web_port else ""), flush=True)
+    intake = await _start_broker(server, args, credentials) if args.nats else None
+    if isinstance(intake, str):
+        await server.close()
+        print(intake, file=sys.stderr)
+        return 2
+    print(_serving_line(server, args, intake), flush=True)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
     for sig in (signal.SIGINT, signal.SIGTERM):
         loop.add_signal_handler(sig, stop.set)
     await stop.wait()
     print("shutting down ...", flush=True)
+    if intake is not None:
+        await intake.stop_taking()  # no new session from the broker while the others finish
     await server.close()
+    if intake is not None:
+        await intake.close()
+        if intake.lost_frames:
+            print(f"  {intake.lost_frames} frames lost between the broker and the renderers (behind, or dropped)")
     stats = server.stats()
     for s in stats["sessions"]:
         print(f"  {s['session']}: {s['frames']} frames, {s['reason']}")
@@ -159,13 +220,24 @@ async def _serve(args) -> int:
     return 0
 
 
+def _broker_flags(serve) -> None:
+    b = serve.add_argument_group("through a NATS broker (synthesizer.broker)")
+    b.add_argument("--nats", type=_broker_url, default=env_default("NINEBYTE_NATS"), metavar="nats://HOST:PORT",
+                   help="also take sessions from a NATS broker (tls://HOST:PORT for TLS): the synthesizers of "
+                        "the broker's queue group share them, each rendered by one")
+    b.add_argument("--nats-token-file", metavar="FILE", default=env_default("NINEBYTE_NATS_TOKEN_FILE"),
+                   help="the broker's token (nats-server's authorization { token }), from a file")
+    b.add_argument("--nats-tls-ca", metavar="FILE", default=env_default("NINEBYTE_NATS_TLS_CA"),
+                   help="trust this CA or self-signed certificate for the broker's TLS (implies TLS)")
+
+
 def _serve_parser(sub, common) -> None:
     s = sub.add_parser("serve", help="accept sessions over TCP, render each to DIR/<session>.mp4 + .faps.csv",
                        epilog="environment variables (defaults for the flags): "
                               + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
     # argparse passes string defaults through `type`, so the environment's text is checked like a flag's.
-    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN", f"{defaults.HOST}:{defaults.PORT}"),
-                   help=f"HOST:PORT (default {defaults.HOST}:{defaults.PORT})")
+    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN"),
+                   help=f"HOST:PORT (default {defaults.HOST}:{defaults.PORT}; with --nats: no TCP listener unless given)")
     s.add_argument("--out", type=Path, required=env_default("NINEBYTE_OUT") is None, default=env_default("NINEBYTE_OUT"),
                    help="output folder")
     s.add_argument("--idle-timeout", type=_seconds, default=env_default("NINEBYTE_IDLE_TIMEOUT", defaults.IDLE_TIMEOUT_S),
@@ -195,6 +267,7 @@ def _serve_parser(sub, common) -> None:
                      help="serve TLS with this certificate chain (PEM)")
     sec.add_argument("--tls-key", metavar="FILE", default=env_default("NINEBYTE_TLS_KEY"),
                      help="the certificate's private key (PEM; default: in --tls-cert)")
+    _broker_flags(s)
     s.add_argument("--workers", choices=("process", "thread"), default="process",
                    help="render in worker processes (default; they run in parallel) or threads of the server")
     s.add_argument("--render-workers", type=_at_least_one, default=None, metavar="N",

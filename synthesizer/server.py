@@ -95,7 +95,7 @@ class SynthesizerServer:
 
     def listeners(self) -> dict[str, str]:
         """Each listener's flag and the host it binds (what the open-doors policy looks at)."""
-        hosts = {"--listen": self.host}
+        hosts = {"--listen": self.host} if self.port is not None else {}  # None: no TCP listener
         if self.preview is not None:
             hosts["--preview"] = self.preview.host
         if self.web is not None:
@@ -114,24 +114,41 @@ class SynthesizerServer:
         self.config.out_dir.mkdir(parents=True, exist_ok=True)
         if self.web is not None:  # first: a viewer that cannot start (its files missing) stops us before we listen
             await self.web.start()
-        tls = {} if self.access.tls is None else {  # the TLS handshake gets the header's deadline
-            "ssl": self.access.tls, "ssl_handshake_timeout": self.config.handshake_timeout}
-        self._server = await asyncio.start_server(self._handle, self.host, self.port, start_serving=False, **tls)
-        self.port = self._server.sockets[0].getsockname()[1]
+        if self.port is not None:  # None: no TCP listener (sessions come another way: `synthesizer.broker`)
+            tls = {} if self.access.tls is None else {  # the TLS handshake gets the header's deadline
+                "ssl": self.access.tls, "ssl_handshake_timeout": self.config.handshake_timeout}
+            self._server = await asyncio.start_server(self._handle, self.host, self.port, start_serving=False,
+                                                      **tls)
+            self.port = self._server.sockets[0].getsockname()[1]
         try:
             await self.pool.start()
             if self.preview is not None:
                 await self.preview.start()
         except BaseException:
-            self._server.close()
+            if self._server is not None:
+                self._server.close()
             await self.pool.close()
             if self.web is not None:
                 await self.web.close()
             raise
-        await self._server.start_serving()
-        log.info("synthesizer listening on %s:%d, writing to %s", self.host, self.port, self.config.out_dir)
+        if self._server is not None:
+            await self._server.start_serving()
+            log.info("synthesizer listening on %s:%d, writing to %s", self.host, self.port, self.config.out_dir)
 
-    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+    async def serve_stream(self, reader, writer, session_id: str | None = None, authenticated: bool = False) -> None:
+        """Serve one session from any byte stream with a StreamReader/StreamWriter's surface (a TCP
+        connection, a broker's subject: `synthesizer.broker.link`) to its end, as one of this
+        server's sessions; ``session_id`` names it (None: the server's own naming).  ``authenticated``:
+        the transport has checked the peer's credential itself (a broker's token), so the header
+        need not carry the token."""
+        await self._handle(reader, writer, session_id, authenticated)
+
+    def has_room(self) -> bool:
+        """Whether one more session would be accepted now (not BUSY)."""
+        return self._live < self.max_sessions
+
+    async def _handle(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter,
+                      session_id: str | None = None, authenticated: bool = False) -> None:
         task = asyncio.current_task()
         self._tasks.add(task)  # type: ignore[arg-type]
         self._counter += 1
@@ -144,7 +161,8 @@ class SynthesizerServer:
                 return
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.pool,
                               self.preview_hub, reserve=slot.reserve, on_result=self.results.append,
-                              stopping=self._stopping, events=self.events, token=self.access.token)
+                              stopping=self._stopping, events=self.events,
+                              token=None if authenticated else self.access.token, session_id=session_id)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not

@@ -95,9 +95,10 @@ class LiveSession:
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                  fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
                  reserve: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
-                 events: SessionEvents | None = None, token: str | None = None):
+                 events: SessionEvents | None = None, token: str | None = None, session_id: str | None = None):
         self.reader, self.writer, self.config = reader, writer, config
         self._token = token  # the header must carry it (None: no token required)
+        self.session_id = session_id  # None: named by `session_id_for` when accepted
         self.events = events or SessionEvents()  # who watches: opened, each frame's bytes, closed
         self.fingerprint, self.counter, self.pool, self.preview = fingerprint, counter, pool, preview
         self.reserve = reserve  # takes a session slot for an accepted header (False: none free)
@@ -158,7 +159,7 @@ class LiveSession:
     async def _open(self, header: SessionHeader) -> bool:
         """Open the session's outputs, then answer: Accept, or Reject with the reason they cannot
         be opened (the result records it).  False if the session does not go on."""
-        sid = session_id_for(header.session_name, self.counter)
+        sid = self.session_id or session_id_for(header.session_name, self.counter)
         self.result = SessionResult(sid, self.peer)
         self.log = logging.LoggerAdapter(log, {"session": sid})
         mp4, csv = output_paths(self.config.out_dir, sid)
@@ -349,7 +350,8 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
                       fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
                       reserve: Callable[[], bool] = lambda: True, on_result=None,
                       stopping: asyncio.Event | None = None,
-                      events: SessionEvents | None = None, token: str | None = None) -> SessionResult | None:
+                      events: SessionEvents | None = None, token: str | None = None,
+                      session_id: str | None = None) -> SessionResult | None:
     """Serve one connection to its end; returns what happened (None if it was never accepted).
 
     When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
@@ -358,6 +360,6 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
     outputs are open), every frame's wire bytes as they are decoded, and its end (`synthesizer.events`).
     """
     session = LiveSession(reader, writer, config, fingerprint, counter, pool, preview, reserve, stopping, events,
-                          token)
+                          token, session_id)
     return await session.run(on_result)
 

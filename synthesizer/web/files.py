@@ -14,6 +14,7 @@ WEB_DIR = Path(__file__).resolve().parent
 STATIC_DIR = WEB_DIR / "static"
 THREE_DIR = WEB_DIR / "node_modules" / "three"
 THREE_SERVED = ("build", "examples/jsm")  # three.module.js, three.core.js; GLTFLoader and its utils
+NATS_WS_DIR = WEB_DIR / "node_modules" / "nats.ws"  # the NATS client the page watches a broker with (one ES module)
 CONTENT_TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
                  ".css": "text/css; charset=utf-8", ".json": "application/json", ".glb": "model/gltf-binary"}
 _NAME = re.compile(r"^[A-Za-z0-9_.-]+$")
@@ -52,6 +53,8 @@ class Files:
             rel = "/".join(parts[3:])
             if any(rel.startswith(prefix + "/") for prefix in THREE_SERVED):
                 return _load(THREE_DIR.joinpath(*parts[3:]), base=THREE_DIR)
+        if parts[1:] == ("vendor", "nats.ws", "esm", "nats.js"):
+            return _load(NATS_WS_DIR / "esm" / "nats.js", base=NATS_WS_DIR)
         return None
 
 

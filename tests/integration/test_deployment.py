@@ -2,13 +2,14 @@
 
 No Docker engine runs here, so the file is checked with the specification's own JSON
 schema (pinned asset, from the docker-compose 1.29.2 wheel) plus the wiring the
-README promises: camera into the analyzer, the analyzer pointed at the synthesizer
-by service name, the synthesizer's port and output folder mapped.
+README promises: camera into the analyzer, the analyzer publishing through the broker
+by service name, both synthesizers in the broker's queue group, ports and output folders mapped.
 """
 
 from __future__ import annotations
 
 import json
+import re
 import warnings
 
 import jsonschema
@@ -49,20 +50,30 @@ def test_the_schema_really_rejects_a_broken_file(compose, validator):
 
 def test_services_are_wired_as_documented(compose):
     services = compose["services"]
-    assert set(services) == {"analyzer", "synthesizer"}
-    for svc in services.values():  # both built from this repository, one Dockerfile
+    assert set(services) == {"nats", "analyzer", "synthesizer", "synthesizer-2"}
+    ours = {k: v for k, v in services.items() if k != "nats"}
+    for svc in ours.values():  # built from this repository, one Dockerfile
         assert svc["build"]["context"] == "."
         assert (ROOT / svc["build"]["dockerfile"]).is_file()
     analyzer, synthesizer = services["analyzer"], services["synthesizer"]
     assert any(d.split(":")[0] == "/dev/video0" for d in analyzer["devices"])
-    host, port = analyzer["environment"]["NINEBYTE_CONNECT"].rsplit(":", 1)
-    assert host == "synthesizer"
+    # the analyzer publishes through the broker, by service name, on the port its config listens on
+    broker = analyzer["environment"]["NINEBYTE_PUBLISH"]
+    assert broker.startswith("nats://nats:")
+    conf = services["nats"]["volumes"][0].split(":")
+    assert (ROOT / conf[0]).is_file() and conf[1] in services["nats"]["command"]
+    listen = re.search(r"^listen: [0-9.]+:(\d+)$", (ROOT / conf[0]).read_text(), re.M).group(1)
+    assert broker.rsplit(":", 1)[1] == listen
+    assert any(p.rsplit(":", 1)[-1] == listen for p in services["nats"]["ports"])
+    for name in ("synthesizer", "synthesizer-2"):  # both synthesizers in the broker's queue group
+        svc = services[name]
+        assert svc["environment"]["NINEBYTE_NATS"] == broker and "nats" in svc["depends_on"]
+        out = svc["environment"]["NINEBYTE_OUT"]
+        assert any(v.split(":")[1] == out for v in svc["volumes"])
+    assert "nats" in analyzer["depends_on"]
+    # the first synthesizer still takes direct TCP sessions, its port mapped
     listen_port = synthesizer["environment"]["NINEBYTE_LISTEN"].rsplit(":", 1)[1]
-    assert port == listen_port
     assert any(p.rsplit(":", 1)[-1] == listen_port for p in synthesizer["ports"])
-    out = synthesizer["environment"]["NINEBYTE_OUT"]
-    assert any(v.split(":")[1] == out for v in synthesizer["volumes"])
-    assert "synthesizer" in analyzer["depends_on"]
 
 
 def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeypatch):
@@ -78,13 +89,22 @@ def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeyp
     assert str(args.out) == synth_env["NINEBYTE_OUT"]
     assert args.preview == ("0.0.0.0", int(synth_env["NINEBYTE_PREVIEW"].rsplit(":", 1)[1]))
     assert args.token_file == synth_env["NINEBYTE_TOKEN_FILE"]
+    assert str(args.nats) == synth_env["NINEBYTE_NATS"] and args.nats_token_file == synth_env["NINEBYTE_TOKEN_FILE"]
+    for k in synth_env:
+        monkeypatch.delenv(k)
+    second = compose["services"]["synthesizer-2"]["environment"]
+    for k, v in second.items():
+        monkeypatch.setenv(k, str(v))
+    args = synthesizer_parser().parse_args(["serve"])
+    assert args.listen is None and str(args.nats) == second["NINEBYTE_NATS"]
+    assert args.nats_token_file == synth_env["NINEBYTE_TOKEN_FILE"]  # one secret: the broker's token if it asks
 
     analyzer_env = compose["services"]["analyzer"]["environment"]
     for k, v in analyzer_env.items():
         monkeypatch.setenv(k, str(v))
     args = analyzer_parser().parse_args([])
     assert args.source == analyzer_env["NINEBYTE_SOURCE"]
-    assert args.connect == analyzer_env["NINEBYTE_CONNECT"]
+    assert args.publish == analyzer_env["NINEBYTE_PUBLISH"]
     assert args.record == analyzer_env["NINEBYTE_RECORD"]
     assert args.token_file == analyzer_env["NINEBYTE_TOKEN_FILE"]
     # and a flag still wins over its variable

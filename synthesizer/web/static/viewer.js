@@ -6,7 +6,7 @@
 import * as THREE from 'three';
 import { loadAvatar } from './avatar.js';
 import { FrameDecoder, WireError, parseHeader } from './wire.js';
-import { WebSocketTransport } from './transport.js';
+import { openTransport } from './transport.js';
 import { faceMaterial, BACKGROUND } from './shading.js';
 
 const state = {
@@ -83,7 +83,7 @@ class Viewer {
     this.drawTimes = [];
     this.textShownAt = -Infinity;
     $('follow').addEventListener('change', (e) => { this.follow = e.target.checked; if (this.follow) this.pickNewest(); });
-    this.transport = new WebSocketTransport(`ws://${location.host}/ws`, {
+    this.transport = openTransport(`ws://${location.host}/ws`, {
       onStatus: status,
       onSessions: (list) => this.onSessions(list),
       onHeader: (id, bytes) => this.onHeader(id, bytes),
