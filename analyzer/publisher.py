@@ -37,7 +37,8 @@ from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE, RETRYABLE_REJECTS, Client
 from protocol.broker import (MAX_FRAMES_PER_MESSAGE, BrokerUrl, SessionSubjects, decode_count, encode_end,
                              encode_frames, new_session_id)
 from protocol.errors import ProtocolError
-from protocol.header import Reject, SessionHeader, decode_reply
+from protocol.header import SessionHeader
+from protocol.reply import Reject, decode_reply
 
 log = logging.getLogger(__name__)
 

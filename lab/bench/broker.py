@@ -35,7 +35,8 @@ import numpy as np
 
 from protocol.decoder import NEED_DATA, FrameReceived, StreamDecoder
 from protocol.frame import encode_frame
-from protocol.header import Accept, SessionHeader
+from protocol.header import SessionHeader
+from protocol.reply import Accept
 from protocol.stats_json import write_stats_json
 
 

@@ -28,7 +28,8 @@ from dataclasses import dataclass
 from protocol.broker import (ANNOUNCE_WILDCARD, QUEUE_GROUP, BrokerUrl, SessionSubjects, client_options,
                              encode_count, fatal_connect_error, session_id_of)
 from protocol.errors import RemoteProtocolError
-from protocol.header import Reject, RejectCode, SessionHeader, reject_for
+from protocol.header import SessionHeader
+from protocol.reply import Reject, RejectCode, reject_for
 
 from ..handshake import BUSY_REASON
 from .link import BACKLOG_FRAMES, ReplyWriter, SubjectReader
