@@ -132,6 +132,10 @@ def main(argv: list[str] | None = None) -> int:
     args.log_level = args.log_level.upper()
     logging.basicConfig(level="WARNING" if args.quiet else args.log_level,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.log_level != "DEBUG":
+        from analyzer.sources import quiet_native_video_logs
+
+        quiet_native_video_logs()
     if not args.source:
         parser.error("no SOURCE given (argument or NINEBYTE_SOURCE)")
     from analyzer.daemon import Analyzer, AnalyzerConfig

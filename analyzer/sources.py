@@ -90,6 +90,19 @@ class Source:
         self.close()
 
 
+def quiet_native_video_logs() -> None:
+    """Keep OpenCV's and its FFmpeg's own messages ("moov atom not found", "[ WARN:0@0.2] ...")
+    off stderr, where a bad file is already reported in one line of ours.
+
+    FFmpeg's level is read from the environment when a capture opens (a variable the user
+    set wins); OpenCV's own is set through its API, as its variable is read only once.  The
+    CLI calls this unless logging is at DEBUG.
+    """
+    os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")  # AV_LOG_QUIET
+    if "OPENCV_LOG_LEVEL" not in os.environ:
+        cv2.utils.logging.setLogLevel(cv2.utils.logging.LOG_LEVEL_ERROR)
+
+
 def _natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
@@ -98,7 +111,7 @@ def check_image_size(path: Path) -> None:
     """A SourceError for a still over `MAX_IMAGE_PIXELS`, judged from its header alone.
 
     Pillow's ``Image.open`` reads the header and no pixel data.  A file Pillow cannot read
-    is left to OpenCV to decode or refuse (the tracker still downscales what is too big).
+    is left to `read_image` to refuse (the tracker still downscales what is too big).
     """
     from PIL import Image
 
@@ -118,15 +131,31 @@ def check_image_size(path: Path) -> None:
 
 
 def read_image(path: Path) -> np.ndarray:
-    """BGR uint8 image, or a SourceError naming the file (missing, undecodable, too large)."""
+    """BGR uint8 image, or a SourceError naming the file (missing, undecodable, too large).
+
+    Stills are decoded by Pillow, not OpenCV: OpenCV's libpng and libjpeg print their own
+    complaints about a damaged file straight to stderr, beside our one-line error.  Both
+    wheels decode with the same libraries (the same pixels on tcce_dev, CK+ and Yale); EXIF
+    orientation is applied as OpenCV's IMREAD_COLOR does.
+    """
+    from PIL import Image, ImageOps
+
     if not path.is_file():
         raise SourceError(f"{path}: no such image file")
     check_image_size(path)
-    data = np.fromfile(str(path), dtype=np.uint8)
-    image = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
-    if image is None:
-        raise SourceError(f"{path}: not an image OpenCV can decode")
-    return image
+    try:
+        with Image.open(path) as im:
+            return _bgr(ImageOps.exif_transpose(im))
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+        raise SourceError(f"{path}: not an image that can be decoded ({exc})") from None
+
+
+def _bgr(im) -> np.ndarray:
+    """(h, w, 3) uint8 BGR from any Pillow mode; 16-bit greys keep their top byte, as OpenCV does."""
+    if im.mode in ("I;16", "I;16B", "I;16L", "I"):
+        grey = (np.asarray(im, dtype=np.uint32) >> 8).clip(0, 255).astype(np.uint8)
+        return np.repeat(grey[:, :, None], 3, axis=2)
+    return np.ascontiguousarray(np.asarray(im.convert("RGB"))[:, :, ::-1])
 
 
 def read_video_frames(path: str | Path) -> list[np.ndarray]:

@@ -2,6 +2,7 @@
 
 import csv
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -19,13 +20,18 @@ def run_cli(*args, env=None, timeout=120):
                           cwd=PROJECT_ROOT, env=full_env, timeout=timeout)
 
 
+_LOG_LINE = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ [A-Z]+ ")
+
+
 def assert_one_line_error(proc, *needles):
+    """A non-zero exit and, beside our own log lines, exactly one line on stderr: the error
+    (no traceback, nothing a native library printed)."""
     assert proc.returncode not in (0, None)
     assert "Traceback" not in proc.stderr, proc.stderr
-    errors = [line for line in proc.stderr.splitlines() if line.startswith("analyzer: error:")]
-    assert len(errors) == 1, proc.stderr
+    lines = [line for line in proc.stderr.splitlines() if line.strip() and not _LOG_LINE.match(line)]
+    assert len(lines) == 1 and lines[0].startswith("analyzer: error:"), proc.stderr
     for n in needles:
-        assert n in errors[0]
+        assert n in lines[0]
 
 
 def test_missing_file(tmp_path):
@@ -36,6 +42,25 @@ def test_text_file_named_mp4(tmp_path):
     fake = tmp_path / "fake.mp4"
     fake.write_text("this is not a video\n" * 100)
     assert_one_line_error(run_cli(str(fake)), "fake.mp4", "no video stream")
+
+
+def test_empty_and_cut_videos(tmp_path):
+    empty, cut = tmp_path / "empty.mp4", tmp_path / "cut.mp4"
+    empty.write_bytes(b"")
+    cut.write_bytes(asset("single_face.mp4").read_bytes()[:20000])  # no index: FFmpeg complains of it
+    assert_one_line_error(run_cli(str(empty)), "empty.mp4")
+    assert_one_line_error(run_cli(str(cut)), "cut.mp4")
+
+
+def test_damaged_png(tmp_path):
+    import cv2
+
+    png = tmp_path / "damaged.png"
+    ok, buf = cv2.imencode(".png", cv2.imread(str(asset("single_face.jpg"))))
+    data = bytearray(buf.tobytes())
+    data[len(data) // 2:len(data) // 2 + 4000] = bytes(range(250)) * 16  # libpng itself would complain on stderr
+    png.write_bytes(bytes(data))
+    assert_one_line_error(run_cli(str(png)), "damaged.png", "decoded")
 
 
 def test_missing_camera():
