@@ -2,16 +2,18 @@
 
 A synthesizer (its own MP4 rendering kept small) serves the viewer; a sender streams a
 session at the session's rate (30 fps by default) from a loop of varied frames; Debian's
-chromium (headless, through Playwright) opens N tabs of the page, each watching it.  Over a
-measured window every tab reports (``window.ninebyte``) how many frames it received and
-drew, how many it skipped, and how long after its sending the newest drawn frame was drawn.
-Also the WebSocket bytes per frame (payload, and on the wire with the 2-byte WebSocket
-frame header), and a screenshot of each tab.
+chromium (headless, through Playwright, `lab.browser`) opens N tabs of the page, each watching
+it.  Over a measured window every tab reports (``window.ninebyte``) how many frames it received
+and drew, how many it skipped, and how long after its sending the newest drawn frame was drawn.
+Also the WebSocket bytes per frame (payload, and on the wire with the 2-byte WebSocket frame
+header), and a screenshot of each tab.
 
-Headless chromium draws WebGL in software (SwiftShader) on this machine: what a tab draws
-per second there is the machine's floor, not the page's; the frames received per second is
-what the transport and the page's decoding keep up with.  Prints the load average: other
-work on the machine shows up in every figure.
+Without a GPU the browser draws WebGL in software (``--gl``: Mesa's llvmpipe by default, or
+chromium's own SwiftShader), and every tab's frames are drawn by the one GPU process on the
+machine's cores: what a tab draws per second there is the machine's limit, not the page's.  So
+the bench also reports the CPU time chromium's processes spent per drawn frame (the GPU
+process, the tabs' renderers, the rest) and what that allows per tab if chromium had every core
+to itself.  Prints the load average: other work on the machine shows up in every figure.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import argparse
 import json
 import os
 import socket
+import sys
 import threading
 import time
 from pathlib import Path
@@ -32,10 +35,8 @@ from protocol.header import SessionHeader
 from protocol.reply import Accept
 from protocol.stats_json import write_stats_json
 
-CHROMIUM = "/usr/bin/chromium"
-# A tab is a visible window for a person; headless chromium would otherwise throttle the ones not in front.
-BROWSER_ARGS = ["--no-sandbox", "--disable-background-timer-throttling", "--disable-renderer-backgrounding",
-                "--disable-backgrounding-occluded-windows"]
+from lab.browser import CHROMIUM, DEFAULT_GL, GL_ARGS, launch, webgl_renderer
+
 WS_HEADER = 2  # bytes a server-to-page WebSocket frame of < 126 bytes adds (RFC 6455: no mask that way)
 
 
@@ -82,7 +83,7 @@ class Sender(threading.Thread):
         self.sock.close()
 
 
-def measure(page_count: int, fps: float, seconds: float, antialias: str, out: Path) -> dict:
+def measure(page_count: int, fps: float, seconds: float, antialias: str, gl: str, out: Path) -> dict:
     from playwright.sync_api import sync_playwright
 
     from synthesizer.pipeline import default_fingerprint
@@ -93,19 +94,22 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, out: Pa
     url = f"http://127.0.0.1:{stop.server.web_port}/{'' if antialias == 'auto' else '?antialias=' + antialias}"
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
+            browser = launch(p, gl)
             pages = [browser.new_page(viewport={"width": 1100, "height": 640}) for _ in range(page_count)]
             for page in pages:
                 page.goto(url, timeout=60000)
-                page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
+                page.wait_for_function("() => window.ninebyte && (window.ninebyte.ready || window.ninebyte.error)",
+                                       timeout=120000)
+            if error := pages[0].evaluate("() => ninebyte.error"):
+                raise RuntimeError(f"the page does not draw with --gl {gl}: {error}")
+            renderer = webgl_renderer(pages[0])
             sender.start()
             for page in pages:
                 page.wait_for_function("() => window.ninebyte.frames > 0", timeout=60000)
             time.sleep(2.0)  # settle: every tab has drawn, the sender is at its pace
-            before = [snapshot(page) for page in pages]
-            t0 = time.monotonic()
+            before, cpu_before, t0 = [snapshot(page) for page in pages], chromium_cpu_seconds(), time.monotonic()
             time.sleep(seconds)  # the measured window
-            after = [snapshot(page) for page in pages]
+            after, cpu_after = [snapshot(page) for page in pages], chromium_cpu_seconds()
             span = time.monotonic() - t0
             tabs = [tab_figures(b, a, span, sender.sent_at) for b, a in zip(before, after)]
             for i, page in enumerate(pages):
@@ -113,9 +117,40 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, out: Pa
             browser.close()
     finally:
         sender.stop.set()
-        sender.join()
+        if sender.is_alive():
+            sender.join()
         stop()
-    return summary(tabs, after, fps, page_count)
+    cpu = {kind: cpu_after.get(kind, 0.0) - cpu_before.get(kind, 0.0) for kind in cpu_after}
+    return {"gl": gl, "webgl_renderer": renderer, **summary(tabs, after, fps, page_count),
+            **cpu_figures(cpu, sum(t["drawn_fps"] for t in tabs) * span, span, page_count)}
+
+
+def chromium_cpu_seconds() -> dict[str, float]:
+    """CPU seconds (user + system) so far of the chromium processes under this one, by kind:
+    "gpu" (every tab's GL, and the compositor), "renderer" (the tabs' pages), "other"."""
+    import psutil
+    out = {"gpu": 0.0, "renderer": 0.0, "other": 0.0}
+    for proc in psutil.Process().children(recursive=True):
+        try:
+            cmdline = proc.cmdline()
+            if not cmdline or Path(cmdline[0]).name != "chromium":
+                continue
+            times = proc.cpu_times()
+        except psutil.Error:  # it ended meanwhile
+            continue
+        kind = next((arg.split("=", 1)[1] for arg in cmdline if arg.startswith("--type=")), "")
+        kind = {"gpu-process": "gpu", "renderer": "renderer"}.get(kind, "other")
+        out[kind] += times.user + times.system
+    return out
+
+
+def cpu_figures(cpu: dict[str, float], drawn: float, span: float, tabs: int) -> dict:
+    """Chromium's CPU per drawn frame, and the per-tab rate that allows on every core of the machine."""
+    per_draw = {kind: 1000 * seconds / max(drawn, 1) for kind, seconds in cpu.items()}
+    total = sum(per_draw.values())
+    return {"cpu_ms_per_drawn_frame": per_draw, "chromium_cores_used": sum(cpu.values()) / span,
+            "cores": os.cpu_count(), "drawn_fps_per_tab_if_chromium_had_every_core":
+                os.cpu_count() * 1000 / total / tabs if total else None}
 
 
 SNAPSHOT = "() => ({frames: ninebyte.frames, drawn: ninebyte.drawn, dropped: ninebyte.dropped, bytes: ninebyte.bytes,"\
@@ -151,7 +186,7 @@ def summary(tabs: list[dict], after: list[dict], fps: float, n: int) -> dict:
     }
 
 
-def exactness(count: int, out: Path) -> dict:
+def exactness(count: int, gl: str, out: Path) -> dict:
     """One tab, ``count`` frames of `clip` one at a time: the largest distance between a drawn vertex
     and the synthesizer's own (FaceAnimator.pose), against the face's height."""
     from playwright.sync_api import sync_playwright
@@ -167,7 +202,7 @@ def exactness(count: int, out: Path) -> dict:
     worst = 0.0
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=BROWSER_ARGS)
+            browser = launch(p, gl)
             page = browser.new_page()
             page.goto(f"http://127.0.0.1:{stop.server.web_port}/", timeout=60000)
             page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
@@ -196,6 +231,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--fps", type=float, default=30.0)
     parser.add_argument("--seconds", type=float, default=10.0, help="the measured window")
     parser.add_argument("--antialias", choices=("auto", "0", "1"), default="auto")
+    parser.add_argument("--gl", choices=sorted(GL_ARGS), default=DEFAULT_GL,
+                        help=f"what draws WebGL without a GPU (default {DEFAULT_GL}; lab/browser.py)")
     parser.add_argument("--out", type=Path, default=Path("out/web_viewers"))
     parser.add_argument("--stats-json", type=Path, default=None)
     parser.add_argument("--exactness", type=int, default=0, metavar="FRAMES",
@@ -211,9 +248,13 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     args.out.mkdir(parents=True, exist_ok=True)
     if args.exactness:
-        print(json.dumps(exactness(args.exactness, args.out), indent=1))
+        print(json.dumps(exactness(args.exactness, args.gl, args.out), indent=1))
         return 0
-    figures = measure(args.tabs, args.fps, args.seconds, args.antialias, args.out)
+    try:
+        figures = measure(args.tabs, args.fps, args.seconds, args.antialias, args.gl, args.out)
+    except RuntimeError as exc:  # the page cannot draw with this GL, or the synthesizer refused the session
+        print(f"web viewers bench: {exc}", file=sys.stderr)
+        return 1
     print(json.dumps({k: v for k, v in figures.items() if k != "per_tab"}, indent=1))
     for i, t in enumerate(figures["per_tab"]):
         print(f"  tab {i}: received {t['received_fps']:.1f} fps, drawn {t['drawn_fps']:.1f} fps, "

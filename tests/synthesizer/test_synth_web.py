@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import shutil
 import socket
 import urllib.error
 import urllib.request
@@ -12,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lab.browser import CHROMIUM, launch
 from protocol.frame import decode_frame, encode_frame
 from protocol.header import SessionHeader
 from protocol.reply import Accept
@@ -19,7 +19,6 @@ from synth_helpers import open_session, read_reply, wait_for
 from synthesizer.web import files
 from synthesizer.web.server import _Viewer
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 needs_three = pytest.mark.skipif(not (files.THREE_DIR / "build" / "three.module.js").is_file(),
                                  reason="three.js (npm) is not installed: make setup runs npm ci in synthesizer/web")
 needs_chromium = pytest.mark.skipif(not Path(CHROMIUM).exists(),
@@ -184,7 +183,7 @@ def test_the_page_rebuilds_and_draws_a_streamed_session_as_the_synthesizer_does(
     face_size = float(np.ptp(animator.face.vertices[animator.face.face_vertices], axis=0).max())
     sockets = []
     with sync_playwright() as p:
-        browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        browser = launch(p)  # WebGL on Mesa's llvmpipe, as the bench draws it
         try:
             page = browser.new_page(viewport={"width": 1000, "height": 620})
             page.goto(f"http://127.0.0.1:{wport}/", timeout=30000)

@@ -6,9 +6,12 @@
 // The weighted sum runs here, on the CPU, over each target's moved vertices only (about 0.5 ms),
 // rather than in three.js's morph-target vertex shader: that loops over all 77 targets for every
 // vertex, which on a software GL (a headless browser, a machine without a GPU) is most of a frame.
+// A part whose weights are those it was last posed with (the eyes without gaze, the jaw at rest)
+// is neither rebuilt nor uploaded again.
 
 import * as THREE from 'three';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { vertexNormals } from './normals.js';
 import { applyResidual, interpret } from './residual.js';
 import { Synthesis } from './synthesis.js';
 
@@ -37,7 +40,7 @@ function takeTargets(mesh, column) {
   const position = geometry.attributes.position;
   position.setUsage(THREE.DynamicDrawUsage);
   geometry.attributes.normal.setUsage(THREE.DynamicDrawUsage);
-  return { mesh, targets, base: Float32Array.from(position.array) };
+  return { mesh, targets, base: Float32Array.from(position.array), index: geometry.index.array, posedWith: null };
 }
 
 export async function loadAvatar(url) {
@@ -77,26 +80,34 @@ export class Avatar {
       fapValues = applyResidual(fapValues, frame.residual.codes, frame.residual.layout, this.description.residual);
     }
     const w = this.weights(interpret(fapValues, this.description.interpretation));
-    for (const { mesh, targets, base } of this.parts) {
-      const position = mesh.geometry.attributes.position;
-      const out = position.array;
-      out.set(base);
-      for (const { column, rows, values } of targets) {
-        const weight = w[column];
-        if (weight === 0) continue;
-        for (let j = 0; j < rows.length; j++) {
-          const o = 3 * rows[j];
-          out[o] += weight * values[3 * j];
-          out[o + 1] += weight * values[3 * j + 1];
-          out[o + 2] += weight * values[3 * j + 2];
-        }
-      }
-      position.needsUpdate = true;
-      mesh.geometry.computeVertexNormals();
-    }
+    this.parts.forEach((part) => this.posePart(part, w));
     // R = Ry(yaw) Rx(pitch) Rz(roll), protocol/pose_convention.py: three.js's Euler order 'YXZ'
     this.head.rotation.set(frame.pitch * DEG, frame.yaw * DEG, frame.roll * DEG, 'YXZ');
     return fapValues;
+  }
+
+  /** neutral + B f for one part, and its normals; nothing when its weights are those it shows. */
+  posePart(part, w) {
+    const { mesh, targets, base } = part;
+    const weights = targets.map((t) => w[t.column]);
+    if (part.posedWith && weights.every((v, k) => v === part.posedWith[k])) return;
+    part.posedWith = weights;
+    const { position, normal } = mesh.geometry.attributes;
+    const out = position.array;
+    out.set(base);
+    targets.forEach(({ rows, values }, k) => {
+      const weight = weights[k];
+      if (weight === 0) return;
+      for (let j = 0; j < rows.length; j++) {
+        const o = 3 * rows[j];
+        out[o] += weight * values[3 * j];
+        out[o + 1] += weight * values[3 * j + 1];
+        out[o + 2] += weight * values[3 * j + 2];
+      }
+    });
+    vertexNormals(part.index, out, normal.array);
+    position.needsUpdate = true;
+    normal.needsUpdate = true;
   }
 
   /** {mesh name: Float64Array of world positions in cm}: the drawn vertex buffer through each node's matrix. */

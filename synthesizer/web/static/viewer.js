@@ -46,6 +46,8 @@ function setupScene(avatar, canvas) {
   return { renderer, scene, camera };
 }
 
+/** The six bars: each fill is its own compositor layer (viewer.css), so moving it every frame costs
+ *  no paint; the percentages are text (layout, paint, raster) and change a few times a second. */
 function setupBars(names) {
   const bars = names.map((name) => {
     const row = document.createElement('div');
@@ -54,13 +56,17 @@ function setupBars(names) {
     $('bars').append(row);
     return { fill: row.querySelector('.fill'), value: row.querySelector('.value') };
   });
-  const shown = new Array(names.length).fill(-1);
-  return (p) => p.forEach((v, i) => {
+  const shown = { scale: new Array(names.length).fill(-1), percent: new Array(names.length).fill(-1) };
+  return (p, withText) => p.forEach((v, i) => {
+    if (v !== shown.scale[i]) { // the bytes move in steps of 1/255: most frames change few bars
+      shown.scale[i] = v;
+      bars[i].fill.style.transform = `scaleX(${v})`;
+    }
     const percent = Math.round(100 * v);
-    if (percent === shown[i]) return; // the bytes move in steps of 1/255: most frames change few bars
-    shown[i] = percent;
-    bars[i].fill.style.transform = `scaleX(${v})`; // no layout: the compositor scales it
-    bars[i].value.textContent = `${percent}%`;
+    if (withText && percent !== shown.percent[i]) {
+      shown.percent[i] = percent;
+      bars[i].value.textContent = `${percent}%`;
+    }
   });
 }
 
@@ -180,7 +186,7 @@ class Viewer {
       state.fapValues = this.avatar.show(frame);
       state.showMs = 0.9 * state.showMs + 0.1 * (performance.now() - t0); // rebuild cost, CPU (a running mean)
       state.last = frame;
-      this.showBars(frame.probabilities);
+      this.showBars(frame.probabilities, false); // the bar lengths; their percentages with the text below
       this.view.renderer.render(this.view.scene, this.view.camera);
       state.drawn += 1;
       state.drawnAt = Date.now(); // wall clock of the newest draw: latency against the sender's clock
@@ -191,10 +197,12 @@ class Viewer {
     if (now - this.textShownAt > TEXT_EVERY_MS) this.showText(now);
   }
 
-  /** The pose and rate lines, a few times a second: a page repaint costs a frame on a software GL. */
+  /** The percentages, pose and rate lines, a few times a second: text is layout, paint and raster
+   *  (on a software GL a share of the frame); the bars' lengths move every frame. */
   showText(now) {
     this.textShownAt = now;
     const f = state.last;
+    if (f) this.showBars(f.probabilities, true);
     $('pose').textContent = f ? `yaw ${f.yaw.toFixed(1)}°  pitch ${f.pitch.toFixed(1)}°  roll ${f.roll.toFixed(1)}°` : '';
     $('rate').textContent = `${state.frames} frames · ${state.fps} fps drawn · ${state.bytes} bytes`;
   }
@@ -238,7 +246,14 @@ async function main() {
     status(state.error);
     return;
   }
-  const viewer = new Viewer(avatar);
+  let viewer;
+  try {
+    viewer = new Viewer(avatar);
+  } catch (error) { // three.js throws when the browser gives no WebGL2 context (blocklisted, or no GL at all)
+    state.error = `cannot draw: ${error.message}`;
+    status(state.error);
+    return;
+  }
   viewer.start();
   exposeProbes(avatar, viewer.view);
   state.ready = true;
