@@ -3,19 +3,13 @@ throttled, WebGL drawn by Mesa's llvmpipe.
 
 A machine without a GPU still has to draw WebGL. Headless chromium does that with SwiftShader
 unless told otherwise; Mesa's llvmpipe (Debian's libgl1-mesa-dri, reached by ANGLE's OpenGL
-backend through libegl1) costs about half as much CPU per frame of the viewer. Chromium puts
-llvmpipe on its software-rendering blocklist, so that has to be lifted, and the page is best
-composited in software: chromium's GL compositor on llvmpipe redraws the whole page each frame.
-CPU per drawn frame in chromium's GPU process, 8 tabs of the viewer, this 2-core machine
-(`python -m lab.bench.web_viewers --gl NAME`; load average 13-19):
-
-    swiftshader (chromium's default)              17.9-18.6 ms
-    llvmpipe, chromium's GL compositor on it       19.0 ms
-    llvmpipe, software compositing ("llvmpipe")     9.7-11.3 ms
-
-Lavapipe (ANGLE's Vulkan backend on Debian's mesa-vulkan-drivers 22.3) gives no WebGL2 ("ES3 is
-blocklisted/disabled/unsupported by driver"). On a machine with a GPU, "llvmpipe" draws with the
-GPU's own GL through EGL; only the compositing stays in software.
+backend through libegl1) costs about half the CPU per frame of the viewer. Chromium keeps
+llvmpipe on its software-rendering blocklist, so that is lifted, and the page is composited in
+software: chromium's GL compositor on llvmpipe redraws the page with GL every frame and costs
+more than SwiftShader. Lavapipe (ANGLE's Vulkan backend on Debian's mesa-vulkan-drivers 22.3)
+gives no WebGL2 ("ES3 is blocklisted/disabled/unsupported by driver"). On a machine with a GPU,
+"llvmpipe" draws with the GPU's own GL through EGL; only the compositing stays in software.
+The figures: README.md, "Performance (browser viewer)".
 """
 
 from __future__ import annotations

@@ -90,8 +90,8 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, gl: str
     from synthesizer.server import run_in_thread
     port, stop = run_in_thread(out / "sessions", port=0, width=96, height=72, idle_timeout=30, workers="thread",
                                web=("127.0.0.1", 0))
-    sender = Sender(port, default_fingerprint(), fps, "bench")
     url = f"http://127.0.0.1:{stop.server.web_port}/{'' if antialias == 'auto' else '?antialias=' + antialias}"
+    sender = None
     try:
         with sync_playwright() as p:
             browser = launch(p, gl)
@@ -103,6 +103,7 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, gl: str
             if error := pages[0].evaluate("() => ninebyte.error"):
                 raise RuntimeError(f"the page does not draw with --gl {gl}: {error}")
             renderer = webgl_renderer(pages[0])
+            sender = Sender(port, default_fingerprint(), fps, "bench")  # once every tab can watch: no stall
             sender.start()
             for page in pages:
                 page.wait_for_function("() => window.ninebyte.frames > 0", timeout=60000)
@@ -116,8 +117,8 @@ def measure(page_count: int, fps: float, seconds: float, antialias: str, gl: str
                 page.screenshot(path=str(out / f"tab{i}.png"))
             browser.close()
     finally:
-        sender.stop.set()
-        if sender.is_alive():
+        if sender is not None:
+            sender.stop.set()
             sender.join()
         stop()
     cpu = {kind: cpu_after.get(kind, 0.0) - cpu_before.get(kind, 0.0) for kind in cpu_after}
