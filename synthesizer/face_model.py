@@ -7,7 +7,7 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
 1. the triangles that fill the lip opening and the two eye openings are removed, so
    the jaw can open the mouth and the lids can close;
 2. a round of Loop subdivision (trimesh), then a second round only around the
-   feature points (`refine_faces`, crack-free) refine it to about 4000 vertices and 7500
+   feature points (`mesh_ops.refine_faces`, crack-free) refine it to about 4000 vertices and 7500
    triangles (the paper's model: 3000 vertices); both keep the original vertices first,
    so landmark i < 468 is still vertex i;
 3. colour regions (lips, brows) are painted from the landmark contours;
@@ -37,13 +37,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import trimesh
-from matplotlib.path import Path as PolygonPath
 from scipy.spatial import cKDTree
 
+from protocol.canonical_face import N_MESH, CanonicalFace, load_canonical_face
 from protocol.feature_points import FEATURE_POINTS
 from protocol.vocabulary import FAPU_POINTS, fapus_from_points
 
-from protocol.canonical_face import N_MESH, CanonicalFace, load_canonical_face
+from .mesh_ops import behind_surface, flat_grid, inside_polygon, refine_faces, remove_filling, smooth_field
 
 # Landmark contours of the canonical mesh (MediaPipe's FACEMESH_* connection sets), ordered
 # from the face's right to its left.  Inner lips: upper and lower share the two corners.
@@ -114,15 +114,6 @@ class FaceModel:
 
 # --- helpers on arrays -------------------------------------------------------------------
 
-def _remove_filling(triangles: np.ndarray, loops: list[tuple[int, ...]]) -> np.ndarray:
-    """Drop triangles whose three corners all lie on one opening's contour (they fill the hole)."""
-    keep = np.ones(len(triangles), bool)
-    for loop in loops:
-        on = np.isin(triangles, np.asarray(loop)).all(axis=1)
-        keep &= ~on
-    return triangles[keep]
-
-
 def contour_y(vertices: np.ndarray, contour: tuple[int, ...], x: np.ndarray) -> np.ndarray:
     """y of a left-to-right landmark polyline at abscissae x (held flat beyond its ends)."""
     p = vertices[list(contour)]
@@ -138,68 +129,6 @@ def lip_line_y(vertices: np.ndarray, x: np.ndarray) -> np.ndarray:
 def smoothstep(edge0: float | np.ndarray, edge1: float | np.ndarray, x: np.ndarray) -> np.ndarray:
     t = np.clip((x - edge0) / (edge1 - edge0), 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
-
-
-def _inside(points_xy: np.ndarray, polygon_xy: np.ndarray) -> np.ndarray:
-    return PolygonPath(polygon_xy).contains_points(points_xy)
-
-
-def _smooth_field(values: np.ndarray, faces: np.ndarray, n: int, rounds: int) -> np.ndarray:
-    """Average a per-vertex field with its neighbours a few times (soft region borders)."""
-    edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
-    import scipy.sparse as sp
-    adj = sp.coo_matrix((np.ones(len(edges) * 2), (np.r_[edges[:, 0], edges[:, 1]], np.r_[edges[:, 1], edges[:, 0]])),
-                        shape=(n, n)).tocsr()
-    adj.data[:] = 1.0
-    adj = adj + sp.identity(n, format="csr")
-    deg = np.asarray(adj.sum(axis=1)).ravel()
-    for _ in range(rounds):
-        values = adj @ values / deg[:, None] if values.ndim == 2 else adj @ values / deg
-    return values
-
-
-def refine_faces(vertices: np.ndarray, faces: np.ndarray, selected: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Split the selected triangles 1:4 with Loop's edge rule, crack-free (red-green refinement).
-
-    A face with two or three split edges is split 1:4 too (repeated until stable); a face with
-    one split edge is halved toward it, so no T-junction is left.  New edge points follow Loop
-    (3/8 of the edge's ends + 1/8 of the opposite corners; midpoints on the border); the old
-    vertices keep their place and their index.  Returns (vertices, faces).
-    """
-    mesh = trimesh.Trimesh(vertices, faces, process=False)
-    edges = mesh.edges_unique
-    face_edges = mesh.faces_unique_edges  # (m, 3): edges (0,1), (1,2), (2,0) of each face
-    red = np.asarray(selected, bool).copy()
-    while True:
-        split = np.zeros(len(edges), bool)
-        split[face_edges[red].ravel()] = True
-        count = split[face_edges].sum(axis=1)
-        grown = red | (count >= 2)
-        if np.array_equal(grown, red):
-            break
-        red = grown
-    # Loop's odd rule needs the corners opposite each edge (one on the border, two inside).
-    opposite = faces[:, [2, 0, 1]]
-    opp_sum = np.zeros((len(edges), 3))
-    opp_n = np.zeros(len(edges))
-    np.add.at(opp_sum, face_edges.ravel(), vertices[opposite.ravel()])
-    np.add.at(opp_n, face_edges.ravel(), 1)
-    ends = vertices[edges[split]].sum(axis=1)
-    inner = opp_n[split] == 2
-    new = np.where(inner[:, None], 0.375 * ends + 0.125 * opp_sum[split], 0.5 * ends)
-    mid = np.full(len(edges), -1)
-    mid[split] = len(vertices) + np.arange(split.sum())
-    m = mid[face_edges]  # (m, 3): midpoint of edge (0,1), (1,2), (2,0) or -1
-    a, b, c = faces.T
-    out = [faces[~red & (count == 0)]]
-    r = red
-    out += [np.c_[a[r], m[r, 0], m[r, 2]], np.c_[m[r, 0], b[r], m[r, 1]], np.c_[m[r, 2], m[r, 1], c[r]],
-            np.c_[m[r, 0], m[r, 1], m[r, 2]]]
-    green = ~red & (count == 1)
-    for k, (p, q, o) in enumerate(((a, b, c), (b, c, a), (c, a, b))):  # the split edge is (p, q)
-        g = green & (m[:, k] >= 0)
-        out += [np.c_[p[g], m[g, k], o[g]], np.c_[m[g, k], q[g], o[g]]]
-    return np.vstack([vertices, new]), np.concatenate(out)
 
 
 def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
@@ -240,31 +169,29 @@ def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray,
     return centre + radius * v, faces, colors, 0
 
 
-def _grid(x0: float, x1: float, y0: float, y1: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
-    """A flat (nx x ny) vertex grid in xy, triangles facing +z."""
-    xs, ys = np.meshgrid(np.linspace(x0, x1, nx), np.linspace(y0, y1, ny))
-    v = np.c_[xs.ravel(), ys.ravel(), np.zeros(xs.size)]
-    idx = np.arange(nx * ny).reshape(ny, nx)
-    a, b, c, d = idx[:-1, :-1].ravel(), idx[:-1, 1:].ravel(), idx[1:, :-1].ravel(), idx[1:, 1:].ravel()
-    faces = np.r_[np.c_[a, b, d], np.c_[a, d, c]]
-    return v, faces
-
-
-def _behind_surface(plate: np.ndarray, skin: np.ndarray, depth: float) -> np.ndarray:
-    """Give each plate vertex the z of the nearest skin vertex (in xy) minus depth: it follows the face inside."""
-    tree = cKDTree(skin[:, :2])
-    _, nearest = tree.query(plate[:, :2], k=6)
-    out = plate.copy()
-    out[:, 2] = skin[nearest, 2].mean(axis=1) - depth
-    return out
-
-
 # --- building ----------------------------------------------------------------------------
 
 def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
-    canonical = canonical or load_canonical_face()
+    """The face model of the module docstring, step by step (1-6)."""
+    skin_v, skin_f = _skin_mesh(canonical or load_canonical_face())
+    n_skin = len(skin_v)
+    parts = _MeshParts(skin_v, skin_f, _skin_colors(skin_v, skin_f))
+    left, right = _add_eyes(parts, skin_v)
+    cavity_back, cavity_jaw = _add_mouth_cavity(parts, skin_v)
+    vertices, faces, colors = parts.arrays()
+    feature_vertices = _feature_vertices(left, right)
+    # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
+    # the face mask, so a nod or a turn keeps the face in the picture.
+    head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
+    model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
+                      feature_vertices, measure_fapus(vertices, feature_vertices), head_centre)
+    return _with_eyes_opened(model) if open_eyes else model
+
+
+def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray]:
+    """Steps 1-2: the canonical mesh with its openings cut, refined; (n, 3) float64 and (m, 3) int64."""
     base = np.array(canonical.vertices[:N_MESH])  # the mesh proper; the iris points are the analyzer's
-    tri = _remove_filling(canonical.triangles, [
+    tri = remove_filling(canonical.triangles, [
         INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
     skin_v, skin_f = trimesh.remesh.subdivide_loop(base, tri, iterations=1)
     skin_v = np.asarray(skin_v, np.float64)
@@ -275,32 +202,48 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
                              + RIGHT_EYE_UPPER + RIGHT_EYE_LOWER + LEFT_EYE_UPPER + LEFT_EYE_LOWER
                              + RIGHT_BROW + LEFT_BROW))]
     near = cKDTree(points).query(skin_v[skin_f].mean(axis=1))[0] < REFINE_RADIUS
-    skin_v, skin_f = refine_faces(skin_v, skin_f, near)
-    n_skin = len(skin_v)
+    return refine_faces(skin_v, skin_f, near)
 
-    # Colours: skin, lips (inside the outer lip contour), brows; borders softened on the mesh.
+
+def _skin_colors(skin_v: np.ndarray, skin_f: np.ndarray) -> np.ndarray:
+    """Step 3: skin, lips (inside the outer lip contour), brows; borders softened on the mesh. (n, 4) float32."""
+    n_skin = len(skin_v)
     xy = skin_v[:, :2]
-    lips = _inside(xy, skin_v[list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1]), :2]).astype(float)
-    brows = (_inside(xy, skin_v[list(RIGHT_BROW), :2]) | _inside(xy, skin_v[list(LEFT_BROW), :2])).astype(float)
-    lips = _smooth_field(lips, skin_f, n_skin, 2)
-    brows = _smooth_field(brows, skin_f, n_skin, 1)
+    lips = inside_polygon(xy, skin_v[list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1]), :2]).astype(float)
+    brows = (inside_polygon(xy, skin_v[list(RIGHT_BROW), :2]) | inside_polygon(xy, skin_v[list(LEFT_BROW), :2])).astype(float)
+    lips = smooth_field(lips, skin_f, n_skin, 2)
+    brows = smooth_field(brows, skin_f, n_skin, 1)
     rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
     rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
-    skin_c = np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
+    return np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
 
-    parts_v, parts_f, parts_c = [skin_v], [skin_f], [skin_c]
-    offset = n_skin
 
-    def add(v: np.ndarray, f: np.ndarray, c: np.ndarray) -> slice:
-        nonlocal offset
-        parts_v.append(v)
-        parts_f.append(f + offset)
-        parts_c.append(c)
-        s = slice(offset, offset + len(v))
-        offset += len(v)
-        return s
+class _MeshParts:
+    """The model's parts, appended one after the other (the skin first, so vertex i < 468 is landmark i)."""
 
-    # Eyes: centred behind each opening, the ball wide enough to fill it corner to corner.
+    def __init__(self, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray):
+        self._vertices, self._faces, self._colors = [], [], []
+        self._offset = 0
+        self.add(vertices, faces, colors)
+
+    def add(self, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> slice:
+        """Append a part (its faces index its own vertices); returns its vertex range in the model."""
+        part = slice(self._offset, self._offset + len(vertices))
+        self._vertices.append(vertices)
+        self._faces.append(faces + self._offset)
+        self._colors.append(colors)
+        self._offset = part.stop
+        return part
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(vertices, faces, colors) of all parts."""
+        return (np.concatenate(self._vertices), np.concatenate(self._faces),
+                np.concatenate(self._colors).astype(np.float32))
+
+
+def _add_eyes(parts: _MeshParts, skin_v: np.ndarray) -> tuple[Eye, Eye]:
+    """Step 4: per eye, a ball centred behind its opening, wide enough to fill it corner to corner, and a
+    dark socket behind the ball. Returns (left, right)."""
     eyes = []
     for side, upper, lower in (("left", LEFT_EYE_UPPER, LEFT_EYE_LOWER), ("right", RIGHT_EYE_UPPER, RIGHT_EYE_LOWER)):
         contour = skin_v[list(upper + lower)]
@@ -310,16 +253,21 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
         centre = np.array([contour[:, 0].mean(), 0.5 * (mid_top[1] + mid_bottom[1]),
                            0.5 * (mid_top[2] + mid_bottom[2]) - 0.10 - radius])
         v, f, c, front = _eyeball(centre, radius)
-        s = add(v, f, c)
-        eyes.append(Eye(side, centre, radius, s.start + front, s))
+        ball = parts.add(v, f, c)
+        eyes.append(Eye(side, centre, radius, ball.start + front, ball))
         # A dark socket behind the ball: where the lids open wider than the ball is round (the
         # corners), the opening shows flesh in shadow instead of the empty back of the mask.
         socket = trimesh.creation.icosphere(subdivisions=2, radius=1.0)
         sv = centre + [0.0, 0.0, -0.35 * radius] + 1.25 * radius * np.asarray(socket.vertices) * [1.0, 1.0, 0.8]
-        add(sv, np.asarray(socket.faces, np.int64), np.tile(np.array([*SOCKET, 0.0], np.float32), (len(sv), 1)))
+        parts.add(sv, np.asarray(socket.faces, np.int64), np.tile(np.array([*SOCKET, 0.0], np.float32), (len(sv), 1)))
+    left, right = eyes
+    return left, right
 
-    # Mouth cavity, following the face inside: a static back (upper teeth along the lip line)
-    # and in front of it the jaw plate with the lower teeth, which the jaw FAP rotates down.
+
+def _add_mouth_cavity(parts: _MeshParts, skin_v: np.ndarray) -> tuple[slice, slice]:
+    """Step 5: the mouth cavity, following the face inside: a static back (upper teeth along the lip
+    line) and in front of it the jaw plate with the lower teeth, which the jaw FAP rotates down.
+    Returns their vertex ranges (back, jaw)."""
     corner_l, corner_r = skin_v[291], skin_v[61]
     half_w = 0.5 * (corner_l[0] - corner_r[0])
     y_line = lip_line_y(skin_v, np.array([0.0]))[0]
@@ -328,34 +276,36 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
 
     # Wider than the mouth: a jaw dropped wide pulls the lips off the corners, and the cavity must
     # be there behind them.
-    back_v, back_f = _grid(-1.35 * half_w, 1.35 * half_w, y_chin + 1.0, y_top - 0.3, 15, 12)
-    back_v = _behind_surface(back_v, skin_v, 1.7)
+    back_v, back_f = flat_grid(-1.35 * half_w, 1.35 * half_w, y_chin + 1.0, y_top - 0.3, 15, 12)
+    back_v = behind_surface(back_v, skin_v, 1.7)
     teeth_up = smoothstep(y_line - 0.05, y_line + 0.05, back_v[:, 1]) * smoothstep(
         y_line + 0.25 * mouth_scale + 0.1, y_line + 0.25 * mouth_scale, back_v[:, 1])
     teeth_up *= smoothstep(0.85 * half_w, 0.6 * half_w, np.abs(back_v[:, 0]))
-    # The cavity darkens toward its sides, so a wide-open mouth shows a throat, not a plate's edge.
-    throat = 1.0 - 0.75 * smoothstep(0.45 * half_w, 1.1 * half_w, np.abs(back_v[:, 0]))
+    throat = _throat(back_v, half_w)
     back_c = np.c_[np.asarray(CAVITY) * throat[:, None] * (1 - teeth_up[:, None]) + np.asarray(TEETH) * teeth_up[:, None],
                    0.1 + 0.5 * teeth_up].astype(np.float32)
-    cavity_back = add(back_v, back_f, back_c)
+    cavity_back = parts.add(back_v, back_f, back_c)
 
-    jaw_v, jaw_f = _grid(-1.25 * half_w, 1.25 * half_w, y_chin + 1.2, y_line - 0.02, 15, 8)
-    jaw_v = _behind_surface(jaw_v, skin_v, 1.2)
+    jaw_v, jaw_f = flat_grid(-1.25 * half_w, 1.25 * half_w, y_chin + 1.2, y_line - 0.02, 15, 8)
+    jaw_v = behind_surface(jaw_v, skin_v, 1.2)
     teeth_low = smoothstep(y_line - 0.22 * mouth_scale - 0.1, y_line - 0.22 * mouth_scale, jaw_v[:, 1])
     teeth_low *= smoothstep(0.8 * half_w, 0.55 * half_w, np.abs(jaw_v[:, 0]))
-    throat = 1.0 - 0.75 * smoothstep(0.45 * half_w, 1.1 * half_w, np.abs(jaw_v[:, 0]))
+    throat = _throat(jaw_v, half_w)
     jaw_c = np.c_[np.asarray(CAVITY) * 1.2 * throat[:, None] * (1 - teeth_low[:, None])
                   + np.asarray(TEETH) * teeth_low[:, None], 0.1 + 0.5 * teeth_low].astype(np.float32)
-    cavity_jaw = add(jaw_v, jaw_f, jaw_c)
+    return cavity_back, parts.add(jaw_v, jaw_f, jaw_c)
 
-    vertices = np.concatenate(parts_v)
-    faces = np.concatenate(parts_f)
-    colors = np.concatenate(parts_c).astype(np.float32)
 
-    left, right = eyes
+def _throat(plate: np.ndarray, half_w: float) -> np.ndarray:
+    """The cavity darkens toward its sides, so a wide-open mouth shows a throat, not a plate's edge."""
+    return 1.0 - 0.75 * smoothstep(0.45 * half_w, 1.1 * half_w, np.abs(plate[:, 0]))
+
+
+def _feature_vertices(left: Eye, right: Eye) -> dict[str, int]:
+    """MPEG-4 feature point -> vertex: landmark i is skin vertex i, the pupils (3.5, 3.6) the eyeballs' fronts."""
     feature_vertices = {}
     for name, fp in FEATURE_POINTS.items():
-        if fp.landmark < 468:
+        if fp.landmark < N_MESH:
             feature_vertices[name] = fp.landmark
         elif name == "3.5":
             feature_vertices[name] = left.front_vertex
@@ -363,21 +313,16 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
             feature_vertices[name] = right.front_vertex
         else:  # pragma: no cover - a new iris point in protocol would need a home here
             raise ValueError(f"feature point {name}: landmark {fp.landmark} is neither a mesh vertex nor a pupil")
+    return feature_vertices
 
-    fapu = measure_fapus(vertices, feature_vertices)
-    # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
-    # the face mask, so a nod or a turn keeps the face in the picture.
-    head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
-    model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
-                      feature_vertices, fapu, head_centre)
-    if open_eyes:
-        # The canonical mesh is a mean face with half-lidded eyes; open them a little with the
-        # model's own eyelid tables (FAPs 19-22 negative), then measure the FAPUs on that face.
-        from .deformation import FaceRig
-        rig = FaceRig(model, faps=(19, 20, 21, 22))
-        opened = rig.deform({19: -OPEN_UPPER_LIDS, 20: -OPEN_UPPER_LIDS, 21: -OPEN_LOWER_LIDS, 22: -OPEN_LOWER_LIDS})
-        model = dataclasses.replace(model, vertices=opened, fapu=measure_fapus(opened, feature_vertices))
-    return model
+
+def _with_eyes_opened(model: FaceModel) -> FaceModel:
+    """Step 6: the canonical mesh is a mean face with half-lidded eyes; open them a little with the
+    model's own eyelid tables (FAPs 19-22 negative), then measure the FAPUs on that face."""
+    from .deformation import FaceRig  # deformation builds on this module
+    rig = FaceRig(model, faps=(19, 20, 21, 22))
+    opened = rig.deform({19: -OPEN_UPPER_LIDS, 20: -OPEN_UPPER_LIDS, 21: -OPEN_LOWER_LIDS, 22: -OPEN_LOWER_LIDS})
+    return dataclasses.replace(model, vertices=opened, fapu=measure_fapus(opened, model.feature_vertices))
 
 
 def measure_fapus(vertices: np.ndarray, feature_vertices: dict[str, int]) -> dict[str, float]:

@@ -93,7 +93,7 @@ def test_skin_is_one_crack_free_surface_with_four_openings():
 
 
 def test_partial_refinement_splits_only_what_it_must():
-    from synthesizer.face_model import refine_faces
+    from synthesizer.mesh_ops import refine_faces
 
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], float)
     f = np.array([[0, 1, 2], [1, 3, 2]])
