@@ -317,16 +317,3 @@ def _parse_known_field(kind: FieldType, value: bytes, where: int) -> object:
         return value.decode("utf-8")
     except UnicodeDecodeError:
         raise RemoteProtocolError(where, f"{kind.name} field is not valid utf-8") from None
-
-
-# The reply and the verdict moved to `protocol.reply`; branches written before the move still
-# import them from here, so the names resolve there (lazily: reply imports this module).
-_MOVED_TO_REPLY = frozenset({"REPLY_MAGIC", "REPLY_FIXED_SIZE", "MAX_REASON_BYTES", "MAX_REPLY_SIZE", "RejectCode",
-                             "Accept", "Reject", "Reply", "parse_reply", "decode_reply", "check_header", "reject_for"})
-
-
-def __getattr__(name: str):
-    if name in _MOVED_TO_REPLY:
-        from . import reply
-        return getattr(reply, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

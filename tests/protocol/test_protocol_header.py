@@ -217,11 +217,3 @@ def test_reject_validates_itself():
     with pytest.raises(LocalProtocolError):
         Reject(RejectCode.BUSY, "x" * 1025)
     assert len(Reject.truncating(RejectCode.BUSY, "ü" * 1000).reason.encode()) <= 1024
-
-
-def test_names_that_moved_to_reply_still_resolve_from_header():
-    import protocol.header as header
-    import protocol.reply as reply
-    assert header.Reject is reply.Reject and header.check_header is reply.check_header
-    with pytest.raises(AttributeError):
-        header.no_such_name  # noqa: B018
