@@ -5,7 +5,6 @@ published by the analyzer's own publisher, its frames read by the page straight 
 from __future__ import annotations
 
 import re
-import shutil
 import signal
 from pathlib import Path
 
@@ -13,18 +12,17 @@ import numpy as np
 import pytest
 
 from broker_helpers import BrokerSynthesizer, NatsServer, needs_nats
+from lab.browser import CHROMIUM, launch
 from loopback_helpers import free_port
 from protocol import broker
-from protocol.asset_dir import PROJECT_ROOT
 from protocol.broker import parse_broker_url
 from protocol.frame import decode_frame, encode_frame
 from protocol.header import SessionHeader
 from protocol.model import load_default_model
+from synthesizer.web import files
 
-WEB = PROJECT_ROOT / "synthesizer" / "web"
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 needs_page = pytest.mark.skipif(
-    not (WEB / "node_modules" / "nats.ws" / "esm" / "nats.js").is_file() or not Path(CHROMIUM).exists(),
+    not (files.NATS_WS_DIR / "esm" / "nats.js").is_file() or not Path(CHROMIUM).exists(),
     reason="nats.ws and three.js (npm ci in synthesizer/web) and Debian chromium are installed by make setup")
 
 FRAMES = [encode_frame([0.05, 0, 0, 0, 0.15, 0.8], 20, -10, 5), encode_frame([0.9, 0.02, 0.02, 0.02, 0.02, 0.02], -30, 15, -8),
@@ -32,7 +30,7 @@ FRAMES = [encode_frame([0.05, 0, 0, 0, 0.15, 0.8], 20, -10, 5), encode_frame([0.
 
 
 def test_the_page_s_subjects_are_protocol_broker_s():
-    js = (WEB / "static" / "transport.js").read_text()
+    js = (files.STATIC_DIR / "transport.js").read_text()
     assert "`ninebyte.session.${id}`" in js and broker.SessionSubjects("x").session == "ninebyte.session.x"
     for name in ("LIVE_OPENED", "LIVE_CLOSED", "LIVE_LIST"):
         assert f"'{getattr(broker, name)}'" in js, name
@@ -54,7 +52,7 @@ def test_the_page_watches_a_session_through_the_broker(tmp_path):
     try:
         synth.start()
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+            browser = launch(p)
             try:
                 page = browser.new_page()
                 page.goto(f"http://127.0.0.1:{web_port}/?nats={nats.ws_url}", timeout=30000)

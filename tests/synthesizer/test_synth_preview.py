@@ -3,16 +3,15 @@
 from __future__ import annotations
 
 import hashlib
-import shutil
 import threading
 import time
 import urllib.request
+from pathlib import Path
 
 import pytest
 
+from lab.browser import CHROMIUM, launch
 from synth_helpers import frames, open_session, wait_for
-
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 
 
 @pytest.fixture
@@ -60,7 +59,7 @@ def test_sessions_json_and_single_frame(preview_server, fingerprint):
         sock.close()
 
 
-@pytest.mark.skipif(not shutil.which("chromium") and not __import__("os").path.exists(CHROMIUM),
+@pytest.mark.skipif(not Path(CHROMIUM).exists(),
                     reason="Debian chromium is not installed (make setup installs it)")
 def test_preview_page_shows_changing_frames_in_chromium(preview_server, fingerprint):
     from playwright.sync_api import sync_playwright
@@ -71,8 +70,7 @@ def test_preview_page_shows_changing_frames_in_chromium(preview_server, fingerpr
     sender.start()
     try:
         with sync_playwright() as p:
-            browser = p.chromium.launch(executable_path=CHROMIUM,
-                                        args=["--no-sandbox", "--disable-gpu", "--disable-background-networking"])
+            browser = launch(p)
             try:
                 page = browser.new_page()
                 page.goto(f"http://127.0.0.1:{preview_port}/", timeout=30000)
