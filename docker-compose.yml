@@ -31,6 +31,7 @@ services:
       NINEBYTE_LISTEN: "0.0.0.0:9999"   # and direct TCP sessions too; the host maps the port below
       NINEBYTE_OUT: /data/sessions
       NINEBYTE_PREVIEW: "0.0.0.0:8080"  # beyond loopback: the page asks for the token (any user name)
+      NINEBYTE_WEB: "0.0.0.0:8088"      # the browser viewer (the token too): /?nats=ws://HOST:9222 watches through the broker
       NINEBYTE_TOKEN_FILE: /run/secrets/ninebyte_token
       NINEBYTE_NATS_TOKEN_FILE: /run/secrets/ninebyte_token  # the broker's token, should .docker/nats.conf ask for one
     secrets:
@@ -38,6 +39,7 @@ services:
     ports:
       - "127.0.0.1:9999:9999"           # the 9-byte stream, direct
       - "127.0.0.1:8080:8080"           # the live preview page
+      - "127.0.0.1:8088:8088"           # the browser viewer
     volumes:
       - ./out/sessions:/data/sessions
     depends_on:

@@ -3,7 +3,8 @@
 No Docker engine runs here, so the file is checked with the specification's own JSON
 schema (pinned asset, from the docker-compose 1.29.2 wheel) plus the wiring the
 README promises: camera into the analyzer, the analyzer publishing through the broker
-by service name, both synthesizers in the broker's queue group, ports and output folders mapped.
+by service name, both synthesizers in the broker's queue group, ports and output folders mapped;
+and the image (.docker/Dockerfile) statically: it carries the viewer page's npm packages.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 import json
 import re
 import warnings
+from pathlib import PurePosixPath
 
 import jsonschema
 import pytest
@@ -18,7 +20,6 @@ import yaml
 
 from lab.assets import asset_path
 from protocol.asset_dir import PROJECT_ROOT as ROOT
-
 
 
 @pytest.fixture(scope="module")
@@ -74,6 +75,9 @@ def test_services_are_wired_as_documented(compose):
     # the first synthesizer still takes direct TCP sessions, its port mapped
     listen_port = synthesizer["environment"]["NINEBYTE_LISTEN"].rsplit(":", 1)[1]
     assert any(p.rsplit(":", 1)[-1] == listen_port for p in synthesizer["ports"])
+    # and serves the browser viewer, its port mapped
+    web_port = synthesizer["environment"]["NINEBYTE_WEB"].rsplit(":", 1)[1]
+    assert any(p.rsplit(":", 1)[-1] == web_port for p in synthesizer["ports"])
 
 
 def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeypatch):
@@ -88,6 +92,7 @@ def test_the_environment_compose_sets_is_what_the_programs_read(compose, monkeyp
     assert args.listen == ("0.0.0.0", int(synth_env["NINEBYTE_LISTEN"].rsplit(":", 1)[1]))
     assert str(args.out) == synth_env["NINEBYTE_OUT"]
     assert args.preview == ("0.0.0.0", int(synth_env["NINEBYTE_PREVIEW"].rsplit(":", 1)[1]))
+    assert args.web == ("0.0.0.0", int(synth_env["NINEBYTE_WEB"].rsplit(":", 1)[1]))
     assert args.token_file == synth_env["NINEBYTE_TOKEN_FILE"]
     assert str(args.nats) == synth_env["NINEBYTE_NATS"] and args.nats_token_file == synth_env["NINEBYTE_TOKEN_FILE"]
     for k in synth_env:
@@ -121,9 +126,53 @@ def test_the_services_share_the_token_the_open_synthesizer_requires(compose):
     listeners = {"--listen": synth_env["NINEBYTE_LISTEN"].rsplit(":", 1)[0],
                  "--preview": synth_env["NINEBYTE_PREVIEW"].rsplit(":", 1)[0]}
     assert refusal(listeners, Access()) is not None  # the door is open beyond loopback ...
+    assert refusal({"--web": synth_env["NINEBYTE_WEB"].rsplit(":", 1)[0]}, Access()) is not None
     secret = compose["secrets"]["ninebyte_token"]["file"]
     for name in ("synthesizer", "analyzer"):  # ... and both ends hold the same key to it
         svc = services[name]
         assert "ninebyte_token" in svc["secrets"]
         assert svc["environment"]["NINEBYTE_TOKEN_FILE"] == "/run/secrets/ninebyte_token"
     assert secret.startswith("./out/")  # out/ is ignored by git: the token is never committed
+
+
+
+def dockerfile_stages(text: str) -> dict[str, list[tuple[str, list[str], str]]]:
+    """Stage name (or its index) -> its instructions as (INSTRUCTION, arguments, the WORKDIR it runs in);
+    line continuations joined, comments dropped."""
+    stages: dict[str, list[tuple[str, list[str], str]]] = {}
+    current, workdir = "", "/"
+    for line in text.replace("\\\n", " ").splitlines():
+        instruction, *args = line.split() or ["#"]
+        if instruction.startswith("#"):
+            continue
+        if instruction == "FROM":
+            current, workdir = args[2] if len(args) == 3 and args[1].upper() == "AS" else str(len(stages)), "/"
+            stages[current] = []
+        elif instruction == "WORKDIR":
+            workdir = str(PurePosixPath(workdir, args[0]))
+        stages[current].append((instruction, args, workdir))
+    return stages
+
+
+def test_the_image_carries_the_viewer_page_s_npm_packages():
+    """`serve --web` (NINEBYTE_WEB in compose) serves three.js and nats.ws from synthesizer/web/node_modules:
+    the image gets them from a stage that runs `npm ci` on the committed lockfile (its sha512 checks),
+    not from whatever a developer has installed (.dockerignore keeps that out of the build context)."""
+    from synthesizer.web import files
+
+    stages = dockerfile_stages((ROOT / ".docker" / "Dockerfile").read_text())
+    *_, final = stages.values()
+    project = next(wd for op, args, wd in final if op == "COPY" and args == ["protocol", "protocol"])  # the image's root
+    served = PurePosixPath(project, files.THREE_DIR.parent.relative_to(ROOT).as_posix())  # .../synthesizer/web/node_modules
+    copied = [(args[0].removeprefix("--from="), PurePosixPath(args[1]), PurePosixPath(wd, args[2]))
+              for op, args, wd in final if op == "COPY" and args[0].startswith("--from=")]
+    sources = [(stage, source) for stage, source, dest in copied if dest == served]
+    assert len(sources) == 1, f"{served} is not copied from a build stage"
+    stage, source = sources[0]
+    npm_ci = [(args, wd) for op, args, wd in stages[stage] if op == "RUN" and "npm ci" in " ".join(args)]
+    lockfile = [wd for op, args, wd in stages[stage] if op == "COPY" and "synthesizer/web/package-lock.json" in args]
+    assert len(npm_ci) == 1 and lockfile, f"stage {stage} does not run npm ci on the committed lockfile"
+    args, npm_dir = npm_ci[0]
+    assert lockfile == [npm_dir] and source == PurePosixPath(npm_dir, "node_modules")
+    assert "--omit=dev" in args  # the tests' glTF validator is not the server's
+    assert "**/node_modules" in (ROOT / ".dockerignore").read_text().split()
