@@ -6,7 +6,8 @@ shared secret) and the TLS certificate files (`tls`: the one place both ends mak
 `ssl.SSLContext`), and reading the package's own tables and model files and the fetched
 landmarker bundle (`asset_dir`, `canonical_face`).  It holds the MPEG-4 vocabulary
 (`vocabulary`, `facs`, `feature_points`), the 9-byte frame (`frame`), the session header
-(`header`) and the synthesizer's reply to it (`reply`), a stream decoder that takes bytes and
+(`header`) and the synthesizer's reply to it (`reply`), the optional residual layer's bytes
+(`residual`), a stream decoder that takes bytes and
 yields events (`decoder`), a session's subjects and messages through a broker (`broker`), typed
 errors (`errors`), the head-pose convention (`pose_convention`), the coupled expression model's
 inference (`model`), and the command-line conventions both programs share (`address`: HOST:PORT;

@@ -1,7 +1,8 @@
 """The paper's Section VII experiments, and the bit-rate comparison, regenerated from the code.
 
 Each experiment is a function ``(ctx) -> Section`` in a module of its own (`course`, `missing`,
-`expression_fidelity`, `tolerance`, `accuracy`, `bitrate`, `fap_fidelity_report`); `run_all`
+`expression_fidelity`, `tolerance`, `accuracy`, `bitrate`, `fap_fidelity_report`, `temporal_report`,
+`residual_report`); `run_all`
 catches what one of them cannot do (no data, a part of the system not there yet) and reports it
 as a "not available: <reason>" line, so the report always gets written.
 """
