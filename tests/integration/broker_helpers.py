@@ -8,7 +8,6 @@ import json
 import shutil
 import signal
 import subprocess
-import sys
 import threading
 import urllib.request
 from dataclasses import dataclass, field
@@ -16,8 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from loopback_helpers import _listening, free_port, wait_until
-from protocol.asset_dir import PROJECT_ROOT as ROOT
+from loopback_helpers import free_port, listening, start_serve, stop_serve, wait_until
 
 NATS_SERVER = shutil.which("nats-server") or "/usr/sbin/nats-server"
 needs_nats = pytest.mark.skipif(not Path(NATS_SERVER).exists(),
@@ -61,7 +59,7 @@ class NatsServer:
         conf.write_text(self.config())
         self.proc = subprocess.Popen([NATS_SERVER, "-c", str(conf)], stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
-        wait_until(lambda: self.proc.poll() is not None or _listening(self.port), 20, "nats-server to listen")
+        wait_until(lambda: self.proc.poll() is not None or listening(self.port), 20, "nats-server to listen")
         assert self.proc.poll() is None, self.proc.stdout.read()
         return self
 
@@ -97,27 +95,12 @@ class BrokerSynthesizer:
 
     def start(self) -> "BrokerSynthesizer":
         before = self.broker.queue_members()
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "synthesizer", "serve", "--nats", self.broker.url, "--out", str(self.out),
-             "--size", "160x120", *self.extra],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        wait_until(lambda: self.proc.poll() is not None or self.broker.queue_members() > before, 60,
-                   "the synthesizer to join the queue group")
-        assert self.proc.poll() is None, self.proc.stdout.read()
+        self.proc = start_serve(["--nats", self.broker.url, "--out", str(self.out), "--size", "160x120", *self.extra],
+                                lambda: self.broker.queue_members() > before, "the synthesizer to join the queue group")
         return self
 
     def stop(self, sig=signal.SIGINT, timeout: float = 60) -> str:
-        if self.proc is None:
-            return ""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            out, _ = self.proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate()
-            raise AssertionError(f"synthesizer did not stop on {sig!r}:\n{out}")
-        self.proc = None
+        out, self.proc = stop_serve(self.proc, sig, timeout), None
         return out
 
 

@@ -33,7 +33,7 @@ def wait_until(predicate, timeout: float, what: str, interval: float = 0.05):
     raise AssertionError(f"timed out after {timeout:.0f} s waiting for {what}")
 
 
-def _listening(port: int) -> bool:
+def listening(port: int) -> bool:
     try:
         with socket.create_connection(("127.0.0.1", port), timeout=0.2):
             return True
@@ -52,27 +52,39 @@ class Synthesizer:
     proc: subprocess.Popen | None = None
 
     def start(self) -> "Synthesizer":
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "synthesizer", "serve", "--listen", f"127.0.0.1:{self.port}",
-             "--out", str(self.out), "--size", self.size, *self.extra],
-            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        wait_until(lambda: self.proc.poll() is not None or _listening(self.port), 60, "the synthesizer to listen")
-        assert self.proc.poll() is None, self.proc.stdout.read()
+        self.proc = start_serve(["--listen", f"127.0.0.1:{self.port}", "--out", str(self.out), "--size", self.size,
+                                 *self.extra], lambda: listening(self.port), "the synthesizer to listen")
         return self
 
     def stop(self, sig=signal.SIGINT, timeout: float = 60) -> str:
-        if self.proc is None:
-            return ""
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-        try:
-            out, _ = self.proc.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, _ = self.proc.communicate()
-            raise AssertionError(f"synthesizer did not stop on {sig!r}:\n{out}")
-        self.proc = None
+        out, self.proc = stop_serve(self.proc, sig, timeout), None
         return out
+
+
+def start_serve(args: list[str], ready, what: str) -> subprocess.Popen:
+    """``python -m synthesizer serve ARGS`` as a child process, returned once ``ready()`` (its output
+    in the assertion if it exits first)."""
+    proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", *args],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    wait_until(lambda: proc.poll() is not None or ready(), 60, what)
+    assert proc.poll() is None, proc.stdout.read()
+    return proc
+
+
+def stop_serve(proc: subprocess.Popen | None, sig, timeout: float) -> str:
+    """Send ``sig`` to a `start_serve` process and return its output; one that outlives ``timeout``
+    is killed and fails the test."""
+    if proc is None:
+        return ""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        out, _ = proc.communicate()
+        raise AssertionError(f"synthesizer did not stop on {sig!r}:\n{out}")
+    return out
 
 
 class CountingRelay:
