@@ -43,7 +43,7 @@ BACKOFF_MAX_S = 5.0  # the longest wait between reconnection attempts
 
 
 class Outcome(enum.Enum):
-    """How one connection attempt ended; `StreamClient._run` decides the next step from it alone."""
+    """How one connection attempt ended; `Backoff.after` decides the next step from it alone."""
 
     UNREACHABLE = "unreachable"  # no connection (refused, timed out, no route)
     LOST = "lost"  # connected, then failed before or without an Accept (closed, error, timeout)
@@ -70,6 +70,56 @@ class ClientStats:
     attempts: int = 0
     rejects: list[str] = field(default_factory=list)
     latencies_ms: list[float] = field(default_factory=list)  # capture -> bytes handed to the kernel
+
+    def record_sent(self, batch: list[tuple[bytes, float]]) -> None:
+        """Count (frame, captured) pairs just handed to the network, and their latency since capture."""
+        now = time.perf_counter()
+        self.sent += len(batch)
+        self.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
+
+
+def queue_frame(queue: collections.deque, stats: ClientStats, streaming: bool, frame: bytes,
+                captured: float | None) -> bool:
+    """The capture side of both wire sinks (this module's `StreamClient`, `analyzer.publisher`), under
+    the caller's lock: while no session is accepted the frame is dropped (``dropped_offline``); a full
+    queue loses its oldest frame (``dropped``).  True when the frame was queued."""
+    if not streaming:
+        stats.dropped_offline += 1
+        return False
+    if len(queue) == queue.maxlen:
+        stats.dropped += 1
+    queue.append((frame, time.perf_counter() if captured is None else captured))
+    return True
+
+
+def judge_reject(reply: Reject, stats: ClientStats, logger: logging.Logger | logging.LoggerAdapter) -> str | None:
+    """Count a synthesizer's Reject: None when another try may be accepted (BUSY, logged), else why
+    streaming stops for good."""
+    reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
+    stats.rejects.append(reason)
+    if reply.code in RETRYABLE_REJECTS:
+        logger.warning("synthesizer busy (%s); will retry", reply.reason)
+        return None
+    return f"synthesizer rejected the session: {reason}"
+
+
+class Backoff:
+    """The reconnection policy of both wire sinks, read from each attempt's `Outcome` alone:
+    exponential from ``initial_s`` up to ``max_s``, back to the start once a session was streamed."""
+
+    def __init__(self, initial_s: float, max_s: float):
+        self.initial_s, self.max_s = initial_s, max_s
+        self._next_s = initial_s
+
+    def after(self, outcome: Outcome) -> float | None:
+        """Seconds to wait before the next attempt (0: at once); None: no next attempt."""
+        if not outcome.retry:
+            return None
+        if outcome.backoff_resets:
+            self._next_s = self.initial_s  # it was there: retry soon
+            return 0.0
+        delay, self._next_s = self._next_s, min(self._next_s * 2, self.max_s)
+        return delay
 
 
 class StreamClient:
@@ -112,13 +162,8 @@ class StreamClient:
         if self.fatal is not None:
             return
         with self._cond:
-            if not self.streaming.is_set():
-                self.stats.dropped_offline += 1
-                return
-            if len(self._queue) == self._queue.maxlen:
-                self.stats.dropped += 1
-            self._queue.append((frame, time.perf_counter() if captured is None else captured))
-            self._cond.notify()
+            if queue_frame(self._queue, self.stats, self.streaming.is_set(), frame, captured):
+                self._cond.notify()
 
     def close(self, drain_timeout_s: float = 2.0) -> None:
         """Send what is queued (up to the timeout), then disconnect and stop the thread."""
@@ -147,17 +192,11 @@ class StreamClient:
 
     # ---- network thread ---------------------------------------------------------------
     def _run(self) -> None:
-        backoff = self.backoff_initial_s
+        backoff = Backoff(self.backoff_initial_s, self.backoff_max_s)
         while not self._stop.is_set():
-            outcome = self._attempt()
-            if not outcome.retry:
+            delay = backoff.after(self._attempt())
+            if delay is None or (delay and self._stop.wait(delay)):
                 return
-            if outcome.backoff_resets:
-                backoff = self.backoff_initial_s  # it was there: retry soon
-                continue
-            if self._stop.wait(backoff):
-                return
-            backoff = min(backoff * 2, self.backoff_max_s)
 
     def _attempt(self) -> Outcome:
         """One connection: connect, handshake, stream; how it ended."""
@@ -214,12 +253,8 @@ class StreamClient:
         return self._stream(sock)
 
     def _rejected(self, reply: Reject) -> Outcome:
-        reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
-        self.stats.rejects.append(reason)
-        if reply.code in RETRYABLE_REJECTS:
-            self._log.warning("synthesizer busy (%s); will retry", reply.reason)
-            return Outcome.BUSY
-        return self._refused(f"synthesizer rejected the session: {reason}")
+        why = judge_reject(reply, self.stats, self._log)
+        return Outcome.BUSY if why is None else self._refused(why)
 
     def _refused(self, why: str) -> Outcome:
         """Streaming stops for good (analysis and recording go on)."""
@@ -243,9 +278,7 @@ class StreamClient:
                     return Outcome.CLOSED
                 continue
             sock.sendall(b"".join(f for f, _ in batch))
-            now = time.perf_counter()
-            self.stats.sent += len(batch)
-            self.stats.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
+            self.stats.record_sent(batch)
         return Outcome.CLOSED
 
     def _read_reply(self, sock: socket.socket) -> Accept | Reject | None:

@@ -31,9 +31,8 @@ import collections
 import logging
 import ssl
 import threading
-import time
 
-from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE, RETRYABLE_REJECTS, ClientStats, Outcome
+from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE, Backoff, ClientStats, Outcome, judge_reject, queue_frame
 from protocol.broker import (MAX_FRAMES_PER_MESSAGE, BrokerUrl, SessionSubjects, decode_count, encode_end,
                              encode_frames, new_session_id)
 from protocol.errors import ProtocolError
@@ -90,13 +89,9 @@ class BrokerPublisher:
         if self.fatal is not None:
             return
         with self._lock:
-            if not self.streaming.is_set():
-                self.stats.dropped_offline += 1
-                return
-            if len(self._queue) == self._queue.maxlen:
-                self.stats.dropped += 1
-            self._queue.append((frame, time.perf_counter() if captured is None else captured))
-        self._poke()
+            queued = queue_frame(self._queue, self.stats, self.streaming.is_set(), frame, captured)
+        if queued:
+            self._poke()
 
     def close(self, drain_timeout_s: float = 2.0) -> None:
         """Publish what is queued and the session's end (up to the timeout), then disconnect."""
@@ -165,19 +160,16 @@ class BrokerPublisher:
         self._settled.set()
 
     async def _sessions(self, connection) -> None:
-        backoff = self.backoff_initial_s
+        backoff = Backoff(self.backoff_initial_s, self.backoff_max_s)
         while not self._closing and connection.fatal is None:
             if not connection.connected:
                 await self._wait(None)  # woken by a reconnection (or the close)
                 continue
-            outcome = await self._session(connection.nc)
-            if not outcome.retry:
+            delay = backoff.after(await self._session(connection.nc))
+            if delay is None:
                 return
-            if outcome.backoff_resets:
-                backoff = self.backoff_initial_s
-                continue
-            await self._wait(backoff)
-            backoff = min(backoff * 2, self.backoff_max_s)
+            if delay:
+                await self._wait(delay)
 
     async def _wait(self, timeout: float | None) -> None:
         self._wake.clear()
@@ -222,12 +214,10 @@ class BrokerPublisher:
                 pass
 
     def _rejected(self, reply: Reject) -> Outcome:
-        reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
-        self.stats.rejects.append(reason)
-        if reply.code in RETRYABLE_REJECTS:
-            log.warning("synthesizer busy (%s); will retry", reply.reason)
+        why = judge_reject(reply, self.stats, log)
+        if why is None:
             return Outcome.BUSY
-        self._refused_if(f"synthesizer rejected the session: {reason}")
+        self._refused_if(why)
         return Outcome.REFUSED
 
     async def _stream(self, nc, subjects: SessionSubjects) -> Outcome:
@@ -271,9 +261,7 @@ class BrokerPublisher:
             part = batch[start:start + MAX_FRAMES_PER_MESSAGE]
             await nc.publish(subjects.session, encode_frames(index, b"".join(f for f, _ in part)))
             index += len(part)
-        now = time.perf_counter()
-        self.stats.sent += len(batch)
-        self.stats.latencies_ms.extend((now - c) * 1000.0 for _, c in batch)
+        self.stats.record_sent(batch)
         return index
 
     async def _watch_renderer(self, nc, subjects: SessionSubjects) -> Outcome:

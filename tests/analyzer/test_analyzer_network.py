@@ -235,3 +235,14 @@ def test_an_unusable_token_file_fails_before_anything_opens(tmp_path):
     with pytest.raises(ConfigError, match="at least 16 characters"):
         Analyzer(cfg).run()
     assert not record.exists()
+
+
+def test_backoff_doubles_to_its_cap_restarts_after_a_streamed_session_and_ends_on_a_refusal():
+    from analyzer.client import Backoff, Outcome
+
+    backoff = Backoff(0.1, 0.35)
+    assert [backoff.after(Outcome.UNREACHABLE) for _ in range(4)] == [0.1, 0.2, 0.35, 0.35]
+    assert backoff.after(Outcome.BUSY) == 0.35 and backoff.after(Outcome.LOST) == 0.35
+    assert backoff.after(Outcome.ENDED) == 0.0  # it was there: at once, and from the start again
+    assert backoff.after(Outcome.UNREACHABLE) == 0.1
+    assert backoff.after(Outcome.REFUSED) is None and backoff.after(Outcome.CLOSED) is None
