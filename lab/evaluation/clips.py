@@ -178,14 +178,7 @@ def run_analyzer_to_csv(args: list[str], csv_path: Path, what: str, timeout_s: f
     if tmp_rec is not None:
         cmd += ["--record", str(tmp_rec)]
     log.info("analysing %s (%s)", what, " ".join(cmd))
-    env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
-    try:
-        proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
-    except subprocess.TimeoutExpired:
-        raise ClipUnavailable(f"{what}: the analyzer took longer than {timeout_s} s") from None
-    if proc.returncode != 0 or not tmp.is_file():
-        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise ClipUnavailable(f"{what}: `python -m analyzer` failed (exit {proc.returncode}): {last}")
+    _run_to(tmp, cmd, what, "the analyzer", "python -m analyzer", timeout_s)
     if tmp_rec is not None:
         tmp_rec.replace(record)
     tmp.replace(csv_path)
@@ -218,13 +211,20 @@ def replay_to_csv(recording: Path, csv_path: Path, what: str, timeout_s: float =
     tmp = csv_path.with_suffix(".partial.csv")
     cmd = [sys.executable, "-m", "synthesizer", "replay", str(recording), "--out", str(csv_path.with_suffix(".mp4")),
            "--csv", str(tmp), "--size", "96x72", "--antialias", "none"]
+    _run_to(tmp, cmd, what, "the replay", "python -m synthesizer replay", timeout_s)
+    return tmp.replace(csv_path)
+
+
+def _run_to(output: Path, cmd: list[str], what: str, doing: str, program: str, timeout_s: float) -> None:
+    """Run ``cmd`` from the project root; unless it exits 0 having written ``output``, raise
+    `ClipUnavailable` naming `what` (``doing`` took too long, or ``program`` failed with its last
+    stderr line)."""
     env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
     try:
         proc = subprocess.run(cmd, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=timeout_s)
     except subprocess.TimeoutExpired:
-        raise ClipUnavailable(f"{what}: the replay took longer than {timeout_s} s") from None
-    if proc.returncode != 0 or not tmp.is_file():
+        raise ClipUnavailable(f"{what}: {doing} took longer than {timeout_s} s") from None
+    if proc.returncode != 0 or not output.is_file():
         last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
-        raise ClipUnavailable(f"{what}: `python -m synthesizer replay` failed (exit {proc.returncode}): {last}")
-    return tmp.replace(csv_path)
+        raise ClipUnavailable(f"{what}: `{program}` failed (exit {proc.returncode}): {last}")
 
