@@ -1,4 +1,4 @@
-"""``python -m synthesizer serve | replay | inspect`` (see ``--help`` of each)."""
+"""``python -m synthesizer serve | replay | inspect | export-gltf`` (see ``--help`` of each)."""
 
 from __future__ import annotations
 
@@ -16,6 +16,7 @@ from protocol.environment import env_default
 from protocol.stats_json import write_stats_json
 
 from . import defaults
+from .stall import STALL_FRACTION, STALL_WINDOW
 
 log = logging.getLogger("synthesizer")
 
@@ -40,25 +41,15 @@ def _size(text: str) -> tuple[int, int]:
                                          f"got {text!r}") from None
 
 
-def _host_port(flag: str):
-    """A HOST:PORT to listen on (`protocol.address.parse_host_port`), refused naming its flag."""
+def _host_port(flag: str, any_port: bool = True):
+    """A HOST:PORT (`protocol.address.parse_host_port`), refused naming its flag: one to listen on
+    (port 0: any free one), or with ``any_port=False`` one to send to (1..65535)."""
     def parse(text: str) -> tuple[str, int]:
         try:
-            return parse_host_port(text, any_port=True)
+            return parse_host_port(text, any_port=any_port)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{flag} must be HOST:PORT, got {text!r}") from None
     return parse
-
-
-_listen = _host_port("--listen")
-
-
-def _vmc_address(text: str) -> tuple[str, int]:
-    """A VMC receiver's HOST:PORT (a port to send to: 1..65535)."""
-    try:
-        return parse_host_port(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"--vmc must be HOST:PORT, got {text!r}") from None
 
 
 def _seconds(text: str) -> float:
@@ -236,7 +227,7 @@ def _serve_parser(sub, common) -> None:
                        epilog="environment variables (defaults for the flags): "
                               + ", ".join(f"{k} ({v})" for k, v in ENVIRONMENT.items()))
     # argparse passes string defaults through `type`, so the environment's text is checked like a flag's.
-    s.add_argument("--listen", type=_listen, default=env_default("NINEBYTE_LISTEN"),
+    s.add_argument("--listen", type=_host_port("--listen"), default=env_default("NINEBYTE_LISTEN"),
                    help=f"HOST:PORT (default {defaults.HOST}:{defaults.PORT}; with --nats: no TCP listener unless given)")
     s.add_argument("--out", type=Path, required=env_default("NINEBYTE_OUT") is None, default=env_default("NINEBYTE_OUT"),
                    help="output folder")
@@ -247,15 +238,15 @@ def _serve_parser(sub, common) -> None:
     s.add_argument("--max-sessions", type=_at_least_one, default=defaults.MAX_SESSIONS,
                    help=f"sessions rendered at once (default {defaults.MAX_SESSIONS}; handshakes in progress "
                         "do not count)")
-    s.add_argument("--stall-window", type=_seconds_or_never, default=5.0, metavar="SECONDS",
-                   help="a session whose peer sends under 10%% of its declared frame rate this long ends as "
-                        "stalled (default 5; 0: never)")
+    s.add_argument("--stall-window", type=_seconds_or_never, default=STALL_WINDOW, metavar="SECONDS",
+                   help=f"a session whose peer sends under {STALL_FRACTION * 100:g}%% of its declared frame rate "
+                        f"this long ends as stalled (default {STALL_WINDOW:g}; 0: never)")
     s.add_argument("--preview", type=_host_port("--preview"), default=env_default("NINEBYTE_PREVIEW"),
                    metavar="[HOST:]PORT", help="serve a live preview page on PORT (host 127.0.0.1 unless given; "
                                                "beyond loopback it asks for the token)")
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
-    s.add_argument("--vmc", type=_vmc_address, default=env_default("NINEBYTE_VMC"), metavar="HOST:PORT",
+    s.add_argument("--vmc", type=_host_port("--vmc", any_port=False), default=env_default("NINEBYTE_VMC"), metavar="HOST:PORT",
                    help="send each live frame's blendshapes and head to a VMC receiver over OSC (VSeeFace: port 39539)")
     s.add_argument("--arkit-csv", action="store_true",
                    help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
