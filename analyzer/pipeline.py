@@ -31,11 +31,11 @@ from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import FIRST_FRAMES, GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
-from analyzer.running_neutral import CalmZeroPoints, reads_calm
 from analyzer.pose import Pose, control_set, face_frame_points
+from analyzer.residual import EyeballMeter, ResidualEncoder, signed_faps
+from analyzer.running_neutral import CalmZeroPoints, reads_calm
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
-from analyzer.residual import EyeballMeter, ResidualEncoder, signed_faps
 from protocol.frame import encode_frame
 
 log = logging.getLogger(__name__)
@@ -85,10 +85,7 @@ def load_expression_filter():
     except ImportError as exc:
         raise ConfigError(f"expression model unavailable ({exc}); use --no-model to output FAPs only") from None
     model = load_default_model()
-    fingerprint = model.fingerprint
-    if callable(fingerprint):
-        fingerprint = fingerprint()
-    return ExpressionFilter(model), bytes(fingerprint)
+    return ExpressionFilter(model), model.fingerprint
 
 
 class FrameMeasurer:
@@ -104,8 +101,7 @@ class FrameMeasurer:
         self.limits = limits
         self.control = control
         self.weights = weights
-        self._extractors: dict[int, FapExtractor] = {}
-        self._eyeballs: dict[int, EyeballMeter] = {}
+        self._meters: dict[int, tuple[FapExtractor, EyeballMeter]] = {}
         # The neutral face must be calibrated with the same control points as the frames.
         self.pose_points = {"control": control, "weights": weights}
         self._last_angles = (0.0, 0.0, 0.0)
@@ -113,18 +109,13 @@ class FrameMeasurer:
         self.zero_points: CalmZeroPoints | None = None
         self.neutral_kind = "fixed"
 
-    def extractor(self, neutral: NeutralFace) -> FapExtractor:
-        key = id(neutral)
-        ex = self._extractors.get(key)
-        if ex is None or ex.neutral is not neutral:
-            ex = self._extractors[key] = FapExtractor(neutral, self.limits)
-        return ex
-
-    def eyeball_meter(self, neutral: NeutralFace) -> EyeballMeter:
-        meter = self._eyeballs.get(id(neutral))
-        if meter is None or meter.neutral is not neutral:
-            meter = self._eyeballs[id(neutral)] = EyeballMeter(neutral, self.limits)
-        return meter
+    def meters(self, neutral: NeutralFace) -> tuple[FapExtractor, EyeballMeter]:
+        """The FAP extractor and the gaze meter against this neutral face, made once per neutral
+        (stills may bring a neutral per performer)."""
+        meters = self._meters.get(id(neutral))
+        if meters is None or meters[0].neutral is not neutral:  # an id reused by another neutral
+            meters = self._meters[id(neutral)] = (FapExtractor(neutral, self.limits), EyeballMeter(neutral, self.limits))
+        return meters
 
     def reset(self) -> None:
         if self.filter is not None:
@@ -152,10 +143,11 @@ class FrameMeasurer:
             pose, points = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
             t1 = time.perf_counter()
             in_frame = det.in_frame()
-            raw = faps = self.extractor(neutral).measure(points, pose, in_frame)
+            fap_meter, gaze_meter = self.meters(neutral)
+            raw = faps = fap_meter.measure(points, pose, in_frame)
             if self.zero_points is not None:
                 faps = self.zero_points.correct(raw)
-            eyeballs = self.eyeball_meter(neutral).measure(points, pose, in_frame)
+            eyeballs = gaze_meter.measure(points, pose, in_frame)
             t2 = time.perf_counter()
             timings["pose"] = (t1 - t0) * 1000.0
             timings["faps"] = (t2 - t1) * 1000.0
