@@ -3,8 +3,9 @@
 All of these are thin: they take a `FrameResult` (or its 9 bytes) and write it.  `Outputs`
 holds two kinds of sink, so another output is one more object, not a change to the loop:
 
-* wire sinks get each frame's 9 bytes: ``submit(frame_bytes, captured)`` and ``close()``
-  (`analyzer.client.StreamClient`, `RecordingSink`; a publisher to a broker would be one);
+* wire sinks get each frame's wire bytes (9, or 9 + k with the residual layer):
+  ``submit(frame_bytes, captured)`` and ``close()`` (`analyzer.client.StreamClient`,
+  `analyzer.publisher.BrokerPublisher`, `RecordingSink`);
 * row sinks get the whole result: ``write(result)`` and ``close()`` (`CsvSink`, `ProgressBar`).
 
 CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``frame``
