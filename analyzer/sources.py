@@ -107,27 +107,10 @@ def _natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
-def check_image_size(path: Path) -> None:
-    """A SourceError for a still over `MAX_IMAGE_PIXELS`, judged from its header alone.
-
-    Pillow's ``Image.open`` reads the header and no pixel data.  A file Pillow cannot read
-    is left to `read_image` to refuse (the tracker still downscales what is too big).
-    """
-    from PIL import Image
-
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
-            with Image.open(path) as im:
-                width, height = im.size
-    except Image.DecompressionBombError:  # over Pillow's own limit, itself above ours
-        width = height = None
-    except (OSError, ValueError, SyntaxError):  # not a format Pillow knows, or a broken header
-        return
-    if width is None or width * height > MAX_IMAGE_PIXELS:
-        size = "" if width is None else f"{width}x{height}, "
-        raise SourceError(f"{path}: image too large ({size}over {MAX_IMAGE_PIXELS // 1_000_000} megapixels); "
-                          "refused before decoding, downscale it first")
+def _too_large(path: Path, size: tuple[int, int] | None) -> SourceError:
+    shown = "" if size is None else f"{size[0]}x{size[1]}, "
+    return SourceError(f"{path}: image too large ({shown}over {MAX_IMAGE_PIXELS // 1_000_000} megapixels); "
+                       "refused before decoding, downscale it first")
 
 
 def read_image(path: Path) -> np.ndarray:
@@ -136,18 +119,30 @@ def read_image(path: Path) -> np.ndarray:
     Stills are decoded by Pillow, not OpenCV: OpenCV's libpng and libjpeg print their own
     complaints about a damaged file straight to stderr, beside our one-line error.  Both
     wheels decode with the same libraries (the same pixels on tcce_dev, CK+ and Yale); EXIF
-    orientation is applied as OpenCV's IMREAD_COLOR does.
+    orientation is applied as OpenCV's IMREAD_COLOR does.  A still over `MAX_IMAGE_PIXELS` is
+    refused from its header (``Image.open`` reads no pixel data), before anything is decoded;
+    that is the size check, so Pillow's own decompression-bomb warning (from 89 Mpx) is kept
+    off stderr.
     """
     from PIL import Image, ImageOps
 
     if not path.is_file():
         raise SourceError(f"{path}: no such image file")
-    check_image_size(path)
-    try:
-        with Image.open(path) as im:
-            return _bgr(ImageOps.exif_transpose(im))
-    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
-        raise SourceError(f"{path}: not an image that can be decoded ({exc})") from None
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+        try:
+            im = Image.open(path)
+        except Image.DecompressionBombError:  # over Pillow's own limit, itself above ours
+            raise _too_large(path, None) from None
+        except (OSError, ValueError, SyntaxError) as exc:  # not a format Pillow knows, or a broken header
+            raise SourceError(f"{path}: not an image that can be decoded ({exc})") from None
+        with im:
+            if im.size[0] * im.size[1] > MAX_IMAGE_PIXELS:
+                raise _too_large(path, im.size)
+            try:
+                return _bgr(ImageOps.exif_transpose(im))
+            except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as exc:
+                raise SourceError(f"{path}: not an image that can be decoded ({exc})") from None
 
 
 def _bgr(im) -> np.ndarray:
@@ -186,15 +181,18 @@ class ImageSource(Source):
                 raise SourceError(f"{path}: folder holds no images ({', '.join(sorted(IMAGE_EXTENSIONS))})")
         else:
             self.paths = [path]
-        first = self._first_readable(path)
-        super().__init__(str(path), fps, (first.shape[1], first.shape[0]), len(self.paths))
+        # The first image that decodes, kept for the first pass of `frames` (decoded once).
+        self._first = self._first_readable(path)
+        image = self._first[1]
+        super().__init__(str(path), fps, (image.shape[1], image.shape[0]), len(self.paths))
 
-    def _first_readable(self, path: Path) -> np.ndarray:
-        """The first image that decodes: a folder is refused only when none does."""
+    def _first_readable(self, path: Path) -> tuple[int, np.ndarray, float]:
+        """(index, image, decode ms) of the first image that decodes: a folder is refused only when none does."""
         errors = []
-        for p in self.paths:
+        for i, p in enumerate(self.paths):
+            t0 = time.perf_counter()
             try:
-                return read_image(p)
+                return i, read_image(p), (time.perf_counter() - t0) * 1000.0
             except SourceError as exc:
                 if len(self.paths) == 1:
                     raise
@@ -202,15 +200,19 @@ class ImageSource(Source):
         raise SourceError(f"{path}: none of its {len(errors)} images can be read (first: {errors[0]})")
 
     def frames(self) -> Iterator[Frame]:
+        first, self._first = self._first, None
         for i, p in enumerate(self.paths):
-            t0 = time.perf_counter()
-            try:
-                image = read_image(p)
-            except SourceError as exc:  # one bad picture in a folder is skipped, not fatal
-                log.warning("%s", exc)
-                continue
-            now = time.perf_counter()
-            yield Frame(image, i, i / self.fps, now, p.name, (now - t0) * 1000.0)
+            if first is not None and i == first[0]:
+                _, image, spent = first
+            else:
+                t0 = time.perf_counter()
+                try:
+                    image = read_image(p)
+                except SourceError as exc:  # one bad picture in a folder is skipped, not fatal
+                    log.warning("%s", exc)
+                    continue
+                spent = (time.perf_counter() - t0) * 1000.0
+            yield Frame(image, i, i / self.fps, time.perf_counter(), p.name, spent)
 
 
 class VideoFileSource(Source):
