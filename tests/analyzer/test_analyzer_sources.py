@@ -45,6 +45,42 @@ def test_a_huge_still_in_a_folder_is_skipped_undecoded(tmp_path, caplog):
     assert "a_huge.png: image too large (12000x10000, over 100 megapixels)" in caplog.text
 
 
+
+def test_a_still_over_pillow_s_bomb_warning_but_under_our_limit_reads_without_a_warning(tmp_path, monkeypatch):
+    """Our size check is the one that counts: Pillow's own warning (from 89 Mpx, here lowered to
+    1000 px) would be a stray line on stderr beside our output."""
+    import warnings
+
+    from PIL import Image
+
+    from analyzer.sources import read_image
+
+    cv2.imwrite(str(tmp_path / "big.png"), np.full((40, 50, 3), 9, np.uint8))  # 2000 px
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 1000)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        Image.open(tmp_path / "big.png").close()
+        assert any(issubclass(w.category, Image.DecompressionBombWarning) for w in seen)  # Pillow warns ...
+        seen.clear()
+        image = read_image(tmp_path / "big.png")
+    assert image.shape == (40, 50, 3) and (image == 9).all()
+    assert not seen  # ... read_image does not let it through
+
+
+def test_a_folder_s_first_readable_image_is_decoded_once(tmp_path, monkeypatch):
+    import analyzer.sources as sources
+
+    cv2.imwrite(str(tmp_path / "a.png"), np.full((8, 8, 3), 1, np.uint8))
+    cv2.imwrite(str(tmp_path / "b.png"), np.full((8, 8, 3), 2, np.uint8))
+    reads = []
+    real = sources.read_image
+    monkeypatch.setattr(sources, "read_image", lambda path: reads.append(path.name) or real(path))
+    src = open_source(str(tmp_path))
+    frames = list(src.frames())
+    assert [(f.name, int(f.image[0, 0, 0])) for f in frames] == [("a.png", 1), ("b.png", 2)]
+    assert reads == ["a.png", "b.png"]  # a.png at open, not again for its frame
+    assert [f.name for f in src.frames()] == ["a.png", "b.png"] and reads[2:] == ["a.png", "b.png"]  # a second pass reads
+
 def test_a_frame_over_4k_is_downscaled_for_the_landmarker_but_reported_in_its_own_pixels():
     from analyzer.tracker import MAX_TRACK_PIXELS, FaceTracker
 
