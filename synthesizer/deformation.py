@@ -44,12 +44,21 @@ from .fap_rules import CORNER_KNEE, JAW_CORNER_HOLD, SQUEEZE_KNEES, FapRule, fap
 
 # Every FAP the face model animates: the expression model's and the eyeballs the residual layer turns.
 ANIMATED_FAPS: tuple[int, ...] = tuple(sorted(set(USED_FAPS) | set(EYEBALL_FAPS)))
+
+
 def fap_direction(fap: int) -> np.ndarray:
     """Unit vector of a FAP's positive direction in the face frame."""
     axis, sign = FAPS[fap].axis_sign  # type: ignore[misc]
     d = np.zeros(3)
     d[AXIS_INDEX[axis]] = sign
     return d
+
+
+def fap_side(fap: int) -> str | None:
+    """The half of the face a one-sided FAP moves, "left" or "right" (the face's own: its name
+    says ``_l_`` / ``_r_``); None for a FAP on the midline."""
+    name = FAPS[fap].name
+    return "left" if "_l_" in name else "right" if "_r_" in name else None
 
 
 @dataclass(frozen=True)
@@ -100,15 +109,15 @@ class FaceRig:
     # --- regions --------------------------------------------------------------------------
     def _side(self, fap: int) -> np.ndarray:
         """Soft mask of the face's half a left/right FAP belongs to (1 everywhere for the midline ones)."""
-        name = FAPS[fap].name
-        if "_l_" in name or name.endswith("_l"):
+        side = fap_side(fap)
+        if side == "left":
             return smoothstep(-0.25, 0.25, self._x)
-        if "_r_" in name or name.endswith("_r"):
+        if side == "right":
             return smoothstep(0.25, -0.25, self._x)
         return np.ones(self.n)
 
     def _eye_contours(self, fap: int):
-        left = "_l_" in FAPS[fap].name
+        left = fap_side(fap) == "left"
         return (LEFT_EYE_UPPER, LEFT_EYE_LOWER, self.model.eyes[0]) if left else \
             (RIGHT_EYE_UPPER, RIGHT_EYE_LOWER, self.model.eyes[1])
 
@@ -162,7 +171,7 @@ class FaceRig:
         if rule.midline_fade is None:
             side = self._side(fap)
         else:
-            side = smoothstep(0.0, rule.midline_fade, self._x if "_l_" in FAPS[fap].name else -self._x)
+            side = smoothstep(0.0, rule.midline_fade, self._x if fap_side(fap) == "left" else -self._x)
         w = raised_cosine(v, c, rule.radii) * side
         if rule.above_lids:
             lid_top = contour_y(v, self._eye_contours(fap)[0], self._x)
