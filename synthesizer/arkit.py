@@ -31,6 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.facs import MEASURES
+from protocol.vocabulary import ANGULAR_UNIT_RAD, FAPU_DIVISOR
 
 # ARKit's 52 shapes, as Live Link Face names and orders its CSV columns.
 SHAPES = (
@@ -48,9 +49,9 @@ ROTATIONS = ("HeadYaw", "HeadPitch", "HeadRoll", "LeftEyeYaw", "LeftEyePitch", "
              "RightEyePitch", "RightEyeRoll")
 COLUMNS = ("Timecode", "BlendShapeCount", *SHAPES, *ROTATIONS)
 
-EYE_CLOSED = 1024.0  # IRISD: the neutral eye's opening
-GAZE_FULL = math.radians(45.0) / 1e-5  # AU (1e-5 rad): EyeLook* 1
-AU_RADIANS = 1e-5
+EYE_CLOSED = FAPU_DIVISOR  # IRISD: the neutral eye's opening (Table II: IRISD is 1/1024 of it)
+AU_RADIANS = ANGULAR_UNIT_RAD
+GAZE_FULL = math.radians(45.0) / AU_RADIANS  # AU: EyeLook* 1
 
 
 @dataclass(frozen=True)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from protocol.vocabulary import ANGULAR_UNIT_RAD
+
 SQUEEZE_KNEES = (80.0, 160.0)  # ES: where the brow-squeeze table bends (see `FaceRig.trajectory`)
 CORNER_KNEE = 400.0  # MNS: where the mouth-corner-raise table bends
 JAW_CORNER_HOLD = 0.5  # how much less than the lower lip's middle the jaw drags the mouth corners
@@ -66,7 +68,7 @@ _SQUEEZE = FapRule(radii=(1.9, 1.7, 1.8), above_lids=True, midline_fade=1.8, tra
 _CHEEK = FapRule(radii=(2.3, 2.2, 2.2), area="upper_lip", trajectory="cheek_lift")  # above the lips
 _NOSTRIL = FapRule(radii=(1.0, 1.0, 1.2), midline_fade=0.45)
 # Eyeballs (AU = 1e-5 rad): breakpoints every 15 degrees out to 47, where an eye stops turning.
-_EYEBALL_TURNS = tuple(round(np.radians(d) / 1e-5) for d in (-47.0, -30.0, -15.0, 0.0, 15.0, 30.0, 47.0))
+_EYEBALL_TURNS = tuple(round(np.radians(d) / ANGULAR_UNIT_RAD) for d in (-47.0, -30.0, -15.0, 0.0, 15.0, 30.0, 47.0))
 _EYEBALL = FapRule(region="eyeball", breakpoints=tuple(float(a) for a in _EYEBALL_TURNS))
 
 #: The per-FAP settings; a FAP not listed gets `FapRule()` (a generic blob moving in a line).
