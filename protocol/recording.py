@@ -1,6 +1,6 @@
 """Recordings: the file adapter around the wire format.
 
-This is the one module of `protocol` that does I/O (files only).  A recording is
+Its I/O is files only (the package's I/O is listed in `protocol`'s docstring).  A recording is
 exactly the bytes the analyzer sends on the wire — the session header, then one
 frame per video frame (9 bytes, or 9 + k with the residual layer the header names) — so
 replaying a recording is sending the file, and anything that reads a stream reads a
@@ -42,7 +42,8 @@ def _shareable_header(header: SessionHeader | bytes) -> tuple[SessionHeader, byt
     """The header a recording holds, and its bytes: the given bytes exactly, unless they carry
     a token, which is dropped (the header is then re-encoded)."""
     if isinstance(header, SessionHeader):
-        return header.without_token(), header.without_token().encode()
+        kept = header.without_token()
+        return kept, kept.encode()
     raw = bytes(header)
     try:
         parsed = SessionHeader.decode(raw)
@@ -50,7 +51,8 @@ def _shareable_header(header: SessionHeader | bytes) -> tuple[SessionHeader, byt
         raise LocalProtocolError(f"not a valid session header: {exc}") from None
     if parsed.token is None:
         return parsed, raw
-    return parsed.without_token(), parsed.without_token().encode()
+    kept = parsed.without_token()
+    return kept, kept.encode()
 
 
 class RecordingWriter:
