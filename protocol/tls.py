@@ -23,13 +23,14 @@ def _floor(context: ssl.SSLContext) -> ssl.SSLContext:
     return context
 
 
-def client_context(cafile: str | os.PathLike | None = None) -> ssl.SSLContext:
-    """What the analyzer connects with: verifies the server's certificate and host name, against
-    ``cafile`` when given (a private CA, or the server's self-signed certificate itself)."""
+def client_context(cafile: str | os.PathLike | None = None, *, flag: str = "--tls-ca") -> ssl.SSLContext:
+    """What a client connects with (the analyzer; a synthesizer to its broker): verifies the server's
+    certificate and host name, against ``cafile`` when given (a private CA, or the server's
+    self-signed certificate itself).  ``flag``: the option that named ``cafile``, for the error."""
     try:
         return _floor(ssl.create_default_context(cafile=os.fspath(cafile) if cafile is not None else None))
     except (OSError, ssl.SSLError) as exc:
-        raise CredentialsError(f"--tls-ca {cafile}: {_why(exc)}") from None
+        raise CredentialsError(f"{flag} {cafile}: {_why(exc)}") from None
 
 
 def server_context(certfile: str | os.PathLike, keyfile: str | os.PathLike | None = None) -> ssl.SSLContext:

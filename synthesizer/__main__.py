@@ -102,9 +102,9 @@ def _broker_credentials(args):
     from protocol.tls import client_context
     try:
         token = load_token(args.nats_token_file) if args.nats_token_file else None
-        tls = client_context(args.nats_tls_ca) if args.nats_tls_ca else None
+        tls = client_context(args.nats_tls_ca, flag="--nats-tls-ca") if args.nats_tls_ca else None
     except CredentialsError as exc:
-        print(f"synthesizer serve --nats: {str(exc).replace('--tls-ca', '--nats-tls-ca', 1)}", file=sys.stderr)
+        print(f"synthesizer serve --nats: {exc}", file=sys.stderr)
         return 2
     return token, tls
 
