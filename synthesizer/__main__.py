@@ -247,7 +247,8 @@ def _serve_parser(sub, common) -> None:
     s.add_argument("--web", type=_host_port("--web"), default=env_default("NINEBYTE_WEB"), metavar="HOST:PORT",
                    help="serve the browser viewer (a page that rebuilds each live session's face from its bytes)")
     s.add_argument("--vmc", type=_host_port("--vmc", any_port=False), default=env_default("NINEBYTE_VMC"), metavar="HOST:PORT",
-                   help="send each live frame's blendshapes and head to a VMC receiver over OSC (VSeeFace: port 39539)")
+                   help="send each live frame's blendshapes and head to a VMC receiver over OSC "
+                        f"(VSeeFace: port {defaults.VMC_PORT})")
     s.add_argument("--arkit-csv", action="store_true",
                    help="also write DIR/<session>.arkit.csv: ARKit blendshape weights per frame (Live Link Face's CSV)")
     sec = s.add_argument_group("access (beyond loopback a token is required)")

@@ -89,13 +89,6 @@ class RenderedFrame:
     amplitudes: Mapping[str, float]  # Eq. 11 amplitude of every FAP measure, by MEASURES key
 
 
-@dataclass(frozen=True)
-class PosedFace:
-    fap_values: dict[int, float]  # signed MPEG-4 FAP values, FAPU
-    vertices: np.ndarray  # (n, 3) posed
-    normals: np.ndarray  # (n, 3)
-
-
 class FaceAnimator:
     """P(Theta) and pose to a posed, shaded-ready mesh.  No GL."""
 

@@ -25,8 +25,6 @@ from protocol.pose_convention import rotation_matrix
 
 from .arkit import SHAPES, ArkitMapping
 
-DEFAULT_PORT = 39539  # what VMC receivers listen on unless told otherwise
-
 
 def quaternion(r) -> tuple[float, float, float, float]:
     """(x, y, z, w) of a 3x3 rotation matrix (rows), w >= 0 (Shepperd: from its largest diagonal term)."""
