@@ -17,7 +17,7 @@ from pathlib import Path
 from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
 from protocol.header import SessionHeader
-from protocol.reply import decode_reply
+from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
 
 SIZE = "160x120"  # small frames: the probes measure the server, not the renderer
 
@@ -159,13 +159,10 @@ def open_session(port: int, fp: bytes, name: str, fps: float = 30.0, timeout: fl
     sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
     sock.sendall(SessionHeader(fps, fp, session_name=name).encode())
-    data = b""
-    while len(data) < 7 or len(data) < 7 + int.from_bytes(data[5:7], "little"):
-        chunk = sock.recv(2048)
-        if not chunk:
-            return sock, None
-        data += chunk
-    return sock, decode_reply(data)
+    decoder = ReplyDecoder()  # the reply's framing is the protocol's, not re-read here
+    while (reply := decoder.next_event()) is NEED_DATA:
+        decoder.receive_data(sock.recv(2048))  # b"": the server closed
+    return sock, None if isinstance(reply, StreamEnded) else reply
 
 
 def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: threading.Event | None = None) -> int:
