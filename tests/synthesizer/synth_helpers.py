@@ -10,7 +10,8 @@ import numpy as np
 
 from protocol.frame import encode_frame
 from protocol.header import SessionHeader
-from protocol.reply import decode_reply
+from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
+from protocol.errors import RemoteProtocolError
 
 
 def wait_for(predicate, timeout: float = 20.0, interval: float = 0.01) -> bool:
@@ -41,17 +42,14 @@ def open_session(port: int, fingerprint: bytes, name: str = "test") -> tuple[soc
 
 
 def read_reply(sock: socket.socket):
-    data = b""
-    while True:
-        try:
-            return decode_reply(data)
-        except Exception:
-            if len(data) >= 7 and len(data) >= 7 + int.from_bytes(data[5:7], "little"):
-                raise
-        chunk = sock.recv(2048)
-        if not chunk:
-            return decode_reply(data)
-        data += chunk
+    """The server's reply (Accept or Reject), read with the protocol's own decoder; a server that
+    closes before replying is a `RemoteProtocolError`."""
+    decoder = ReplyDecoder()
+    while (reply := decoder.next_event()) is NEED_DATA:
+        decoder.receive_data(sock.recv(2048))
+    if isinstance(reply, StreamEnded):
+        raise RemoteProtocolError(reply.truncated_bytes, "the server closed the connection before its reply")
+    return reply
 
 
 def video_frame_count(path: Path) -> int:
