@@ -151,3 +151,32 @@ def test_what_mediapipe_needs_is_declared_less_its_opencv():
     needs = {_requirement_name(r) for r in requires("mediapipe") or [] if "extra ==" not in r}
     assert "opencv-contrib-python" in needs  # why it goes in --no-deps
     assert needs - {"opencv-contrib-python"} - _declared()["runtime"] == set()
+
+
+# The size rule of the README's architecture section: a module is one idea, a function one job.
+MAX_MODULE_LINES, MAX_FUNCTION_LINES = 400, 60
+
+
+def _oversized(path: Path) -> list[str]:
+    """What breaks the size rule in one file: the module itself, or any of its functions."""
+    text = path.read_text()
+    found = [f"{path}: {len(text.splitlines())} lines"] if len(text.splitlines()) > MAX_MODULE_LINES else []
+    for node in ast.walk(ast.parse(text, str(path))):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            length = node.end_lineno - node.lineno + 1
+            if length > MAX_FUNCTION_LINES:
+                found.append(f"{path}:{node.lineno} {node.name}: {length} lines")
+    return found
+
+
+@pytest.mark.parametrize("package", ["analyzer", "synthesizer", "protocol", "lab"])
+def test_modules_and_functions_stay_small(package):
+    paths = sorted(p for p in (PROJECT_ROOT / package).rglob("*.py") if "node_modules" not in p.parts)
+    assert paths
+    assert [line for p in paths for line in _oversized(p)] == []
+
+
+def test_the_size_rule_sees_a_long_function(tmp_path):
+    long = tmp_path / "long.py"
+    long.write_text("def f():\n" + "    x = 1\n" * MAX_FUNCTION_LINES)
+    assert _oversized(long) == [f"{long}:1 f: {MAX_FUNCTION_LINES + 1} lines"]
