@@ -7,6 +7,11 @@ session's frames therefore reach its sinks in order.  Live sessions (in a render
 worker, `worker.py`) and ``replay`` both call `RenderEngine.render`, so a replay is
 pixel for pixel what the live session rendered.
 
+The sinks write (the video encodes) on the engine's writer thread (`writer.SinkWriter`),
+in the order the frames were drawn, while the next frame is drawn: H.264 encoding is
+about a fifth of a 640x480 frame's CPU time, and the encoder and the rasterizer's waits
+let go of the GIL, so on a machine with a free core the two overlap.
+
 A failure that belongs to one session (its sink cannot write, the disk is full) ends
 that session only: its outputs are closed at once, its later frames are refused with
 the same reason, and the other sessions carry on.
@@ -16,11 +21,16 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from .pipeline import FaceAnimator, FrameRenderer, RenderedFrame, StageTimer
 from .sinks import close_sinks, open_sinks
+from .writer import SinkWriter
+
+# Called on the writer thread once a frame's sinks have written it: (the frame drawn, None or why not).
+Written = Callable[[RenderedFrame, "str | None"], None]
 
 log = logging.getLogger(__name__)
 
@@ -58,12 +68,14 @@ class _Served:
 
 
 class RenderEngine:
-    """Renders frames of many sessions with one GL context; build and use it in one thread."""
+    """Renders frames of many sessions with one GL context; build and use it in one thread
+    (the sinks write on the engine's own writer thread)."""
 
     def __init__(self, width: int, height: int, antialias: str = "fxaa", animator: FaceAnimator | None = None):
         self.width, self.height = width, height
         self.renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias, animator=animator)
         self.sessions: dict[str, _Served] = {}
+        self.writer = SinkWriter()
 
     def open(self, sid: str, spec: OutputSpec) -> None:
         """Open the session's outputs; `SessionFailed` (nothing left open) if they cannot be."""
@@ -77,38 +89,59 @@ class RenderEngine:
             raise SessionFailed(str(exc)) from None
         self.sessions[sid] = _Served(spec, sinks)
 
-    def render(self, sid: str, index: int, frame) -> RenderedFrame:
-        """Draw frame ``index`` of session ``sid`` and write it to the session's sinks."""
+    def render(self, sid: str, index: int, frame, written: Written | None = None) -> RenderedFrame:
+        """Draw frame ``index`` of session ``sid`` now; its sinks write it on the writer thread, after
+        the frames handed in before it, and then ``written(rendered, error)`` is called there.
+        `SessionFailed` if the session has failed (its outputs, an earlier frame) or this frame cannot be drawn."""
         served = self.sessions.get(sid)
         if served is None:
             raise SessionFailed(f"session {sid} is not open")
         if served.failure is not None:
             raise SessionFailed(served.failure)
-        t0 = time.perf_counter()
         if served.first is None:
-            served.first = t0
+            served.first = time.perf_counter()
         self.renderer.timer = served.timer
         try:
             rendered = self.renderer.render_frame(frame)
-            t1 = time.perf_counter()
-            for sink in served.sinks:
-                sink.write(index, frame, rendered)
         except Exception as exc:  # this session's failure: close its outputs now, keep the others
-            served.failure = f"{type(exc).__name__}: {exc}"
-            log.error("%s: frame %d failed: %s", sid, index, served.failure)
+            self._fail(sid, served, f"{type(exc).__name__}: {exc}", index)
+            self.writer.drain()  # its frames still queued are refused, then its sinks close here
             self._close_sinks(sid, served)
             raise SessionFailed(served.failure) from None
-        t2 = time.perf_counter()
-        served.timer.add("write", t2 - t1)
-        served.frames += 1
-        served.last = t2
+        self.writer.put(lambda: self._write(sid, served, index, frame, rendered, written))
         return rendered
+
+    def _write(self, sid: str, served: _Served, index: int, frame, rendered: RenderedFrame,
+               written: Written | None) -> None:
+        """On the writer thread: the frame into every sink of its session (in order, one frame at a time)."""
+        if served.failure is None:
+            t0 = time.perf_counter()
+            try:
+                for sink in served.sinks:
+                    sink.write(index, frame, rendered)
+            except Exception as exc:  # the session's outputs failed (a full disk): close them now
+                self._fail(sid, served, f"{type(exc).__name__}: {exc}", index)
+                self._close_sinks(sid, served)
+            else:
+                t1 = time.perf_counter()
+                served.timer.add("write", t1 - t0)
+                served.frames += 1
+                served.last = t1
+        if written is not None:
+            written(rendered, served.failure)
+
+    @staticmethod
+    def _fail(sid: str, served: _Served, reason: str, index: int) -> None:
+        if served.failure is None:
+            served.failure = reason
+            log.error("%s: frame %d failed: %s", sid, index, reason)
 
     def close(self, sid: str) -> dict:
         """Close the session's outputs (the video is finished and playable); its stats."""
         served = self.sessions.pop(sid, None)
         if served is None:
             return {}
+        self.writer.drain()  # every frame of the session handed in is written (or refused)
         self._close_sinks(sid, served)
         return served.stats()
 
@@ -122,6 +155,9 @@ class RenderEngine:
             self.close(sid)
 
     def release(self) -> None:
-        """Close every session still open, then free the GL context."""
-        self.close_all()
-        self.renderer.close()
+        """Close every session still open, then end the writer and free the GL context."""
+        try:
+            self.close_all()
+        finally:
+            self.writer.close()
+            self.renderer.close()

@@ -11,10 +11,18 @@ colour and specular strength.  Anti-aliasing: FXAA by default (a post pass over 
 drawn image; on llvmpipe an MSAA framebuffer makes the frame 3-4x slower), or an MSAA
 framebuffer resolved into a plain one (``antialias="msaa"``), or none.  The projection flips y so the read-back rows are already
 top-down (no copy to flip the image), which is why the front face is clockwise.
+
+Waiting for the rasterizer: on llvmpipe the "GPU" is threads of this process, and moderngl
+holds the GIL in every call, also while a call waits for them.  A frame therefore waits in
+`gl_finish` (glFinish through ctypes, which lets go of the GIL) before the calls that would
+wait: other threads of the process (the video encoder, `engine`) run meanwhile.
 """
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import functools
 import math
 
 import moderngl
@@ -155,6 +163,25 @@ def look_at_perspective(eye: np.ndarray, target: np.ndarray, fov_y_deg: float, a
     return (proj @ view).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=1)
+def _gl_finish():
+    """glFinish of the GL library moderngl's EGL context uses, called through ctypes (which
+    releases the GIL for the call); None where it cannot be loaded (the calls then wait inside moderngl)."""
+    try:
+        finish = ctypes.CDLL(ctypes.util.find_library("GL") or "libGL.so.1").glFinish
+    except (OSError, AttributeError):
+        return None
+    finish.restype, finish.argtypes = None, []
+    return finish
+
+
+def gl_finish() -> None:
+    """Wait until the current context has drawn everything asked of it, without holding the GIL."""
+    finish = _gl_finish()
+    if finish is not None:
+        finish()
+
+
 def incidence_matrix(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
     """(n_vertices, n_faces) sparse 0/1: vertex normal = incidence @ face normals."""
     rows = faces.ravel()
@@ -212,6 +239,8 @@ class Renderer:
         self.program = ctx.program(vertex_shader=VERTEX_SHADER, fragment_shader=FRAGMENT_SHADER)
         eye_v = np.asarray(eye, float)
         self._mvp = look_at_perspective(eye_v, np.asarray(target, float), fov_y_deg, width / height)
+        self._project = np.ascontiguousarray(self._mvp[[0, 1, 3], :3].T)  # (3, 3): x, y, w of clip space
+        self._project_offset = self._mvp[[0, 1, 3], 3].copy()
         self.program["mvp"].write(self._mvp.T.tobytes())  # GL wants column-major
         self.program["eye_pos"].value = tuple(eye_v)
         bgr = 1 if channel_order == "bgr" else 0
@@ -267,28 +296,33 @@ class Renderer:
         elif self.fxaa_vao:
             # A full-screen pass is most of FXAA's cost on llvmpipe: run it only over the face's
             # screen box; the rest of the frame is plain background.
+            box = self.screen_box(vertices)  # while the rasterizer draws the face
+            gl_finish()  # the pass reads the drawn scene: wait for it here, not inside moderngl
             self.target.use()
             self.target.scissor = None
             self.target.clear(*self._background, 1.0)
-            self.target.scissor = self.screen_box(vertices)
+            self.target.scissor = box
             self.ctx.disable(moderngl.DEPTH_TEST)
             self.scene.use(0)
             self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
             self.target.scissor = None
+        gl_finish()
         data = self.target.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)
 
     def screen_box(self, vertices: np.ndarray, margin: int = 3) -> tuple[int, int, int, int]:
         """(x, y, w, h) window-space box around the projected vertices (GL rows, as the scissor wants)."""
-        m = self._mvp
-        clip_xy = vertices @ m[:2, :3].T + m[:2, 3]
-        w = vertices @ m[3, :3] + m[3, 3]
-        ahead = w > 1e-6
-        if not ahead.any():
-            return (0, 0, 0, 0)
-        ndc = clip_xy[ahead] / w[ahead, None]
-        lo = np.floor((ndc.min(axis=0) + 1) * 0.5 * (self.width, self.height)).astype(int) - margin
-        hi = np.ceil((ndc.max(axis=0) + 1) * 0.5 * (self.width, self.height)).astype(int) + margin
+        clip = vertices @ self._project + self._project_offset  # (n, 3): clip x, y, w
+        w = clip[:, 2]
+        if w.min() <= 1e-6:  # some vertices behind the eye: only those ahead count
+            clip = clip[w > 1e-6]
+            if not len(clip):
+                return (0, 0, 0, 0)
+            w = clip[:, 2]
+        x, y = clip[:, 0] / w, clip[:, 1] / w
+        size = np.array((self.width, self.height))
+        lo = np.floor((np.array((x.min(), y.min())) + 1) * 0.5 * size).astype(int) - margin
+        hi = np.ceil((np.array((x.max(), y.max())) + 1) * 0.5 * size).astype(int) + margin
         lo = np.clip(lo, 0, (self.width, self.height))
         hi = np.clip(hi, 0, (self.width, self.height))
         return (int(lo[0]), int(lo[1]), int(hi[0] - lo[0]), int(hi[1] - lo[1]))

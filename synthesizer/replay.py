@@ -97,10 +97,20 @@ class _Replay:
             log.error("%s: %s", self.path, self.error)
         finally:
             if self.engine is not None:
-                merge_stats(self.result, self.engine.close(self.path.stem))
-                self.engine.release()
+                self._close()
         if self.engine is None:
             raise ReplayError(f"{self.path}: no complete session header ({self.truncated} bytes)")
+
+    def _close(self) -> None:
+        """Finish the outputs (the last frames are written then); a write that failed is the replay's error."""
+        try:
+            stats = self.engine.close(self.path.stem)
+        finally:
+            self.engine.release()
+        merge_stats(self.result, stats)
+        if stats.get("failure") and self.error is None:
+            self.error = f"writing the outputs failed: {stats['failure']}"
+            log.error("%s: %s", self.path, self.error)
 
     def _open(self, fps: float, width: int, height: int, antialias: str, animator) -> None:
         self.header_fps = fps

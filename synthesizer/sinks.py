@@ -43,10 +43,14 @@ class Mp4Sink:
     until its index is written at the end).  The encoder has
     no look-ahead and one thread, so a frame's packet leaves with the frame, and the same
     frames always give the same bytes (a replay is the live video exactly).
+
+    x264's "ultrafast" at CRF 22 has about half the instructions per frame of "superfast" at
+    CRF 20 with the same quality on rendered faces (PSNR 40.1 vs 40.2 dB at 640x480, 36.1 dB
+    both at 160x120) for a stream about a fifth larger (1.3 vs 1.1 Mbit/s at 640x480, 30 fps).
     """
 
     CONTAINER_OPTIONS = {"movflags": "empty_moov+default_base_moof+frag_every_frame", "flush_packets": "1"}
-    H264_OPTIONS = {"preset": "superfast", "tune": "zerolatency", "crf": "20"}
+    H264_OPTIONS = {"preset": "ultrafast", "tune": "zerolatency", "crf": "22"}
 
     def __init__(self, path: Path | str, fps: float, size: tuple[int, int]):
         import av  # PyAV: FFmpeg's encoders and muxers
@@ -79,7 +83,7 @@ class Mp4Sink:
         return stream
 
     def write(self, index: int, frame, rendered) -> None:
-        picture = self._av.VideoFrame.from_ndarray(rendered.image, format="bgr24")
+        picture = self._av.VideoFrame.from_numpy_buffer(rendered.image, format="bgr24")  # no copy
         picture.pts = self.frames
         try:
             self._container.mux(self._stream.encode(picture))
@@ -106,6 +110,23 @@ def video_codec() -> str:
         return "libx264"
     except Exception:  # av.codec.codec.UnknownCodecError: an FFmpeg build without x264
         return "mpeg4"
+
+
+def warm_up_video() -> None:
+    """Load FFmpeg and open the video encoder once (about 0.1 s the first time in a process), so
+    that a render worker's first session does not hold up the sessions it shares the worker with."""
+    import av
+    from fractions import Fraction
+
+    context = av.CodecContext.create(video_codec(), "w")
+    context.width, context.height, context.pix_fmt = 16, 16, "yuv420p"
+    context.time_base = Fraction(1, 30)
+    if video_codec() == "libx264":
+        context.options = dict(Mp4Sink.H264_OPTIONS)
+    picture = av.VideoFrame(16, 16, "yuv420p")
+    picture.pts = 0
+    context.encode(picture)
+    context.encode(None)
 
 
 class PngSink:

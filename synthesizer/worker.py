@@ -7,6 +7,10 @@ The worker runs `serve`: it takes messages in order and answers each::
     ("close", sid)                   -> ("closed", sid, stats)
     ("stop",) or end of input        -> every session still open is closed, then the worker ends
 
+A frame is answered once its sinks have written it, from the engine's writer thread (the
+next frame is drawn meanwhile); a session's answers keep its order ("closed" after all
+its "done"), those of different sessions may interleave.
+
 It starts with ("ready", None) once its GL context is made, or ("failed", reason).
 In a process (`process_main`, the server's default: moderngl holds the GIL while GL
 works, so only processes render in parallel) the messages travel over a pipe; the
@@ -19,11 +23,18 @@ from __future__ import annotations
 
 import logging
 import signal
+import sys
+import threading
 from collections.abc import Callable
 
 from .engine import RenderEngine, SessionFailed
+from .sinks import warm_up_video
 
 log = logging.getLogger(__name__)
+
+# s: how long a thread holding the GIL keeps the writer waiting at most (Python's default is
+# 5 ms, a third of a 30-fps frame; the writer needs the GIL only for moments between encodes).
+SWITCH_INTERVAL = 0.001
 
 
 def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], engine_args: tuple,
@@ -31,30 +42,30 @@ def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], en
     """The worker loop: messages from ``receive`` (None: the input ended) until stopped."""
     try:
         engine = RenderEngine(*engine_args, animator=animator)
+        warm_up_video()  # the first session's video must not wait for FFmpeg to load
     except Exception as exc:
         send(("failed", f"{type(exc).__name__}: {exc}"))
         return
-    send(("ready", None))
+    lock = threading.Lock()  # answers leave from this thread and from the engine's writer
+
+    def answer(message: tuple) -> None:
+        with lock:
+            send(message)
+
+    answer(("ready", None))
     try:
         while (message := receive()) is not None and message[0] != "stop":
-            send(_handle(engine, message))
+            reply = _handle(engine, message, answer)
+            if reply is not None:
+                answer(reply)
     finally:
         engine.release()  # closes every session still open: their videos stay playable
 
 
-def _handle(engine: RenderEngine, message: tuple) -> tuple:
+def _handle(engine: RenderEngine, message: tuple, answer: Callable[[tuple], None]) -> tuple | None:
     kind, sid = message[0], message[1]
     if kind == "frame":
-        index, frame = message[2], message[3]
-        try:
-            rendered = engine.render(sid, index, frame)
-        except SessionFailed as exc:
-            return ("done", sid, index, None, str(exc))
-        except Exception as exc:  # not this session's fault alone: say so, keep serving
-            log.exception("%s: rendering frame %d failed", sid, index)
-            return ("done", sid, index, None, f"{type(exc).__name__}: {exc}")
-        keep = engine.sessions[sid].spec.keep_images
-        return ("done", sid, index, rendered.image if keep else None, None)
+        return _frame(engine, sid, message[2], message[3], answer)
     if kind == "open":
         try:
             engine.open(sid, message[2])
@@ -66,10 +77,26 @@ def _handle(engine: RenderEngine, message: tuple) -> tuple:
     return ("error", sid, f"unknown message {kind!r}")
 
 
+def _frame(engine: RenderEngine, sid: str, index: int, frame, answer: Callable[[tuple], None]) -> tuple | None:
+    """Draw the frame; it is answered once written (None here), or now if it cannot be drawn."""
+    try:
+        keep = engine.sessions[sid].spec.keep_images if sid in engine.sessions else False
+        engine.render(sid, index, frame,
+                      lambda rendered, error: answer(("done", sid, index, rendered.image if keep and error is None
+                                                      else None, error)))
+    except SessionFailed as exc:
+        return ("done", sid, index, None, str(exc))
+    except Exception as exc:  # not this session's fault alone: say so, keep serving
+        log.exception("%s: rendering frame %d failed", sid, index)
+        return ("done", sid, index, None, f"{type(exc).__name__}: {exc}")
+    return None
+
+
 def process_main(conn, engine_args: tuple) -> None:
     """Entry point of a render worker process (spawned by the server; ``conn`` its pipe end)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
     def receive():
