@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import logging
 import signal
-import sys
 import threading
 from collections.abc import Callable
 
@@ -31,10 +30,6 @@ from .engine import RenderEngine, SessionFailed
 from .sinks import warm_up_video
 
 log = logging.getLogger(__name__)
-
-# s: how long a thread holding the GIL keeps the writer waiting at most (Python's default is
-# 5 ms, a third of a 30-fps frame; the writer needs the GIL only for moments between encodes).
-SWITCH_INTERVAL = 0.001
 
 
 def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], engine_args: tuple,
@@ -96,7 +91,6 @@ def process_main(conn, engine_args: tuple) -> None:
     """Entry point of a render worker process (spawned by the server; ``conn`` its pipe end)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    sys.setswitchinterval(SWITCH_INTERVAL)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
 
     def receive():
