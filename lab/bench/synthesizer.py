@@ -121,12 +121,15 @@ def _bench_outputs(animator: FaceAnimator, out: dict, args) -> dict:
             print(f"{n} live sessions {size} paced at 30 fps: server tree PSS {m['pss_live_mb']:.0f} MB "
                   f"(idle {m['pss_idle_mb']:.0f}; target <= 600 for 8 at 320x240), one more session "
                   f"+{m['pss_per_extra_session_mb']:.1f} MB (target <= 30); each rendered {min(fps):.1f}.."
-                  f"{max(fps):.1f} fps, every frame rendered: {m['every_frame_rendered']}"
+                  f"{max(fps):.1f} fps vs the 30-fps pace (floor): slowest {min(fps) / 30:.2f} x (target: keep up), "
+                  f"every frame rendered: {m['every_frame_rendered']}"
                   + (f"; errors {m['errors']}" if m["errors"] else "") + f" [load {_load()}]")
         g = live.bench_burst_gap(Path(tmp) / "burst", fp, 15, "160x120", args.live_seconds)
         figures["burst_gap"] = {**g, "load": _load()}
+        gap = g["largest_gap_ms"]
         print(f"a paced 30-fps session (160x120) while 15 sessions start: largest gap between rendered frames "
-              f"{g['largest_gap_ms']} ms (target <= 60; 33 is the pace itself) [load {_load()}]")
+              f"{gap} ms vs the pace's own 33.3 ms (floor)" + (f": {gap / (1000 / 30):.2f} x" if gap else "")
+              + f" (target <= 60 ms)" + (f"; errors {g['errors']}" if g["errors"] else "") + f" [load {_load()}]")
     return figures
 
 
