@@ -15,6 +15,7 @@ Timings are wall-clock medians of a few repeats; other work on the machine shows
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from pathlib import Path
@@ -98,39 +99,81 @@ def _load() -> str:
         return "?"
 
 
-def _bench_outputs(animator: FaceAnimator, out: dict, args) -> dict:
-    """Replay against its floor (measured just before), then the live server's figures."""
+def _replay_figure(animator: FaceAnimator, fp: bytes, tmp: Path, args) -> dict:
+    """Replay against its floor, render + readback alone measured just before."""
+    floor, floor_cpu = bench_single(animator, 640, 480, "fxaa", args.seconds)
+    replay = bench_replay(animator, args.replay_frames, fp, tmp)
+    print(f"replay 640x480 fxaa, encoding included: {replay['fps']:.1f} fps vs render + readback alone "
+          f"{floor:.1f} fps (floor, same run): {replay['fps'] / floor:.2f} x (target >= 0.9; bar >= 100 fps, "
+          f"goal >= 150); CPU {replay['cpu_ms']:.1f} vs {floor_cpu:.1f} ms/frame [load {_load()}]")
+    return {"replay_640x480": {**replay, "floor_fps": floor, "floor_cpu_ms": floor_cpu,
+                               "ratio": replay["fps"] / floor, "load": _load()}}
+
+
+def _live_figures(fp: bytes, tmp: Path, args) -> dict:
+    """The live server's memory and keep-up, 8 (--sessions) at 320x240 and 16 at 160x120."""
+    from lab.bench import synthesizer_live as live
+
+    figures = {}
+    for n, size in ((args.sessions, "320x240"), (16, "160x120")):
+        m = live.bench_memory_and_keep_up(tmp / f"live{n}", fp, n, size, args.live_seconds)
+        figures[f"live_{n}x{size}"] = {**m, "load": _load()}
+        fps = m["rendered_fps_each"]
+        print(f"{n} live sessions {size} paced at 30 fps: server tree PSS {m['pss_live_mb']:.0f} MB "
+              f"(idle {m['pss_idle_mb']:.0f}; target <= 600 for 8 at 320x240), one more session "
+              f"+{m['pss_per_extra_session_mb']:.1f} MB (target <= 30); each rendered {min(fps):.1f}.."
+              f"{max(fps):.1f} fps vs the 30-fps pace (floor): slowest {min(fps) / 30:.2f} x (target: keep up), "
+              f"every frame rendered: {m['every_frame_rendered']}"
+              + (f"; errors {m['errors']}" if m["errors"] else "") + f" [load {_load()}]")
+    return figures
+
+
+def _burst_figure(fp: bytes, tmp: Path, args) -> dict:
+    """A paced session's largest gap while 15 sessions start."""
+    from lab.bench import synthesizer_live as live
+
+    g = live.bench_burst_gap(tmp / "burst", fp, 15, "160x120", args.live_seconds)
+    gap = g["largest_gap_ms"]
+    print(f"a paced 30-fps session (160x120) while 15 sessions start: largest gap between rendered frames "
+          f"{gap} ms vs the pace's own 33.3 ms (floor)" + (f": {gap / (1000 / 30):.2f} x" if gap else "")
+          + " (target <= 60 ms)" + (f"; errors {g['errors']}" if g["errors"] else "") + f" [load {_load()}]")
+    return {"burst_gap": {**g, "load": _load()}}
+
+
+def _bench_outputs(animator: FaceAnimator, parts: list[str], args) -> dict:
+    """The figures of ``parts`` (replay, live, burst), in that order."""
     import tempfile
 
-    from lab.bench import synthesizer_live as live
     from synthesizer.pipeline import default_fingerprint
 
     fp, figures = default_fingerprint(), {}
     with tempfile.TemporaryDirectory() as tmp:
-        floor, floor_cpu = bench_single(animator, 640, 480, "fxaa", args.seconds)
-        replay = bench_replay(animator, args.replay_frames, fp, Path(tmp))
-        figures["replay_640x480"] = {**replay, "floor_fps": floor, "floor_cpu_ms": floor_cpu,
-                                     "ratio": replay["fps"] / floor, "load": _load()}
-        print(f"replay 640x480 fxaa, encoding included: {replay['fps']:.1f} fps vs render + readback alone "
-              f"{floor:.1f} fps (floor, same run): {replay['fps'] / floor:.2f} x (target >= 0.9; bar >= 100 fps, "
-              f"goal >= 150); CPU {replay['cpu_ms']:.1f} vs {floor_cpu:.1f} ms/frame [load {_load()}]")
-        for n, size in ((args.sessions, "320x240"), (16, "160x120")):
-            m = live.bench_memory_and_keep_up(Path(tmp) / f"live{n}", fp, n, size, args.live_seconds)
-            figures[f"live_{n}x{size}"] = {**m, "load": _load()}
-            fps = m["rendered_fps_each"]
-            print(f"{n} live sessions {size} paced at 30 fps: server tree PSS {m['pss_live_mb']:.0f} MB "
-                  f"(idle {m['pss_idle_mb']:.0f}; target <= 600 for 8 at 320x240), one more session "
-                  f"+{m['pss_per_extra_session_mb']:.1f} MB (target <= 30); each rendered {min(fps):.1f}.."
-                  f"{max(fps):.1f} fps vs the 30-fps pace (floor): slowest {min(fps) / 30:.2f} x (target: keep up), "
-                  f"every frame rendered: {m['every_frame_rendered']}"
-                  + (f"; errors {m['errors']}" if m["errors"] else "") + f" [load {_load()}]")
-        g = live.bench_burst_gap(Path(tmp) / "burst", fp, 15, "160x120", args.live_seconds)
-        figures["burst_gap"] = {**g, "load": _load()}
-        gap = g["largest_gap_ms"]
-        print(f"a paced 30-fps session (160x120) while 15 sessions start: largest gap between rendered frames "
-              f"{gap} ms vs the pace's own 33.3 ms (floor)" + (f": {gap / (1000 / 30):.2f} x" if gap else "")
-              + f" (target <= 60 ms)" + (f"; errors {g['errors']}" if g["errors"] else "") + f" [load {_load()}]")
+        if "replay" in parts:
+            figures.update(_replay_figure(animator, fp, Path(tmp), args))
+        if "live" in parts:
+            figures.update(_live_figures(fp, Path(tmp), args))
+        if "burst" in parts:
+            figures.update(_burst_figure(fp, Path(tmp), args))
     return figures
+
+
+def _bench_renderer(animator: FaceAnimator, out: dict, args) -> None:
+    """BN + deformation per frame, then one renderer flat out per size and anti-aliasing."""
+    cpu = bench_cpu(animator)
+    out["cpu_ms"] = cpu
+    print(f"BN (Eqs. 10-11): {cpu['bn']:.3f} ms/frame; deformation (B @ f): {cpu['deform']:.3f} ms; "
+          f"BN + deformation: {cpu['bn'] + cpu['deform']:.3f} ms (target <= 1); "
+          f"head rotation + normals: {cpu['rotate+normals']:.3f} ms")
+    for w, h in ((640, 480), (320, 240)):
+        for aa in ("fxaa", "none", "msaa") if w == 640 else ("fxaa",):
+            fps, cpu_ms = bench_single(animator, w, h, aa, args.seconds)
+            out.setdefault(f"single_{w}x{h}_fps", {})[aa] = fps
+            out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
+            print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
+                  f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
+
+
+PARTS = ("renderer", "replay", "live", "burst")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,30 +182,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--sessions", type=int, default=8)
     parser.add_argument("--replay-frames", type=int, default=900, help="length of the replayed recording")
     parser.add_argument("--live-seconds", type=float, default=9.0, help="each live-server measurement")
+    parser.add_argument("--only", action="append", choices=PARTS,
+                        help="measure only this part (repeatable; default: all): renderer (BN, deformation, one "
+                             "renderer flat out), replay (against its floor), live (memory, keep-up), burst (gap)")
     parser.add_argument("--json", default=None, help="also write the figures here")
     args = parser.parse_args(argv)
+    parts = args.only or list(PARTS)
     animator = FaceAnimator()
-    out: dict = {}
-    cpu = bench_cpu(animator)
-    out["cpu_ms"] = cpu
-    print(f"BN (Eqs. 10-11): {cpu['bn']:.3f} ms/frame; deformation (B @ f): {cpu['deform']:.3f} ms; "
-          f"BN + deformation: {cpu['bn'] + cpu['deform']:.3f} ms (target <= 1); "
-          f"head rotation + normals: {cpu['rotate+normals']:.3f} ms")
-    try:
-        load = open("/proc/loadavg").read().split()[0]
-    except OSError:
-        load = "?"
-    out["load_average_1min"] = load
-    print(f"(machine load average {load} on {__import__('os').cpu_count()} cores)")
-    out["single_640x480_fps"], out["single_640x480_cpu_ms"] = {}, {}
-    for w, h in ((640, 480), (320, 240)):
-        for aa in ("fxaa", "none", "msaa") if w == 640 else ("fxaa",):
-            fps, cpu_ms = bench_single(animator, w, h, aa, args.seconds)
-            out.setdefault(f"single_{w}x{h}_fps", {})[aa] = fps
-            out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
-            print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
-                  f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
-    out.update(_bench_outputs(animator, out, args))
+    out: dict = {"load_average_1min": _load().split()[0]}
+    print(f"(machine load average {out['load_average_1min']} on {os.cpu_count()} cores)")
+    if "renderer" in parts:
+        _bench_renderer(animator, out, args)
+    out.update(_bench_outputs(animator, parts, args))
     if args.json:
         write_stats_json(args.json, out)
     return 0
