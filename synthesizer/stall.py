@@ -6,6 +6,10 @@ declared frames over the last ``window`` seconds is stalled.  Time the server it
 spent not reading (backpressure: the renderer was behind) is not counted against the
 peer.  A header rate so low that the window expects fewer than `MIN_EXPECTED` frames is
 left to the idle timeout.
+
+The meter runs from the peer's first frame, not from Accept: a sender may take a while to
+start (an analyzer whose landmarker is still loading on a busy machine), and a peer that
+never sends a frame is the idle timeout's to end.
 """
 
 from __future__ import annotations
@@ -25,9 +29,9 @@ class StallMeter:
         self.needed = fps * window * fraction
         self.enabled = window > 0 and self.needed >= MIN_EXPECTED
         self._paused = 0.0  # total seconds not reading, by our own choice
-        self._start = self._peer_time()
+        self._start: float | None = None  # peer time of the first frame: nothing is judged before it
         self._frames = 0
-        self._samples: deque[tuple[float, int]] = deque([(self._start, 0)])  # (peer time, frames so far)
+        self._samples: deque[tuple[float, int]] = deque()  # (peer time, frames so far)
 
     def _peer_time(self) -> float:
         return self.clock() - self._paused
@@ -35,6 +39,8 @@ class StallMeter:
     def received(self, frames: int = 1) -> None:
         self._frames += frames
         now = self._peer_time()
+        if self._start is None:
+            self._start = now
         self._samples.append((now, self._frames))
         while len(self._samples) > 2 and self._samples[1][0] <= now - self.window:
             self._samples.popleft()  # keep one sample at or before the window's start
@@ -44,11 +50,11 @@ class StallMeter:
         self._paused += max(0.0, seconds)
 
     def stalled(self) -> bool:
-        if not self.enabled:
+        if not self.enabled or self._start is None:
             return False
         now = self._peer_time()
         if now - self._start < self.window:
-            return False  # not judged before one whole window has passed
+            return False  # not judged before one whole window has passed since the first frame
         since = now - self.window
         before = 0
         for t, n in self._samples:

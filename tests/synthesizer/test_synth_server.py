@@ -233,6 +233,29 @@ def test_a_silent_connection_is_closed_at_the_handshake_timeout(server):
     assert not stop.server.results and not list(out.glob("*.mp4"))
 
 
+def test_a_peer_slow_to_send_its_first_frame_is_not_stalled(tmp_path, fingerprint):
+    """The stall meter runs from the first frame: a sender still starting (an analyzer loading its
+    landmarker on a busy machine) for longer than the stall window is left to the idle timeout."""
+    import time
+    from synthesizer.server import run_in_thread
+    port, stop = run_in_thread(tmp_path / "out", port=0, width=160, height=120, workers="thread",
+                               idle_timeout=5, stall_window=1.0)
+    try:
+        sock, reply = open_session(port, fingerprint, name="late")  # declares 30 fps
+        assert reply == Accept()
+        time.sleep(2.5)  # the peer's own start-up: two and a half stall windows, half the idle timeout
+        for frame in frames(30):
+            sock.sendall(frame)
+            time.sleep(1 / 30)  # then at its declared rate
+        sock.close()
+        assert wait_for(lambda: stop.server.results, 20)
+        r = stop.server.results[0]
+        assert r.ok and r.frames == 30, r.reason
+        assert video_frame_count(r.mp4) == 30
+    finally:
+        stop()
+
+
 def test_a_peer_far_below_its_declared_rate_ends_as_stalled(tmp_path, fingerprint):
     import time
     from synthesizer.server import run_in_thread

@@ -47,3 +47,15 @@ def test_a_rate_too_low_to_judge_is_left_to_the_idle_timeout():
     meter = StallMeter(0.1, window=5.0, clock=clock)
     clock.t += 100
     assert not meter.enabled and not meter.stalled()
+
+
+def test_the_wait_for_the_first_frame_is_not_a_stall_and_the_meter_runs_from_that_frame():
+    clock = Clock()
+    meter = StallMeter(30.0, window=5.0, clock=clock)  # made at Accept
+    clock.t += 8.0  # the sender is still starting (an analyzer loading its landmarker): the idle timeout's
+    assert not meter.stalled()
+    _feed(meter, clock, 30, 1)  # then it streams at its rate ...
+    clock.t += 4.0  # ... and pauses: not yet a whole window since its first frame
+    assert not meter.stalled()
+    clock.t += 1.5  # 5 s without the 15 frames the window needs
+    assert meter.stalled()
