@@ -6,9 +6,14 @@
 2. open the source, then prepare the session before any output exists (`_prepare`: the
    expression model, the session header, the pose points, a fixed neutral face), so a bad
    ``--neutral`` leaves nothing half-written;
-3. open the outputs (`_open_outputs`: CSV, recording, TCP client, progress bar);
-4. drive the pipeline's results (`analyzer.pipeline`) into them (`_drive`);
-5. close, in order: the results (the decode thread and the landmarker), the outputs, the
+3. open the outputs (`_open_outputs`: CSV, recording, progress bar);
+4. start the pipeline (`analyzer.pipeline`) and open the session (`_connect`: the TCP client
+   or the broker publisher): for a file once its first frame is analysed (the landmarker
+   loaded), so the synthesizer's first frame follows its Accept instead of the landmarker's
+   start-up, and no frame is lost (a file waits for the Accept); for a live source (a camera,
+   ``--realtime``), whose frames are dropped until the Accept, at once;
+5. drive the pipeline's results into the outputs (`_drive`);
+6. close, in order: the results (the decode thread and the landmarker), the outputs, the
    source; then sum up (`_finish`) into the statistics dict it returns.
 
 After `run`, ``stream_failure`` says why a ``--connect`` session was not streamed (refused,
@@ -18,6 +23,7 @@ or nothing reached a synthesizer), or is None.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import logging
 import math
 import signal
@@ -179,9 +185,18 @@ class Analyzer:
         outputs = Outputs()
         results = None
         try:
-            self._open_outputs(outputs, source, session, endpoint)
+            self._open_outputs(outputs, source, session)
             results = self._results(source, session)
-            return _drive(results, outputs)
+            # A live source's frames are not held for the session: it opens at once, to be there for
+            # the first one.  A file's wait for the session (`_connect`), after its first frame.
+            if endpoint and source.live:
+                self._connect(outputs, source, session, endpoint)
+            t0 = time.perf_counter()
+            first = next(results, None)  # the landmarker is loaded and has tracked a frame
+            started_s = time.perf_counter() - t0
+            if endpoint and not source.live:
+                self._connect(outputs, source, session, endpoint)
+            return _drive(itertools.chain([first] if first is not None else [], results), outputs, started_s)
         finally:
             if results is not None:
                 # Ends the decode thread and the landmarker now, not at garbage collection:
@@ -192,23 +207,27 @@ class Analyzer:
             finally:
                 source.close()
 
-    def _open_outputs(self, outputs: Outputs, source: Source, session: _Session, endpoint) -> None:
+    def _open_outputs(self, outputs: Outputs, source: Source, session: _Session) -> None:
         cfg = self.config
         if cfg.csv:
             outputs.rows.append(CsvSink(cfg.csv, stills=source.still and cfg.stills))
         if cfg.record:
             outputs.wire.append(RecordingSink(cfg.record, session.header, overwrite=cfg.overwrite))
-        if endpoint:
-            self.client = self._client(endpoint, session).start()
-            outputs.wire.append(self.client)
-            wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
-            if wait > 0 and not self.client.wait_streaming(wait) and self.client.fatal is None:
-                log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect or endpoint, wait)
         if cfg.progress and not cfg.quiet and not source.live:
             total = source.frame_count
             if cfg.max_frames is not None and total is not None:
                 total = min(total, cfg.max_frames)
             outputs.rows.append(ProgressBar(total, Path(str(source.name)).name))
+
+    def _connect(self, outputs: Outputs, source: Source, session: _Session, endpoint) -> None:
+        """Start the session's network sink; for a file, wait (``--wait-connect``) for its Accept, so the
+        session holds every frame."""
+        cfg = self.config
+        self.client = self._client(endpoint, session).start()
+        outputs.wire.append(self.client)
+        wait = cfg.wait_connect_s if cfg.wait_connect_s is not None else (0.0 if source.live else 5.0)
+        if wait > 0 and not self.client.wait_streaming(wait) and self.client.fatal is None:
+            log.warning("no synthesizer at %s after %.1f s; analysing anyway", cfg.connect or endpoint, wait)
 
     def _client(self, endpoint, session: _Session):
         """The session's network sink: a TCP client (`--connect`) or a broker publisher (`--publish`)."""
@@ -315,10 +334,12 @@ def _session_header(cfg: AnalyzerConfig, source: Source, fingerprint: bytes):
         raise ConfigError(f"session header: {exc}") from None
 
 
-def _drive(results, outputs: Outputs) -> tuple[StageStats, float]:
-    """Every result into the outputs; the statistics and the loop's wall time."""
+def _drive(results, outputs: Outputs, started_s: float = 0.0) -> tuple[StageStats, float]:
+    """Every result into the outputs; the statistics and the loop's wall time, plus ``started_s``
+    (the pipeline's start before the loop: the landmarker's loading counts, the wait for the
+    synthesizer does not)."""
     stats = StageStats()
-    t_start = time.perf_counter()
+    t_start = time.perf_counter() - started_s
     for r in results:
         t0 = time.perf_counter()
         done = outputs.write(r)

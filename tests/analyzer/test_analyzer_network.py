@@ -35,6 +35,42 @@ def test_loopback_streams_every_frame(frame_server, model_and_fingerprint):
     assert net["dropped"] == 0  # a local peer keeps up with 30 frames
 
 
+@pytest.mark.parametrize("realtime", [False, True], ids=["file", "live"])
+def test_a_file_s_session_opens_once_the_landmarker_has_tracked_a_frame(frame_server, monkeypatch, realtime):
+    """A file's header goes out only after the landmarker has loaded and tracked the first frame, so
+    the synthesizer's first frame follows its Accept: a landmarker slow to start on a busy machine is
+    not an idle session (`synthesizer.stall`), and the file waits for the Accept, so no frame is lost.
+    A live source (here a file paced with ``--realtime``) drops its frames until the Accept: its
+    session opens before the first frame, to be there for it."""
+    from analyzer.tracker import FaceTracker
+
+    tracked, seen_at_connect = [], []
+    landmark, connect = FaceTracker.landmark, StreamClient._connect
+
+    def counting_landmark(self, *args, **kwargs):
+        result = landmark(self, *args, **kwargs)
+        tracked.append(1)
+        return result
+
+    def noting_connect(self):
+        seen_at_connect.append(len(tracked))
+        return connect(self)
+
+    monkeypatch.setattr(FaceTracker, "landmark", counting_landmark)
+    monkeypatch.setattr(StreamClient, "_connect", noting_connect)
+    server = frame_server()
+    cfg = AnalyzerConfig(source=str(asset("single_face.mp4")), connect=f"127.0.0.1:{server.port}",
+                         max_frames=10, quiet=True, wait_connect_s=None if realtime else 10, realtime=realtime)
+    analyzer = Analyzer(cfg)
+    stats = analyzer.run()
+    assert analyzer.stream_failure is None
+    if realtime:
+        assert seen_at_connect and seen_at_connect[0] == 0  # connected before the first frame was tracked
+    else:
+        assert seen_at_connect and seen_at_connect[0] >= 1  # tracked before the first connection
+        assert stats["network"]["sent"] == 10 and stats["network"]["dropped_offline"] == 0  # and no frame lost
+
+
 @pytest.mark.parametrize("peer", ["busy", "nobody"])
 def test_a_session_that_reached_no_synthesizer_says_why(frame_server, peer):
     if peer == "busy":
