@@ -6,9 +6,10 @@ slower than the video (drops are counted).  The thread owns the socket:
 
     connect -> send the session header -> wait for the reply (protocol.decoder.ReplyDecoder)
       Accept  -> stream frames until the peer goes away -> reconnect
-      Reject  -> log the reason; BUSY is retried, anything else (model mismatch, version,
-                 malformed) is fatal for this client: it stops streaming, the analyzer
-                 keeps analysing and recording.
+      Reject  -> log the reason; BUSY and OUTPUT_UNAVAILABLE are retried (the server's state,
+                 which changes), anything else (model mismatch, version, malformed, the
+                 token) is fatal for this client: it stops streaming, the analyzer keeps
+                 analysing and recording.
     peer absent / gone -> retry with exponential backoff (capped), then a fresh header.
 
 Each attempt ends in an `Outcome`, and the retry policy reads only that.  After `close`,
@@ -33,11 +34,16 @@ from dataclasses import dataclass, field
 
 from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
 from protocol.errors import ProtocolError
-from protocol.reply import Accept, Reject, RejectCode
+from protocol.reply import REPLY_TIMEOUT_S, Accept, Reject, RejectCode
 
 log = logging.getLogger(__name__)
 
-RETRYABLE_REJECTS = frozenset({RejectCode.BUSY})
+# Refusals of the server's present state, not of this header: a full server has room later, and
+# outputs it cannot open (a full disk, a folder not writable, a render worker too slow to open
+# them) are its operator's to fix while the analyzer goes on: retried with backoff, and a session
+# that never streamed still ends with exit status 5 and the last reason.  The other codes say that
+# no retry of this header can succeed.
+RETRYABLE_REJECTS = frozenset({RejectCode.BUSY, RejectCode.OUTPUT_UNAVAILABLE})
 QUEUE_SIZE = 64  # frames held while the network is behind; the oldest go first
 BACKOFF_MAX_S = 5.0  # the longest wait between reconnection attempts
 
@@ -47,7 +53,7 @@ class Outcome(enum.Enum):
 
     UNREACHABLE = "unreachable"  # no connection (refused, timed out, no route)
     LOST = "lost"  # connected, then failed before or without an Accept (closed, error, timeout)
-    BUSY = "busy"  # a Reject worth retrying (the server is full)
+    BUSY = "busy"  # a Reject worth retrying (`RETRYABLE_REJECTS`: the server is full, or its outputs unavailable)
     REFUSED = "refused"  # a Reject that no retry of this header can change: streaming stops for good
     ENDED = "ended"  # accepted and streamed, then the peer went away: it was there, retry soon
     CLOSED = "closed"  # we closed it (drained at the end of the run)
@@ -93,12 +99,12 @@ def queue_frame(queue: collections.deque, stats: ClientStats, streaming: bool, f
 
 
 def judge_reject(reply: Reject, stats: ClientStats, logger: logging.Logger | logging.LoggerAdapter) -> str | None:
-    """Count a synthesizer's Reject: None when another try may be accepted (BUSY, logged), else why
-    streaming stops for good."""
+    """Count a synthesizer's Reject: None when another try may be accepted (`RETRYABLE_REJECTS`,
+    logged), else why streaming stops for good."""
     reason = f"{getattr(reply.code, 'name', reply.code)}: {reply.reason}"
     stats.rejects.append(reason)
     if reply.code in RETRYABLE_REJECTS:
-        logger.warning("synthesizer busy (%s); will retry", reply.reason)
+        logger.warning("synthesizer cannot take the session now (%s); will retry", reason)
         return None
     return f"synthesizer rejected the session: {reason}"
 
@@ -127,7 +133,7 @@ class StreamClient:
 
     def __init__(self, host: str, port: int, header: bytes, *, queue_size: int = QUEUE_SIZE,
                  backoff_initial_s: float = 0.1, backoff_max_s: float = BACKOFF_MAX_S,
-                 connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0,
+                 connect_timeout_s: float = 2.0, reply_timeout_s: float = REPLY_TIMEOUT_S,
                  tls: ssl.SSLContext | None = None):
         self.host, self.port = host, port
         self.tls = tls  # protocol.tls.client_context(...) for a TLS listener, else plain TCP

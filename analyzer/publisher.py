@@ -9,7 +9,8 @@ its reconnections and its write buffer.  One session, step by step::
     -> request ninebyte.announce.<fresh id> with the header: one synthesizer of the queue group answers
          Accept  -> publish the header, then frame batches, on ninebyte.session.<id>; every
                     ``check_every_s`` ask ninebyte.renderer.<id> whether the renderer is still there
-         Reject  -> BUSY is retried; anything else is fatal for streaming (analysis goes on)
+         Reject  -> BUSY and OUTPUT_UNAVAILABLE are retried (`analyzer.client.RETRYABLE_REJECTS`);
+                    anything else is fatal for streaming (analysis goes on)
          no responders / no answer -> retried with backoff
     -> the renderer gone, or the broker connection lost: the session is over; a fresh one is
        announced (new id, same header) once the broker is there again.
@@ -37,7 +38,7 @@ from protocol.broker import (MAX_FRAMES_PER_MESSAGE, BrokerUrl, SessionSubjects,
                              encode_frames, new_session_id)
 from protocol.errors import ProtocolError
 from protocol.header import SessionHeader
-from protocol.reply import Reject, decode_reply
+from protocol.reply import REPLY_TIMEOUT_S, Reject, decode_reply
 
 log = logging.getLogger(__name__)
 
@@ -53,7 +54,8 @@ class BrokerPublisher:
     def __init__(self, url: BrokerUrl, header: SessionHeader, *, token: str | None = None,
                  tls: ssl.SSLContext | None = None, queue_size: int = QUEUE_SIZE,
                  backoff_initial_s: float = 0.1, backoff_max_s: float = BACKOFF_MAX_S,
-                 reconnect_wait_s: float = 1.0, connect_timeout_s: float = 2.0, reply_timeout_s: float = 5.0,
+                 reconnect_wait_s: float = 1.0, connect_timeout_s: float = 2.0,
+                 reply_timeout_s: float = REPLY_TIMEOUT_S,
                  check_every_s: float = CHECK_EVERY_S, pending_bytes: int = PENDING_BYTES):
         self.url, self.token, self.tls = url, token, tls
         self.header = header.without_token()  # the broker's credential is the token; the header never carries it

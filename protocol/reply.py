@@ -12,6 +12,11 @@ Reply (synthesizer -> analyzer, once, after the header of `protocol.header`)::
 `check_header` is the protocol's verdict on a header (version, flags, residual layout, model);
 a server adds its own policy around it (credentials first, its session limit last:
 `synthesizer.handshake`).
+
+Deadlines: a server answers within `ANSWER_WITHIN_S` of reading a header (a Reject if it cannot
+accept by then, e.g. its outputs are not open yet: OUTPUT_UNAVAILABLE), and a client waits
+`REPLY_TIMEOUT_S` for the reply, that and a margin: so a client never gives up on a session that
+its server then accepts.
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from .residual import LAYOUTS
 
 __all__ = [
     "REPLY_MAGIC", "REPLY_FIXED_SIZE", "MAX_REASON_BYTES", "MAX_REPLY_SIZE", "RejectCode", "Accept", "Reject",
-    "Reply", "parse_reply", "decode_reply", "check_header", "reject_for",
+    "Reply", "parse_reply", "decode_reply", "check_header", "reject_for", "ANSWER_WITHIN_S", "REPLY_TIMEOUT_S",
 ]
 
 REPLY_MAGIC = b"9BYR"
@@ -36,6 +41,8 @@ _REPLY = struct.Struct("<4sBH")
 REPLY_FIXED_SIZE = _REPLY.size  # 7
 MAX_REASON_BYTES = 1024
 MAX_REPLY_SIZE = REPLY_FIXED_SIZE + MAX_REASON_BYTES
+ANSWER_WITHIN_S = 8.0  # s from reading a header to answering it, at most (the server's side)
+REPLY_TIMEOUT_S = ANSWER_WITHIN_S + 2.0  # s a client waits for the reply: the server's deadline, and the network's
 
 
 class RejectCode(enum.IntEnum):

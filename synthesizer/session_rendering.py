@@ -3,19 +3,28 @@
 The first frame that fails (the session's outputs, or its worker died) sets ``failed``,
 which the session's read loop waits on next to the socket: a session whose worker died
 ends at once, not when it next has a frame to hand over.
+
+An open that the worker answers too late is closed, and what it left removed, once it is done.
 """
 
 from __future__ import annotations
 
 import asyncio
+import logging
 import time
+
+from protocol.reply import ANSWER_WITHIN_S
 
 from .engine import OutputSpec
 from .render_pool import WorkerDied, WorkerHandle
 from .results import SessionResult, merge_stats
 from .sinks import PreviewHub
 
-OPEN_TIMEOUT = 10.0  # s: a worker that takes longer to open a session's outputs is not answering
+log = logging.getLogger(__name__)
+
+# s: a worker that takes longer to open a session's outputs is not answering; opening is the one
+# step between reading a header and answering it that can take a while, so it gets the whole deadline
+OPEN_TIMEOUT = ANSWER_WITHIN_S
 
 
 class SessionRendering:
@@ -34,6 +43,7 @@ class SessionRendering:
         try:
             await asyncio.wait_for(self.worker.open(self.sid, self.spec), OPEN_TIMEOUT)
         except (TimeoutError, asyncio.TimeoutError):
+            self._close_late_open()
             raise WorkerDied(f"render worker {self.worker.pid or self.worker.number} did not answer "
                              f"in {OPEN_TIMEOUT:g} s") from None
         self._open = True
@@ -84,3 +94,24 @@ class SessionRendering:
             self._open = False
             if self.preview is not None:
                 self.preview.close(self.sid)
+
+    def _close_late_open(self) -> None:
+        """The worker will open the outputs after all (its requests are answered in order): close
+        them right after, and remove what that left."""
+        def closed(done: asyncio.Future) -> None:
+            if not done.cancelled() and done.exception() is None:
+                self._remove_outputs()
+
+        self.worker.close(self.sid).add_done_callback(closed)
+
+    def _remove_outputs(self) -> None:
+        """No frame was rendered: no video, CSV or folder of PNGs is left for the session."""
+        for path in (self.spec.mp4, self.spec.csv, self.spec.arkit):
+            if path is not None:
+                path.unlink(missing_ok=True)
+        if self.spec.frames_dir is not None:
+            try:
+                self.spec.frames_dir.rmdir()
+            except OSError:  # absent, or not empty (then it holds something worth keeping)
+                pass
+        log.info("%s: no frame arrived; its outputs were removed", self.sid)

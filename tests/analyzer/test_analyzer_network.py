@@ -147,6 +147,23 @@ def test_client_keeps_trying_while_nobody_listens(frame_server, model_and_finger
         client.close()
 
 
+def test_outputs_unavailable_is_retried_until_the_synthesizer_can_open_them(frame_server, model_and_fingerprint):
+    """OUTPUT_UNAVAILABLE is the server's state (a full disk may be freed), not this header's fault."""
+    full = Reject(RejectCode.OUTPUT_UNAVAILABLE, "the synthesizer cannot open its outputs: No space left on device")
+    server = frame_server(reject=full)
+    client = StreamClient("127.0.0.1", server.port, _header(model_and_fingerprint[1]), backoff_initial_s=0.02,
+                          backoff_max_s=0.1).start()
+    try:
+        assert wait_for(lambda: client.stats.attempts >= 3, 5)
+        assert client.fatal is None and not client.streaming.is_set()
+        assert client.failure().startswith("nothing was streamed") and "OUTPUT_UNAVAILABLE" in client.failure()
+        server.reject = None  # room on the disk again
+        assert wait_for(lambda: client.streaming.is_set(), 5)
+    finally:
+        client.close()
+    assert client.failure() is None
+
+
 def test_model_mismatch_is_fatal_for_the_connection(frame_server):
     server = frame_server()
     client = StreamClient("127.0.0.1", server.port, _header(b"\x01" * 32), backoff_initial_s=0.02).start()

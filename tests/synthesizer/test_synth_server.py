@@ -233,6 +233,35 @@ def test_a_silent_connection_is_closed_at_the_handshake_timeout(server):
     assert not stop.server.results and not list(out.glob("*.mp4"))
 
 
+def test_outputs_the_worker_opens_too_late_are_refused_then_closed_and_removed(tmp_path, fingerprint, monkeypatch):
+    """A worker that opens a session's outputs after the server's deadline: the session is refused
+    (OUTPUT_UNAVAILABLE, so the analyzer retries) and what the worker opens late is closed and removed,
+    not left open on the worker for ever."""
+    import time
+    from synthesizer import session_rendering
+    from synthesizer.engine import RenderEngine
+    from synthesizer.server import run_in_thread
+
+    opens = RenderEngine.open
+
+    def late_open(self, sid, spec):
+        time.sleep(1.0)
+        return opens(self, sid, spec)
+
+    monkeypatch.setattr(RenderEngine, "open", late_open)
+    monkeypatch.setattr(session_rendering, "OPEN_TIMEOUT", 0.2)
+    port, stop = run_in_thread(tmp_path / "out", port=0, width=160, height=120, workers="thread")
+    try:
+        sock, reply = open_session(port, fingerprint, name="late")
+        assert isinstance(reply, Reject) and reply.code == RejectCode.OUTPUT_UNAVAILABLE, reply
+        assert "did not answer" in reply.reason
+        sock.close()
+        worker = stop.server.pool.workers[0]
+        assert wait_for(lambda: worker.load == 0 and not list((tmp_path / "out").iterdir()), 20)
+    finally:
+        stop()
+
+
 def test_a_peer_slow_to_send_its_first_frame_is_not_stalled(tmp_path, fingerprint):
     """The stall meter runs from the first frame: a sender still starting (an analyzer loading its
     landmarker on a busy machine) for longer than the stall window is left to the idle timeout."""
