@@ -4,7 +4,12 @@ The first frame that fails (the session's outputs, or its worker died) sets ``fa
 which the session's read loop waits on next to the socket: a session whose worker died
 ends at once, not when it next has a frame to hand over.
 
-An open that the worker answers too late is closed, and what it left removed, once it is done.
+A session that ends before its first frame (its peer gave up during the handshake, or
+never sent one) leaves no files: the outputs opened for it are removed when they close.
+Nothing is lost by that: such an MP4 holds no frame to play and such a CSV no row, and the
+session itself is still logged and counted (its result, 0 frames, no mp4).  Once a frame
+was handed to the worker the files stay, whatever the worker confirmed before it ended.
+An open that the worker answers too late is closed (and removed) once it is done.
 """
 
 from __future__ import annotations
@@ -90,6 +95,9 @@ class SessionRendering:
                     stats = {"frames": self.written, "first": self._first, "last": self._last}
                 merge_stats(result, stats)
                 result.max_gap_ms = 1000.0 * self.max_gap
+                if self._first is None and not result.frames:  # no frame ever reached the worker
+                    self._remove_outputs()
+                    result.mp4 = result.csv = None
         finally:
             self._open = False
             if self.preview is not None:

@@ -233,6 +233,20 @@ def test_a_silent_connection_is_closed_at_the_handshake_timeout(server):
     assert not stop.server.results and not list(out.glob("*.mp4"))
 
 
+@pytest.mark.parametrize("server", ["process"], indirect=True)
+def test_a_handshake_abandoned_before_the_reply_leaves_no_files(server, fingerprint):
+    """A peer that gives up waiting for the reply (an analyzer past its reply timeout) and goes: the
+    session the server opened for it has no frame, so no empty video or CSV is left behind."""
+    port, stop, out = server
+    sock = socket.create_connection(("127.0.0.1", port), timeout=20)
+    sock.sendall(SessionHeader(30.0, fingerprint, session_name="gave_up").encode())
+    sock.close()  # without reading the reply
+    assert _finished(stop, 1)
+    r = stop.server.results[0]
+    assert r.frames == 0 and r.mp4 is None and r.csv is None, r.reason
+    assert not list(out.iterdir())
+
+
 def test_outputs_the_worker_opens_too_late_are_refused_then_closed_and_removed(tmp_path, fingerprint, monkeypatch):
     """A worker that opens a session's outputs after the server's deadline: the session is refused
     (OUTPUT_UNAVAILABLE, so the analyzer retries) and what the worker opens late is closed and removed,
