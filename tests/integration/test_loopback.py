@@ -120,14 +120,15 @@ def test_two_analyzers_stream_to_one_synthesizer(tmp_path, synthesizer_factory, 
     synth = synthesizer_factory(out=out)
     procs = [start_analyzer(str(sample_clip), "--connect", f"127.0.0.1:{synth.port}", "--session-name", f"s{i}",
                             "--stats-json", str(tmp_path / f"s{i}.json")) for i in range(2)]
-    for p in procs:
-        output, _ = p.communicate(timeout=240)
+    outputs = [p.communicate(timeout=240)[0] for p in procs]
+    for p, output in zip(procs, outputs):
         assert p.returncode == 0, output
-    synth.stop(signal.SIGINT)
+    log = synth.stop(signal.SIGINT)
     mp4s = _sessions(out)
-    assert len(mp4s) == 2
-    expected = sorted(json.loads((tmp_path / f"s{i}.json").read_text())["frames"] for i in range(2))
-    assert sorted(count_video_frames(m) for m in mp4s) == expected
+    assert len(mp4s) == 2, "\n".join([log, *outputs])
+    stats = [json.loads((tmp_path / f"s{i}.json").read_text()) for i in range(2)]
+    expected = sorted(s["frames"] for s in stats)
+    assert sorted(count_video_frames(m) for m in mp4s) == expected, "\n".join([log, *outputs, *map(str, stats)])
 
 
 def test_synthesizer_restart_mid_session(tmp_path, synthesizer_factory, long_clip):
@@ -144,13 +145,13 @@ def test_synthesizer_restart_mid_session(tmp_path, synthesizer_factory, long_cli
     try:
         # Let the first session get going, then restart the server on the same port.
         wait_until(lambda: _csv_rows(first) > 0, 60, "the first session's frames")
-        synth.stop(signal.SIGTERM)
+        logs = [synth.stop(signal.SIGTERM)]
         synth2 = synthesizer_factory(port=port, out=second)
         wait_until(lambda: _csv_rows(second) > 0 or analyzer.poll() is not None, 120, "the second session's frames")
         analyzer.send_signal(signal.SIGTERM)
         output, _ = analyzer.communicate(timeout=120)
         assert analyzer.returncode == 0, output
-        synth2.stop(signal.SIGINT)
+        logs.append(synth2.stop(signal.SIGINT))
     finally:
         if analyzer.poll() is None:
             analyzer.kill()
@@ -158,7 +159,7 @@ def test_synthesizer_restart_mid_session(tmp_path, synthesizer_factory, long_cli
     assert total == len(read_recording(tmp_path / "a.nb").frames)  # analysis never stopped
     n1 = count_video_frames(_sessions(first)[0])
     n2 = count_video_frames(_sessions(second)[0])
-    assert n1 > 0 and n2 > 0  # the second server got a fresh, accepted header and frames
+    assert n1 > 0 and n2 > 0, "\n".join([*logs, output])  # the second server got a fresh, accepted header and frames
     assert n1 + n2 <= total
 
 

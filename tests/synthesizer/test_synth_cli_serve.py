@@ -67,10 +67,12 @@ def test_serve_reports_a_taken_port_in_one_line(tmp_path):
 
 def test_ctrl_c_closes_a_live_session_with_a_playable_video(tmp_path, fingerprint):
     import os
-    proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
-                             "--out", str(tmp_path / "out"), "--size", "160x120"],
-                            cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
-                            start_new_session=True)  # its own process group, as a terminal's job
+    log_path = tmp_path / "serve.log"
+    with open(log_path, "w") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
+                                 "--out", str(tmp_path / "out"), "--size", "160x120"],
+                                cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=log, text=True,
+                                start_new_session=True)  # its own process group, as a terminal's job
     sock = None
     try:
         match = re.search(r"listening on 127\.0\.0\.1:(\d+)", proc.stdout.readline())
@@ -86,8 +88,8 @@ def test_ctrl_c_closes_a_live_session_with_a_playable_video(tmp_path, fingerprin
             proc.kill()
         if sock is not None:
             sock.close()
-    assert proc.returncode == 0
-    assert "server shut down" in out
+    assert proc.returncode == 0, log_path.read_text()
+    assert "server shut down" in out, out + log_path.read_text()
     assert video_frame_count(next((tmp_path / "out").glob("*-live.mp4"))) == 6
 
 
