@@ -25,6 +25,15 @@ Where Table III is ambiguous or degenerate we decided, and say so here:
 * AU16 (lower lip depressor) lowers the lower lip: Table III lists FAP 5 (raise) for
   it; we wire it to 5_ (lower), the direction the muscle moves.
 * 41/42 (cheeks) are in the model but not measured (Sec. IV-A): the synthesizer infers them.
+* AU6 (cheek raiser) also codes 21/22: the raised cheek pushes the lower lid up (FACS), the
+  motion that tells a smile's narrowed eyes from lids lowered alone.  Table III gives AU6
+  only the upper lids (19/20) and the cheeks, and the data (lab/model/README.md) then had to
+  explain the lowered upper lids of sadness and disgust by a cheek raise, so the synthesizer
+  lifted the cheeks for a sad face more than for a smile.
+* AU43 (eyes closed: the upper lid lowered without the cheek, FACS 41-43) is ours, beyond
+  Table IV: it codes 19/20 alone.  Table V lists it for no expression; the model links it to
+  every expression with a low prior and lets the data say where the lids drop (sadness,
+  disgust; a blink or shut eyes on video, which is no expression at all).
 """
 
 from __future__ import annotations
@@ -39,7 +48,7 @@ ACTION_UNITS: dict[int, str] = {
     6: "cheek raiser", 7: "lid tightener", 9: "nose wrinkler", 10: "upper lip raiser",
     12: "lip corner puller", 15: "lip corner depressor", 16: "lower lip depressor", 17: "chin raiser",
     20: "lip stretcher", 23: "lip tightener", 24: "lip pressor", 25: "lips part",
-    26: "jaw drop", 27: "mouth stretch",
+    26: "jaw drop", 27: "mouth stretch", 43: "eyes closed",
 }
 
 # Table V: primary and auxiliary AUs per expression. A tuple of several AUs is a
@@ -152,7 +161,7 @@ AU_FAPS: dict[int, tuple[str, ...]] = {
     2: ("35", "36"),
     4: ("31_", "32_", "37", "38"),
     5: ("19_", "20_"),
-    6: ("19", "20", "41", "42"),
+    6: ("19", "20", "21", "22", "41", "42"),
     7: ("21", "22"),
     9: ("61", "62"),
     10: ("59", "60"),
@@ -166,6 +175,7 @@ AU_FAPS: dict[int, tuple[str, ...]] = {
     25: ("3", "5_"),
     26: ("3", "5_"),
     27: ("3", "5_"),
+    43: ("19", "20"),
 }
 # How far AU25/26/27 open the mouth: the FAP-3 level each one points to.
 MOUTH_OPENING_LEVEL: dict[int, str] = {25: "low", 26: "middle", 27: "high"}

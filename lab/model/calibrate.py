@@ -29,17 +29,14 @@ def neutral_levels() -> np.ndarray:
 
 def calibrate_neutral(model):
     c = model.compiled
-    lv = neutral_levels()
-    per_config = c.weights * c._flat[c.levels_index(lv)].prod(axis=0)  # w_c * P(neutral | c)
+    per_branch = c.branch_likelihood(neutral_levels()[None])[0] * c.branch_probability  # pi_b P(neutral | b)
     onset, off_lik, on_lik = np.zeros(6), np.zeros(6), np.zeros(6)
     for t, e in enumerate(EXPRESSIONS):
-        name = EXPRESSION_ABBREVIATIONS[e]
-        onset[t] = model.cpts[name][t, 1]
-        seg = c.theta_of == t
-        on = seg & (c.values[:, c.col[name]] == 1)
-        off = seg & (c.values[:, c.col[name]] == 0)
-        off_lik[t] = per_config[off].sum() / (1 - onset[t])  # L0
-        on_lik[t] = per_config[on].sum() / onset[t]  # A_t
+        onset[t] = model.cpts[EXPRESSION_ABBREVIATIONS[e]][t, 1]
+        seg = c.branch_theta == t
+        off = seg & np.array([b.groups is None for b in c.branches])
+        off_lik[t] = per_branch[off].sum() / (1 - onset[t])  # L0
+        on_lik[t] = per_branch[seg & ~off].sum() / onset[t]  # A_t
     if not (np.all(onset > 0) and np.all(onset < 1)):
         return model
     L0 = off_lik.mean()

@@ -33,6 +33,8 @@ class FapTable:
     labels: list[str | None]  # expression, "neutral", or None
     performers: list[str | None]
     sources: list[str]
+    # (n, 6) a soft label per row (e.g. tcce_dev's observer shares), None: the labels' one-hot
+    soft: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -40,7 +42,8 @@ class FapTable:
     def subset(self, mask) -> FapTable:
         idx = np.flatnonzero(np.asarray(mask))
         return FapTable(self.values[idx], [self.labels[i] for i in idx],
-                        [self.performers[i] for i in idx], [self.sources[i] for i in idx])
+                        [self.performers[i] for i in idx], [self.sources[i] for i in idx],
+                        None if self.soft is None else self.soft[idx])
 
     def theta_index(self) -> np.ndarray:
         """(n,) expression index, -1 for neutral / unlabelled."""

@@ -101,7 +101,11 @@ def format_confusion(m: np.ndarray) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lab.model.evaluate", description=__doc__.splitlines()[0])
-    parser.add_argument("--csv", action="append", required=True, help="analyzer FAP CSV of the stills (repeatable)")
+    parser.add_argument("--all", action="store_true",
+                        help="every held-out row over the photo sets of ../shared/data (lab.model.heldout): "
+                             "LOSO and cross-set, own and generic neutral, confusion matrices, calm photos")
+    parser.add_argument("--cache", default="out/model_cache", help="with --all: where the analyzer's CSVs are kept")
+    parser.add_argument("--csv", action="append", help="analyzer FAP CSV of the stills (repeatable)")
     parser.add_argument("--labels", help="labels TSV (path, performer, posed_label ...)")
     parser.add_argument("--tsv-label", default="posed_label")
     parser.add_argument("--label-column")
@@ -112,6 +116,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--verbose", action="store_true")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
+    if args.all:
+        from lab.model.heldout import main_all
+        return main_all(args.cache, args.strength, args.iterations)
+    if not args.csv:
+        parser.error("give --csv (and labels), or --all")
     try:
         data = load_table(args.csv, args.labels, args.label_column, args.tsv_label)
         start = ExpressionModel.load(args.model) if args.model else expert_model()

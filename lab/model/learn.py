@@ -4,17 +4,20 @@
 
 1. Thresholds per FAP (FAPU): the pair of cut points, among fixed quantiles of the FAP's
    values in labelled expression frames (and >= MIN_CUT, so neutral stays low), with the
-   largest mutual information between the level and the label (`estimate_thresholds`).
+   largest mutual information between the level and the label, calm photos a seventh label
+   (`estimate_thresholds`).
    Unmeasured FAPs (41/42) keep the prior.
 2. f_max per FAP per expression: the F_MAX_QUANTILE quantile of that expression's values
    (stills are apex frames), clipped to [0, F_MAX_CAP x the largest Table VI value of the
    FAP's unit]: the tracker's extreme frames (a lip corner 0.75 MNS up) would otherwise set
    amplitudes the synthesizer's face cannot take. Unmeasured FAPs (41/42) keep the prior.
 3. CPTs by EM (Dempster et al.), because the AU layer is hidden: Theta is clamped to the
-   label (neutral/unlabelled rows: Theta unknown), the E-step is the model's exact
-   posterior over its hidden configurations (`protocol.model.compiled`), the M-step is the
-   MAP estimate under a Dirichlet prior = PRIOR_STRENGTH pseudo-counts spread as the
-   starting (expert) model. Where every node is observed this is maximum likelihood with
+   label, or weighted by a soft label (tcce_dev's observer shares), the E-step is the
+   model's exact posterior over its hidden branches and components (`lab.model.counts`),
+   the M-step is the MAP estimate under a Dirichlet prior = PRIOR_STRENGTH pseudo-counts
+   spread as the starting (expert) model.  Calm photos are faces on which no expression
+   node acts: they are counted on each FAP table's no-AU row (the leak, i.e. how much a calm
+   face measured against another calm photo moves), which is what keeps calm faces calm. Where every node is observed this is maximum likelihood with
    smoothing; the structural zeros and the deterministic FACS ORs stay fixed, which keeps the
    learned model inside the family the exact fast filter handles. (pyAgrum's
    BNLearner/useEM would smooth the zeros away, so we do not use it here.)
@@ -32,7 +35,8 @@ import numpy as np
 
 from protocol.facs import MEASURES
 from lab.model.calibrate import calibrate_neutral
-from lab.model.data import DataError, FapTable, read_fap_csv, read_labels_tsv
+from lab.model.counts import CountMap, Counts, expected_counts
+from lab.model.data import NEUTRAL, DataError, FapTable, read_fap_csv, read_labels_tsv
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
 from lab.model.prior import FMAX_BY_FAPU, expert_model
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
@@ -43,14 +47,15 @@ log = logging.getLogger(__name__)
 CUT_QUANTILES = np.round(np.arange(0.05, 0.951, 0.05), 2)  # candidate cut points (fixed, not tuned)
 F_MAX_QUANTILE = 0.9
 F_MAX_CAP = 2.0  # x the Table VI value of the FAP's unit (prior.FMAX_BY_FAPU): a physiological bound
-PRIOR_STRENGTH = 50.0  # Dirichlet pseudo-counts per row: best of the fixed grid {4, 20, 50, 100} by LOPO; nested check in README
+PRIOR_STRENGTH = 5.0  # Dirichlet pseudo-counts per row (see lab/model/README.md for the grid and the nested check)
 MIN_VALUES = 5
 MIN_CUT = 1.0  # FAPU: a cut point below this is measurement noise
 
 
 def _mutual_information(levels: np.ndarray, theta: np.ndarray) -> float:
-    """I(level; Theta) in nats from the empirical joint of two small integer arrays."""
-    joint = np.zeros((len(LEVELS), len(EXPRESSIONS)))
+    """I(level; label) in nats from the empirical joint of two small integer arrays (label 6:
+    a calm photo)."""
+    joint = np.zeros((len(LEVELS), len(EXPRESSIONS) + 1))
     np.add.at(joint, (levels, theta), 1.0)
     joint /= joint.sum()
     outer = joint.sum(axis=1, keepdims=True) @ joint.sum(axis=0, keepdims=True)
@@ -63,13 +68,17 @@ def estimate_thresholds(data: FapTable, prior: ExpressionModel) -> tuple[dict[st
 
     Candidates are the CUT_QUANTILES of the FAP's values in expression frames, kept only above
     MIN_CUT so that a neutral face (every value ~0) stays "low" (the neutral calibration rests
-    on that); the pair with the largest I(level; Theta) on the labelled frames wins. A
+    on that); the pair with the largest I(level; label) on the labelled frames wins, the calm
+    photos (if any) counting as a seventh label: a cut inside the spread of calm faces
+    measured against another calm photo of the same person would make noise read as an
+    expression, and the criterion sees that it tells calm from expression less well. A
     supervised discretization (as in Fayyad & Irani's entropy cut points) rather than "rest vs
     moving" by Table V, because real faces move FAPs that Table V does not list for them (eyes
     narrow in disgust and sadness: FAP 19/20), which made the rest quantile land above the
     very motions that tell expressions apart."""
     out, estimated = {}, 0
     theta = data.theta_index()
+    theta = np.where(np.array([lb == NEUTRAL for lb in data.labels], dtype=bool), len(EXPRESSIONS), theta)
     for j, k in enumerate(MEASURE_KEYS):
         col = data.values[:, j]
         ok = (theta >= 0) & ~np.isnan(col)
@@ -77,7 +86,7 @@ def estimate_thresholds(data: FapTable, prior: ExpressionModel) -> tuple[dict[st
         if not MEASURES[k].measured or len(x) < MIN_VALUES or len(set(y.tolist())) < 2:
             out[k] = tuple(prior.thresholds[j])
             continue
-        cands = np.unique(np.quantile(x, CUT_QUANTILES))
+        cands = np.unique(np.quantile(x[y < len(EXPRESSIONS)], CUT_QUANTILES))
         cands = cands[cands >= MIN_CUT]
         if len(cands) < 2:  # the FAP hardly ever acts in this data: everything low
             top = max(float(x.max()), MIN_CUT) if len(x) else MIN_CUT
@@ -112,62 +121,71 @@ def estimate_f_max(data: FapTable, prior: ExpressionModel) -> tuple[dict[str, di
     return out, estimated
 
 
-def _learnable_rows(name: str) -> list[int]:
-    node = NODES[name]
-    if node.role == "expression":
-        return [EXPRESSIONS.index(node.expression)]
-    if node.role in ("group", "au"):
-        return [1]  # the parent-"no" row is a structural zero
-    if node.role == "fap":
-        return list(range(2 ** len(node.parents)))
-    return []  # Theta (set per frame by the filter), FACS ORs (deterministic)
+def _theta_weights(model: ExpressionModel, levels: np.ndarray, theta: np.ndarray,
+                   soft: np.ndarray | None = None) -> np.ndarray:
+    """(n, 6): the row's soft label where given (its label's one-hot where not); a row
+    without one (neutral, unlabelled) gets the model's posterior from a uniform prior (the
+    E-step's Theta)."""
+    rho = np.zeros((len(theta), 6))
+    known = theta >= 0
+    rho[known, theta[known]] = 1.0
+    if soft is not None:
+        given = soft.sum(axis=1) > 0
+        rho[given] = soft[given] / soft[given].sum(axis=1, keepdims=True)
+        known = known | given
+    if (~known).any():
+        lik = model.compiled.likelihood_many(levels[~known])
+        rho[~known] = lik / lik.sum(axis=1, keepdims=True)
+    return rho
+
+
+def _leak_counts(calm_levels: np.ndarray | None) -> dict[str, np.ndarray]:
+    """FAP node -> (3,) how often the calm photos show each level of it."""
+    if calm_levels is None or len(calm_levels) == 0:
+        return {}
+    lv = np.asarray(calm_levels)
+    return {name: np.array([(lv[:, j] == level).sum() for level in range(len(LEVELS))], dtype=np.float64)
+            for j, name in enumerate(FAP_NODES)}
+
+
+def m_step(model: ExpressionModel, counts: Counts, prior: ExpressionModel, strength: float) -> ExpressionModel:
+    """MAP tables from expected counts under a Dirichlet prior of `strength` pseudo-counts per
+    row spread as `prior`; structural zeros and the FACS ORs stay as they are."""
+    cpts = {n: np.array(t) for n, t in model.cpts.items()}
+    for name, c in counts.fap.items():
+        cpts[name] = c + strength * prior.cpts[name]
+    for name in counts.yes:
+        r = EXPRESSIONS.index(NODES[name].expression) if NODES[name].role == "expression" else 1
+        yes = counts.yes[name][r] + strength * prior.cpts[name][r, 1]
+        cpts[name][r] = [counts.total[name][r] + strength - yes, yes]
+    return model.replace(cpts=cpts)
 
 
 def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
              prior: ExpressionModel | None = None, strength: float = PRIOR_STRENGTH,
-             iterations: int = 100, tol: float = 1e-7) -> tuple[ExpressionModel, list[float]]:
+             iterations: int = 100, tol: float = 1e-7, soft: np.ndarray | None = None,
+             calm_levels: np.ndarray | None = None) -> tuple[ExpressionModel, list[float]]:
     """EM for the CPTs. ``levels`` (n, n_fap) ints (-1 unobserved); ``theta`` (n,) expression
-    index or -1 (unknown). Returns the fitted model and the log-likelihood per iteration."""
+    index or -1 (unknown); ``soft`` (n, 6) optional soft labels (a zero row: unknown).
+    ``calm_levels`` (m, n_fap): calm photos, i.e. faces on which no expression node acts (the
+    paper's neutral): they are observations of each FAP table's no-AU row (its leak), counted
+    there directly - no hidden variable to infer, and no say in the onsets.
+    Returns the fitted model and the log-likelihood per iteration."""
     prior = prior or start
     model, history = start, []
     levels = np.asarray(levels)
     theta = np.asarray(theta)
-    # (n_fap * 3, n): row 3j + lv is 1 where FAP j was seen at level lv.  One product with the
-    # posterior then gives every FAP level's expected count per configuration (reading the
-    # (n, N) posterior once, instead of once per FAP and level).
-    seen = np.stack([levels == lv for lv in range(3)], axis=2).reshape(len(levels), -1).T.astype(np.float64)
+    leak = _leak_counts(calm_levels)
     for it in range(iterations):
-        c = model.compiled
-        lik = c.config_likelihood(levels)  # (n, N)
-        known = theta >= 0
-        lik[known] *= (c.theta_of[None, :] == theta[known, None])
-        total = lik.sum(axis=1)
-        if np.any(total <= 0):
-            raise ModelError("a training row has zero probability under the model")
-        history.append(float(np.log(total).sum()))
-        post = lik / total[:, None]
-        mass = post.sum(axis=0)  # (N,)
-        seen_mass = seen @ post  # (n_fap * 3, N)
-        cpts = {n: np.array(t) for n, t in model.cpts.items()}
-        for name, node in NODES.items():
-            rows = _learnable_rows(name)
-            if not rows:
-                continue
-            counts = np.zeros_like(cpts[name])
-            if node.role == "fap":
-                j = FAP_NODES.index(name)
-                for lv in range(3):
-                    counts[:, lv] = np.bincount(c.fap_rows[j], weights=seen_mass[3 * j + lv], minlength=len(counts))
-            else:
-                v = c.values[:, c.col[name]]
-                if node.role == "expression":
-                    in_row = c.theta_of == rows[0]
-                else:
-                    in_row = c.values[:, c.col[node.parents[0]]] == 1
-                counts[rows[0]] = [mass[in_row & (v == 0)].sum(), mass[in_row & (v == 1)].sum()]
-            for r in rows:
-                cpts[name][r] = counts[r] + strength * prior.cpts[name][r]
-        model = model.replace(cpts=cpts)
+        cmap = CountMap(model.compiled, model.cpts)
+        try:
+            counts = expected_counts(cmap, levels, _theta_weights(model, levels, theta, soft))
+        except ValueError as exc:
+            raise ModelError(f"EM: {exc}") from None
+        for name, c in leak.items():
+            counts.fap[name][0] += c
+        history.append(counts.loglik)
+        model = m_step(model, counts, prior, strength)
         if it > 0 and abs(history[-1] - history[-2]) <= tol * max(1.0, abs(history[-1])):
             break
     return model, history
@@ -175,29 +193,27 @@ def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
 
 def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
           strength: float = PRIOR_STRENGTH, source_note: str = "the given data",
-          evidence_weight: float | None = None, evidence_note: str = "") -> tuple[ExpressionModel, dict]:
+          evidence_weight: float | None = None, evidence_note: str = "",
+          calm_in_em: bool = False, calm_leak: bool = True) -> tuple[ExpressionModel, dict]:
+    """Cut points (from every row, calm photos included), f_max, then the CPTs by EM on the
+    expression rows (their soft labels where the table has them); calm photos count as
+    observations of the FAP tables' no-AU row (`calm_leak`) or, with `calm_in_em`, enter EM
+    with Theta unknown.  Then the neutral calibration of the onsets."""
     thresholds, n_th = estimate_thresholds(data, start)
     f_max, n_fm = estimate_f_max(data, start)
     staged = start.replace(thresholds=thresholds, f_max=f_max)
-    levels = staged.discretize_array(data.values)
-    model, history = fit_cpts(levels, data.theta_index(), staged, strength=strength, iterations=iterations)
-    model = calibrate_neutral(model)
-    counts = {lb: sum(1 for x in data.labels if x == lb) for lb in (*EXPRESSIONS, "neutral", None)}
+    calm = np.array([lb == NEUTRAL for lb in data.labels], dtype=bool)
+    calm_levels = staged.discretize_array(data.values[calm]) if calm_leak else None
+    counts = {lb: sum(1 for x in data.labels if x == lb) for lb in (*EXPRESSIONS, NEUTRAL, None)}
     desc = ", ".join(f"{k or 'unlabelled'} {v}" for k, v in counts.items() if v)
-    prov = dict(start.provenance)
-    prov["thresholds"] = (f"estimated from {source_note} ({len(data)} rows: {desc}) for {n_th} of "
-                          f"{len(MEASURE_KEYS)} FAPs: the pair of candidate cut points (quantiles "
-                          f"{CUT_QUANTILES[0]:g}..{CUT_QUANTILES[-1]:g} step 0.05 of the expression frames' values, "
-                          f">= {MIN_CUT:g} FAPU) with the largest mutual information between level and label; "
-                          "the rest kept from: " + start.provenance.get("thresholds", "?"))
-    prov["f_max"] = (f"estimated from {source_note}: q{F_MAX_QUANTILE:g} of each expression's values, clipped "
-                     f"to [0, {F_MAX_CAP:g} x the largest Table VI value of the FAP's unit] "
-                     f"({n_fm} FAP x expression cells); 41/42 and cells with < 3 values kept from the prior")
-    note = (f"EM ({len(history)} iterations, log-likelihood {history[0]:.1f} -> {history[-1]:.1f}) on {source_note}, "
-            f"Theta clamped to the label, Dirichlet prior of {strength:g} pseudo-counts per row from the "
-            "starting model; structural zeros and FACS ORs fixed")
-    prov["cpt.expression_au_layers"] = note + "; start: " + start.provenance.get("cpt.expression_au_layers", "?")
-    prov["cpt.fap_layer"] = note + "; start: " + start.provenance.get("cpt.fap_layer", "?")
+    if not calm_in_em:
+        data = data.subset(data.theta_index() >= 0)
+    levels = staged.discretize_array(data.values)
+    model, history = fit_cpts(levels, data.theta_index(), staged, strength=strength, iterations=iterations,
+                              soft=data.soft, calm_levels=calm_levels)
+    model = calibrate_neutral(model)
+    prov = _provenance(start.provenance, f"{source_note} ({desc})", n_th, n_fm, history, strength,
+                       soft=data.soft is not None, calm=int(calm.sum()) if calm_leak else 0)
     changes = {}
     if evidence_weight is not None:
         changes["evidence_weight"] = evidence_weight
@@ -206,6 +222,28 @@ def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
     report = {"rows": len(data), "thresholds_estimated": n_th, "f_max_estimated": n_fm,
               "iterations": len(history), "loglik": history}
     return model, report
+
+
+def _provenance(start: dict, source: str, n_th: int, n_fm: int, history: list[float], strength: float,
+                soft: bool, calm: int) -> dict:
+    prov = dict(start)
+    prov["thresholds"] = (f"estimated from {source} for {n_th} of {len(MEASURE_KEYS)} FAPs: the pair of candidate "
+                          f"cut points (quantiles {CUT_QUANTILES[0]:g}..{CUT_QUANTILES[-1]:g} step 0.05 of the "
+                          f"expression frames' values, >= {MIN_CUT:g} FAPU) with the largest mutual information "
+                          "between level and label (calm photos a seventh label); the rest kept from: "
+                          + start.get("thresholds", "?"))
+    prov["f_max"] = (f"estimated from {source}: q{F_MAX_QUANTILE:g} of each expression's values, clipped "
+                     f"to [0, {F_MAX_CAP:g} x the largest Table VI value of the FAP's unit] "
+                     f"({n_fm} FAP x expression cells); 41/42 and cells with < 3 values kept from the prior")
+    note = (f"EM ({len(history)} iterations, log-likelihood {history[0]:.1f} -> {history[-1]:.1f}) on {source}, "
+            + ("Theta weighted by the soft labels (observers' shares where given)" if soft else
+               "Theta clamped to the label")
+            + (f", {calm} calm photos counted on the FAP tables' no-AU rows" if calm else "")
+            + f", Dirichlet prior of {strength:g} pseudo-counts per row from the starting model; "
+              "structural zeros and FACS ORs fixed")
+    prov["cpt.expression_au_layers"] = note + "; start: " + start.get("cpt.expression_au_layers", "?")
+    prov["cpt.fap_layer"] = note + "; start: " + start.get("cpt.fap_layer", "?")
+    return prov
 
 
 def load_table(csvs: list[str], labels: str | None, label_column: str | None,

@@ -12,6 +12,8 @@ learner (`lab.model.learn`) uses them as the starting point and as a Dirichlet p
   GROUP_AUXILIARY (auxiliary AUs only accompany primary ones, Sec. V-A); AU nodes present
   with their group with AU_PRIMARY / AU_AUXILIARY - a primary AU is a stronger cue, which
   the paper says "is quantified by their conditional probabilities". Zero otherwise.
+  An AU node Table V does not list (added for the data, `protocol.model.structure`) starts
+  at AU_ADDED: the expert does not expect it, the data may say otherwise.
 * FACS AU nodes: deterministic OR (structure, no parameters).
 * FAP nodes: noisy-MAX over their FACS AUs. With no AU acting the FAP follows LEAK (mostly
   low: measurement noise); each acting AU independently pushes it to a level drawn from its
@@ -33,6 +35,7 @@ from protocol.vocabulary import EXPRESSIONS
 ONSET = 0.7
 GROUP_PRIMARY, GROUP_AUXILIARY = 0.95, 0.6
 AU_PRIMARY, AU_AUXILIARY = 0.85, 0.5
+AU_ADDED = 0.1
 LEAK = np.array([0.85, 0.12, 0.03])
 PUSH = {
     "low": np.array([0.55, 0.40, 0.05]),
@@ -51,10 +54,11 @@ STAY = 0.95
 
 PROVENANCE = {
     "structure": "Fig. 8 from Tables III (AU->FAP, protocol.facs.AU_FAPS) and V (expression->AU, "
-                 "protocol.facs.TABLE_V); FACS AU nodes are deterministic ORs (protocol.model.structure).",
+                 "protocol.facs.TABLE_V), plus an auxiliary node per expression for every FACS AU Table V "
+                 "gives it no node for; FACS AU nodes are deterministic ORs (protocol.model.structure).",
     "cpt.expression_au_layers": f"expert prior (lab.model.prior): onset <= {ONSET} (neutral-calibrated), groups "
                                 f"{GROUP_PRIMARY}/{GROUP_AUXILIARY}, AUs {AU_PRIMARY}/{AU_AUXILIARY} "
-                                "(primary/auxiliary), structural zeros elsewhere.",
+                                f"(primary/auxiliary), links Table V lacks {AU_ADDED}, structural zeros elsewhere.",
     "cpt.fap_layer": f"expert prior: noisy-MAX, leak {LEAK.tolist()}, push distributions {dict((k, v.tolist()) for k, v in PUSH.items())}.",
     "thresholds": f"placeholder, not measured: {THRESHOLD_FRACTIONS} x the FAPU's placeholder f_max; "
                   "replace by `python -m lab.model.learn`.",
@@ -93,7 +97,7 @@ def expert_cpts() -> dict[str, np.ndarray]:
         elif node.role == "group":
             cpts[node.name] = _binary(GROUP_PRIMARY if node.primary else GROUP_AUXILIARY)
         elif node.role == "au":
-            cpts[node.name] = _binary(AU_PRIMARY if node.primary else AU_AUXILIARY)
+            cpts[node.name] = _binary(AU_ADDED if not node.table_v else AU_PRIMARY if node.primary else AU_AUXILIARY)
         elif node.role == "facs":
             cpts[node.name] = np.array([[0.0, 1.0] if any(c) else [1.0, 0.0]
                                         for c in itertools.product((0, 1), repeat=len(node.parents))])

@@ -5,22 +5,23 @@ from __future__ import annotations
 import numpy as np
 
 from protocol.model.model import ExpressionModel
+from protocol.model.structure import FAP_NODES, NODES, THETA
 
 
 def sample_levels(model: ExpressionModel, theta: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """FAP levels (n, n_fap) drawn from the BN given each row's Theta index (n,)."""
-    c = model.compiled
+    """FAP levels (n, n_fap) drawn from the BN given each row's Theta index (n,): every node
+    in topological order from its CPT row (first parent most significant)."""
     theta = np.asarray(theta)
-    configs = np.empty(len(theta), dtype=np.int64)
-    for t in np.unique(theta):
-        idx = np.flatnonzero(theta == t)
-        seg = np.flatnonzero(c.theta_of == t)
-        w = c.weights[seg] / c.weights[seg].sum()
-        configs[idx] = rng.choice(seg, size=len(idx), p=w)
-    probs = c.table[:, :3, :][:, :, configs]  # (n_fap, 3, n)
-    cdf = np.cumsum(probs, axis=1)
-    u = rng.random((probs.shape[0], 1, len(theta)))
-    return (u > cdf[:, :2, :]).sum(axis=1).T.astype(np.int8)
+    state = {THETA: theta}
+    for name, node in NODES.items():
+        if name == THETA:
+            continue
+        row = np.zeros(len(theta), dtype=np.int64)
+        for p in node.parents:
+            row = row * len(NODES[p].states) + state[p]
+        cdf = np.cumsum(model.cpts[name][row], axis=1)
+        state[name] = (rng.random((len(theta), 1)) > cdf[:, :-1]).sum(axis=1)
+    return np.stack([state[f] for f in FAP_NODES], axis=1).astype(np.int8)
 
 
 def levels_to_values(model: ExpressionModel, levels: np.ndarray, rng: np.random.Generator) -> np.ndarray:

@@ -6,34 +6,63 @@ call. The model's structure makes exact inference a small sum:
 
 * an expression node can be "yes" only under its own Theta state, a group only when its
   expression node is "yes", an AU node only when its group is "yes" (structural zeros,
-  checked on load), and the FACS AU nodes are deterministic ORs;
-* so given Theta = theta, every hidden node outside theta's subtree is "no", and the
-  hidden layer has at most 2**12 joint states (anger: 1 expression + 2 group + 9 AU nodes),
-  of which ~1100 have nonzero probability over all six expressions.
+  checked on load), and the FACS AU nodes are deterministic ORs; so given Theta = t every
+  hidden node outside t's subtree is "no";
+* a *branch* of t fixes its expression node and groups (expression off; or on with each of
+  its <= 2 groups on or off): given the branch, t's AU nodes are independent coins;
+* a FAP depends only on its FACS AUs, so t's AU nodes fall into *components* (two nodes are
+  connected when they share a FACS AU or both reach one FAP; the mouth's AUs 10, 12, 16, 20,
+  24-27 form the largest, 2**8 configurations), and every FAP belongs to one component (or,
+  untouched by t's nodes, to t's "rest": all its parents off).
 
-We enumerate those configurations c once, with their weights w_c = P(c | theta), and the
-table ``T[j, level, c] = P(FAP_j = level | FACS AUs of c)`` (level 3 = unobserved -> 1).
 Then, exactly (Eq. 7 with the sum over the hidden layer done in closed form):
 
-    P(e | theta) = sum_{c in theta} w_c * prod_j T[j, e_j, c]
-    P(FAP_j = l | theta) = sum_{c in theta} w_c * T[j, l, c]      (synthesis, Eq. 10)
+    P(e | t) = sum_b pi_b  prod_C  sum_{x in C} W_bC(x) prod_{j in C} P(e_j | FACS AUs of x)
+
+with pi_b the branch's probability and W_bC(x) the probability of the component's AU nodes
+being x in that branch.  ``x`` runs over <= 400 component configurations in all, and the
+same arrays give the synthesis end's P(FAP_j = level | t) (Eq. 10).
 """
 
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 
 import numpy as np
 
 from protocol.model.structure import FAP_NODES, NODES, THETA, subtree
-from protocol.vocabulary import EXPRESSIONS
+from protocol.vocabulary import EXPRESSION_ABBREVIATIONS, EXPRESSIONS
 
 MISSING = 3  # level index of an unobserved FAP in the compiled table
-_ROWS_PER_BLOCK = 128  # frames per pass of `config_likelihood`: 128 x ~1100 configurations ~ 1 MB
+_LEVELS = 3
 
 
 class StructureError(ValueError):
     """The model's tables break a structural zero the exact fast inference relies on."""
+
+
+@dataclass(frozen=True)
+class Component:
+    """AU nodes of one expression's subtree that share FAPs, and the FAPs they reach.
+
+    nodes: hidden AU node names; configs: (2**k, k) 0/1 of those nodes (row 0: all off);
+    faps: indices into FAP_NODES; rows: (len(faps), 2**k) the CPT row of each FAP per config."""
+
+    theta: int
+    nodes: tuple[str, ...]
+    configs: np.ndarray
+    faps: np.ndarray
+    rows: np.ndarray
+
+
+@dataclass(frozen=True)
+class Branch:
+    """An expression node and group states of one subtree: ``groups`` None = expression off."""
+
+    theta: int
+    groups: dict[str, int] | None
+    probability: float  # pi_b = P(branch | Theta = theta)
 
 
 def _check_rows_off(name: str, table: np.ndarray, rows: list[int], why: str) -> None:
@@ -42,53 +71,144 @@ def _check_rows_off(name: str, table: np.ndarray, rows: list[int], why: str) -> 
             raise StructureError(f"{name}: P({name}=yes | {why}) must be 0, got {table[r, 1]!r}")
 
 
+def _components(t: int) -> list[Component]:
+    """Connected components of expression t's AU nodes (union-find), plus t's rest."""
+    aus = [n for n in subtree(EXPRESSIONS[t]) if NODES[n].role == "au"]
+    root = {n: n for n in aus}
+
+    def find(n):
+        while root[n] != n:
+            root[n] = root[root[n]]
+            n = root[n]
+        return n
+
+    holders: dict[int, list[str]] = {}
+    for n in aus:
+        for au in NODES[n].aus:
+            holders.setdefault(au, []).append(n)
+    linked = [ns for ns in holders.values()]
+    linked += [[n for p in NODES[f].parents for n in holders.get(NODES[p].aus[0], [])] for f in FAP_NODES]
+    for group in linked:
+        for n in group[1:]:
+            root[find(n)] = find(group[0])
+    out, covered = [], set()
+    for r in dict.fromkeys(find(n) for n in aus):
+        members = tuple(n for n in aus if find(n) == r)
+        configs = np.array(list(itertools.product((0, 1), repeat=len(members))), dtype=np.int8)
+        facs = {au: np.zeros(len(configs), dtype=np.int64) for au in {a for m in members for a in NODES[m].aus}}
+        for c, m in enumerate(members):
+            for au in NODES[m].aus:
+                facs[au] |= configs[:, c]
+        faps = [j for j, f in enumerate(FAP_NODES) if any(NODES[p].aus[0] in facs for p in NODES[f].parents)]
+        out.append(Component(t, members, configs, np.array(faps, dtype=np.int64), _rows(faps, facs, len(configs))))
+        covered |= set(faps)
+    rest = [j for j in range(len(FAP_NODES)) if j not in covered]
+    if rest:
+        out.append(Component(t, (), np.zeros((1, 0), dtype=np.int8), np.array(rest, dtype=np.int64),
+                             np.zeros((len(rest), 1), dtype=np.int64)))
+    return out
+
+
+def _rows(faps: list[int], facs: dict[int, np.ndarray], n: int) -> np.ndarray:
+    """CPT row (first parent most significant) of each FAP under each configuration."""
+    rows = np.zeros((len(faps), n), dtype=np.int64)
+    for i, j in enumerate(faps):
+        for p in NODES[FAP_NODES[j]].parents:
+            rows[i] = rows[i] * 2 + facs.get(NODES[p].aus[0], 0)
+    return rows
+
+
+def _branches(t: int, cpts: dict[str, np.ndarray]) -> list[Branch]:
+    expr = EXPRESSION_ABBREVIATIONS[EXPRESSIONS[t]]
+    onset = float(cpts[expr][t, 1])
+    groups = [n for n in subtree(EXPRESSIONS[t]) if NODES[n].role == "group"]
+    out = [Branch(t, None, 1.0 - onset)]
+    for states in itertools.product((0, 1), repeat=len(groups)):
+        p = onset * np.prod([cpts[g][1, s] for g, s in zip(groups, states)])
+        out.append(Branch(t, dict(zip(groups, states)), float(p)))
+    return out
+
+
+def node_weights(component: Component, branch: Branch, cpts: dict[str, np.ndarray]) -> np.ndarray:
+    """(2**k,) W_bC(x): probability of each configuration of the component's nodes in the branch."""
+    w = np.ones(len(component.configs))
+    for c, name in enumerate(component.nodes):
+        on = branch.groups is not None and branch.groups[NODES[name].parents[0]] == 1
+        p = float(cpts[name][1, 1]) if on else 0.0
+        w *= np.where(component.configs[:, c] == 1, p, 1.0 - p)
+    return w
+
+
 class CompiledModel:
     def __init__(self, cpts: dict[str, np.ndarray]):
         self._validate(cpts)
-        hidden = [n for n in NODES.values() if n.role in ("expression", "group", "au", "facs")]
-        self.hidden_names = tuple(n.name for n in hidden)
-        col = {name: i for i, name in enumerate(self.hidden_names)}
-        theta_of, weights, values = [], [], []
-        for t, expr in enumerate(EXPRESSIONS):
-            sub = subtree(expr)
-            bits = np.array(list(itertools.product((0, 1), repeat=len(sub))), dtype=np.int8)
-            w = np.ones(len(bits))
-            local = {name: bits[:, i] for i, name in enumerate(sub)}
-            for name in sub:
-                node = NODES[name]
-                parent_value = np.full(len(bits), t) if node.parents[0] == THETA else local[node.parents[0]]
-                w *= cpts[name][parent_value, local[name]]
-            keep = w > 0
-            v = np.zeros((int(keep.sum()), len(hidden)), dtype=np.int8)
-            for name in sub:
-                v[:, col[name]] = local[name][keep]
-            for node in hidden:
-                if node.role == "facs":  # deterministic OR (validated)
-                    v[:, col[node.name]] = v[:, [col[p] for p in node.parents]].max(axis=1)
-            theta_of.append(np.full(len(v), t))
-            weights.append(w[keep])
-            values.append(v)
-        self.theta_of = np.concatenate(theta_of)
-        self.weights = np.concatenate(weights)
-        self.values = np.concatenate(values)  # (N, n_hidden) 0/1 of every hidden node
-        self.starts = np.searchsorted(self.theta_of, np.arange(len(EXPRESSIONS)))
-        n = len(self.weights)
-        # Row of each FAP's CPT that configuration c selects (first parent = most significant bit).
-        self.fap_rows = np.zeros((len(FAP_NODES), n), dtype=np.int64)
-        self.table = np.ones((len(FAP_NODES), 4, n))
-        for j, name in enumerate(FAP_NODES):
-            for p in NODES[name].parents:
-                self.fap_rows[j] = self.fap_rows[j] * 2 + self.values[:, col[p]]
-            self.table[j, :3, :] = cpts[name][self.fap_rows[j]].T
-        self.col = col
-        # Flattened view for one-gather-per-frame likelihoods: row j*4 + level.
-        self._flat = self.table.reshape(len(FAP_NODES) * 4, n)
-        self._offsets = np.arange(len(FAP_NODES)) * 4
-        # P(FAP_j = level | theta), (6, n_fap, 3): the synthesis end's whole model.
-        self.fap_given_theta = np.stack([
-            np.add.reduceat(self.weights * self.table[j, :3, :], self.starts, axis=1).T
-            for j in range(len(FAP_NODES))
-        ], axis=1)
+        self.components = [c for t in range(len(EXPRESSIONS)) for c in _components(t)]
+        self.branches = [b for t in range(len(EXPRESSIONS)) for b in _branches(t, cpts)]
+        self._compile_factors(cpts)
+        self._compile_mixture(cpts)
+        self.fap_given_theta = self._fap_marginals(cpts)  # (6, n_fap, 3): the synthesis end's whole model
+
+    # ---- compilation ------------------------------------------------------------------
+    def _compile_factors(self, cpts) -> None:
+        """One flat table of P(FAP_j = level | row), and per component configuration the
+        indices of the table entries whose product is its leaf likelihood."""
+        self.n_rows = np.array([cpts[f].shape[0] for f in FAP_NODES])
+        self.table_offset = np.concatenate([[0], np.cumsum(4 * self.n_rows)[:-1]])
+        flat = []
+        for f in FAP_NODES:
+            t = np.ones((4, cpts[f].shape[0]))
+            t[:_LEVELS] = cpts[f].T
+            flat.append(t.ravel())
+        self.table = np.concatenate(flat)
+        fap, row, start = [], [], []
+        self.config_offset = []  # first global configuration index of each component
+        for comp in self.components:
+            self.config_offset.append(len(start))
+            for x in range(len(comp.configs)):
+                start.append(len(fap))
+                fap += comp.faps.tolist()
+                row += comp.rows[:, x].tolist()
+        self.n_configs = len(start)
+        self._fac_fap = np.array(fap, dtype=np.int64)
+        self._fac_base = self.table_offset[self._fac_fap] + np.array(row, dtype=np.int64)
+        self._fac_stride = self.n_rows[self._fac_fap]
+        self._fac_start = np.array(start, dtype=np.int64)
+
+    def _compile_mixture(self, cpts) -> None:
+        """Entries (weight, configuration) summed per (branch, component), multiplied per branch,
+        weighted by pi_b and summed per Theta."""
+        weight, config, bc_start, b_start, prob, theta_start = [], [], [], [], [], []
+        for b in self.branches:
+            if b.theta == len(theta_start):
+                theta_start.append(len(b_start))
+            b_start.append(len(bc_start))
+            prob.append(b.probability)
+            for comp, offset in zip(self.components, self.config_offset):
+                if comp.theta != b.theta:
+                    continue
+                w = node_weights(comp, b, cpts)
+                keep = np.flatnonzero(w > 0)
+                bc_start.append(len(weight))
+                weight += w[keep].tolist()
+                config += (offset + keep).tolist()
+        self._mix_weight = np.array(weight)
+        self._mix_config = np.array(config, dtype=np.int64)
+        self._bc_start = np.array(bc_start, dtype=np.int64)
+        self._b_start = np.array(b_start, dtype=np.int64)
+        self.branch_probability = np.array(prob)
+        self._theta_start = np.array(theta_start, dtype=np.int64)
+        self.branch_theta = np.array([b.theta for b in self.branches])
+
+    def _fap_marginals(self, cpts) -> np.ndarray:
+        out = np.zeros((len(EXPRESSIONS), len(FAP_NODES), _LEVELS))
+        for b in self.branches:
+            for comp in self.components:
+                if comp.theta != b.theta:
+                    continue
+                w = node_weights(comp, b, cpts)
+                for i, j in enumerate(comp.faps):
+                    out[b.theta, j] += b.probability * (w @ cpts[FAP_NODES[j]][comp.rows[i]])
+        return out
 
     @staticmethod
     def _validate(cpts: dict[str, np.ndarray]) -> None:
@@ -105,29 +225,27 @@ class CompiledModel:
                     want = [0.0, 1.0] if any(config) else [1.0, 0.0]
                     if list(table[r]) != want:
                         raise StructureError(f"{node.name} must be the deterministic OR of {node.parents}")
+        assert NODES[THETA].role == "theta"
 
-    def levels_index(self, levels: np.ndarray) -> np.ndarray:
-        """Levels (n_fap,) with -1 for unobserved -> row indices into the flattened table."""
-        lv = np.where(levels < 0, MISSING, levels)
-        return self._offsets + lv
-
-    def likelihood(self, levels: np.ndarray) -> np.ndarray:
-        """P(e | Theta) for one frame, (6,); ``levels`` (n_fap,) ints, -1 = unobserved."""
-        rows = self._flat[self.levels_index(levels)]
-        joint = self.weights * rows.prod(axis=0)
-        return np.add.reduceat(joint, self.starts)
-
+    # ---- inference --------------------------------------------------------------------
     def config_likelihood(self, levels: np.ndarray) -> np.ndarray:
-        """P(e | c) * w_c for many frames, (n, N); ``levels`` (n, n_fap). Used by EM."""
-        levels = np.asarray(levels)
-        lv = np.where(levels < 0, MISSING, levels)
-        out = np.tile(self.weights, (len(levels), 1))
-        for start in range(0, len(out), _ROWS_PER_BLOCK):  # a block stays in cache over the 33 products
-            block, block_lv = out[start:start + _ROWS_PER_BLOCK], lv[start:start + _ROWS_PER_BLOCK]
-            for j in range(len(FAP_NODES)):
-                block *= self.table[j][block_lv[:, j]]
-        return out
+        """(n, n_configs) prod_{j in C} P(e_j | FACS AUs of x) for every component configuration
+        x; ``levels`` (n, n_fap) ints, -1 = unobserved."""
+        lv = np.asarray(levels)
+        lv = np.where(lv < 0, MISSING, lv)
+        entries = self.table[self._fac_base + lv[:, self._fac_fap] * self._fac_stride]
+        return np.multiply.reduceat(entries, self._fac_start, axis=1)
+
+    def branch_likelihood(self, levels: np.ndarray) -> np.ndarray:
+        """(n, n_branches) P(e | branch) = prod_C sum_x W_bC(x) L_C(x)."""
+        leaf = self.config_likelihood(levels)
+        mixed = np.add.reduceat(leaf[:, self._mix_config] * self._mix_weight, self._bc_start, axis=1)
+        return np.multiply.reduceat(mixed, self._b_start, axis=1)
 
     def likelihood_many(self, levels: np.ndarray) -> np.ndarray:
         """P(e | Theta) for many frames, (n, 6)."""
-        return np.add.reduceat(self.config_likelihood(levels), self.starts, axis=1)
+        return np.add.reduceat(self.branch_likelihood(levels) * self.branch_probability, self._theta_start, axis=1)
+
+    def likelihood(self, levels: np.ndarray) -> np.ndarray:
+        """P(e | Theta) for one frame, (6,); ``levels`` (n_fap,) ints, -1 = unobserved."""
+        return self.likelihood_many(np.asarray(levels)[None])[0]

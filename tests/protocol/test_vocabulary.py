@@ -47,8 +47,8 @@ def test_measure_signs_follow_the_standard_directions():
 
 def test_every_au_of_table_v_is_coded_by_faps():
     used = {au for e in TABLE_V.values() for group in e.primary + e.auxiliary for au in group}
-    assert used == set(ACTION_UNITS)
-    assert all(AU_FAPS[au] for au in used)
+    assert set(ACTION_UNITS) - used == {43}  # eyes closed: ours, beyond Table IV (see protocol.facs)
+    assert all(AU_FAPS[au] for au in ACTION_UNITS)
     assert set(TABLE_V) == set(EXPRESSIONS)
 
 

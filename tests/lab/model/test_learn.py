@@ -32,7 +32,12 @@ def test_em_recovers_what_the_data_identifies(model, rng):
     # P(FAP levels | Theta) is what labelled FAP data pins down.
     err_prior = np.abs(model.compiled.fap_given_theta - truth.compiled.fap_given_theta).max()
     err_fit = np.abs(fitted.compiled.fap_given_theta - truth.compiled.fap_given_theta).max()
-    assert err_fit < 0.06 and err_fit < 0.5 * err_prior
+    # The sample's own level frequencies per (Theta, FAP): what a structure-free estimate gets
+    # (its worst cell of the 594 is a few sampling s.d. off); EM with the true structure does as well.
+    freq = np.stack([np.stack([(levels[theta == t] == lv).mean(axis=0) for lv in range(3)], axis=1)
+                     for t in range(6)])
+    err_freq = np.abs(freq - truth.compiled.fap_given_theta).max()
+    assert err_fit < 0.5 * err_prior and err_fit <= 1.05 * err_freq
     # The leak row (no AU acting) of a FAP seen in every frame is recovered directly.
     j = MEASURE_KEYS.index("61")
     assert np.abs(fitted.cpts["FAP61"][0] - truth.cpts["FAP61"][0]).max() < 0.05

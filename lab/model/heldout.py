@@ -1,0 +1,222 @@
+"""Held-out accuracy of the model's learning recipe over the photo sets (`lab.model.datasets`).
+
+Every figure is held out: a model is learned (`lab.model.learn.learn`, from the expert prior)
+on photos of *other* people and scored on the rest.
+
+* within a set, leave-one-subject-out (LOSO): for each person, learn on every other person
+  of the training sets and score that person's photos; "trained on" names the sets;
+* across sets: learn on whole sets, score another set whose people it never saw.
+
+A photo is scored as a still (one filter step from the uniform prior, `ExpressionFilter.classify`
+semantics): top-1 accuracy against its label (tcce: the observers' majority), the confusion
+matrix, and, on calm photos, the mean largest probability (neutral = uniform = 0.167; the
+target is <= 0.35), with the evidence weight the recipe fits on its own training people.
+Photos measured against the person's calm photo ("own") and against the generic face
+("generic") are separate rows; a model for one mode is learned on photos measured the same way.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from lab.model.data import FapTable
+from lab.model.datasets import LabelledTable
+from lab.model.evaluate import fit_evidence_weight
+from protocol.model.model import ExpressionModel
+from protocol.vocabulary import EXPRESSIONS
+
+log = logging.getLogger(__name__)
+
+
+def concat(tables: list[FapTable]) -> FapTable:
+    soft = None
+    if any(t.soft is not None for t in tables):
+        soft = np.concatenate([t.soft if t.soft is not None else _one_hot(t) for t in tables])
+    return FapTable(np.concatenate([t.values for t in tables]), [x for t in tables for x in t.labels],
+                    [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft)
+
+
+def _one_hot(t: FapTable) -> np.ndarray:
+    theta = t.theta_index()
+    out = np.zeros((len(t), 6))
+    out[theta >= 0, theta[theta >= 0]] = 1.0
+    return out
+
+
+@dataclass
+class Scores:
+    """Held-out probabilities of one row of the table."""
+
+    name: str
+    y: np.ndarray  # (m,) label index of the expression photos
+    p: np.ndarray  # (m, 6) P(Theta | e) of those photos
+    calm: np.ndarray  # (k, 6) P(Theta | e) of the calm photos
+    notes: list[str] = field(default_factory=list)
+
+    @property
+    def accuracy(self) -> float:
+        return float(np.mean(self.p.argmax(axis=1) == self.y)) if len(self.y) else float("nan")
+
+    @property
+    def calm_max(self) -> float:
+        return float(self.calm.max(axis=1).mean()) if len(self.calm) else float("nan")
+
+    def confusion(self) -> np.ndarray:
+        m = np.zeros((6, 6), dtype=int)
+        np.add.at(m, (self.y, self.p.argmax(axis=1)), 1)
+        return m
+
+
+def still_posteriors(model: ExpressionModel, table: FapTable) -> np.ndarray:
+    """(n, 6) P(Theta | e) of each row as a still: uniform prior, the model's still weight."""
+    lik = model.compiled.likelihood_many(model.discretize_array(table.values))
+    top = lik.max(axis=1, keepdims=True)
+    lik = (lik / np.where(top > 0, top, 1.0)) ** model.evidence_weight
+    return lik / lik.sum(axis=1, keepdims=True)
+
+
+def _score(model: ExpressionModel, table: FapTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    p = still_posteriors(model, table)
+    theta = table.theta_index()
+    calm = np.array([lb == "neutral" for lb in table.labels])
+    return theta[theta >= 0], p[theta >= 0], p[calm]
+
+
+def cross_set(name: str, fit, train: list[LabelledTable], test: LabelledTable) -> Scores:
+    """Learn on whole sets, score another set."""
+    model = fit([t.table for t in train])
+    y, p, _ = _score(model, test.table)
+    return Scores(name, y, p, np.zeros((0, 6)), ["calm photos: see the LOSO rows (the still weight is fitted held out there)"])
+
+
+def leave_one_subject_out(name: str, fit, test: LabelledTable, others: list[LabelledTable]) -> Scores:
+    """For each person of `test`: learn on the set's other people and on every table of
+    `others` (whole), score that person's photos.  The still weight of each person's
+    probabilities is fitted on every *other* person's held-out probabilities (cross-validated
+    temperature scaling), so no person's own labels set it."""
+    subjects = sorted({s for s in test.table.performers if s is not None})
+    people = np.array(test.table.performers)
+    y, p, calm, who, calm_who = [], [], [], [], []
+    for s in subjects:
+        rest = test.table.subset(people != s)
+        model = fit([rest] + [t.table for t in others]).replace(evidence_weight=1.0)
+        ys, ps, cs = _score(model, test.table.subset(people == s))
+        y.append(ys)
+        p.append(ps)
+        calm.append(cs)
+        who += [s] * len(ys)
+        calm_who += [s] * len(cs)
+        log.info("%s: subject %s done", name, s)
+    y, p, calm = np.concatenate(y), np.concatenate(p), np.concatenate(calm)
+    who, calm_who = np.array(who), np.array(calm_who)
+    weights = []
+    for s in subjects:
+        w = fit_evidence_weight(y[who != s], p[who != s])[0]
+        p[who == s] = _temper(p[who == s], w)
+        calm[calm_who == s] = _temper(calm[calm_who == s], w)
+        weights.append(w)
+    notes = [f"still weight per person (fitted on the others): {min(weights):g}..{max(weights):g}"]
+    return Scores(name, y, p, calm, notes)
+
+
+def _temper(p: np.ndarray, w: float) -> np.ndarray:
+    z = w * np.log(np.clip(p, 1e-300, None))
+    z -= z.max(axis=1, keepdims=True)
+    e = np.exp(z)
+    return e / e.sum(axis=1, keepdims=True)
+
+
+def format_confusion(m: np.ndarray) -> str:
+    short = [e[:4] for e in EXPRESSIONS]
+    lines = ["  label \\ predicted " + " ".join(f"{s:>5}" for s in short) + "  recall"]
+    for e, row in zip(EXPRESSIONS, m):
+        if not row.sum():
+            continue
+        lines.append(f"  {e:>17} " + " ".join(f"{v:5d}" for v in row) + f"  {row[EXPRESSIONS.index(e)] / row.sum():6.1%}")
+    return "\n".join(lines)
+
+
+def format_row(s: Scores) -> str:
+    calm = f"{s.calm_max:.3f} ({len(s.calm)})" if len(s.calm) else "-"
+    return f"{s.name:<58} {len(s.y):>5} {s.accuracy:>8.1%} {calm:>14}"
+
+
+HEADER = f"{'held-out row':<58} {'n':>5} {'top-1':>8} {'calm max P':>14}"
+
+
+def plan(modes: tuple[str, ...] = ("own", "generic")) -> list[tuple[str, str, str, tuple[str, ...]]]:
+    """Rows: (kind, mode, test set, training sets); kind "loso" or "cross"."""
+    rows = []
+    for mode in modes:
+        rows += [("loso", mode, "tcce", ("tcce", "ckplus", "yale")),
+                 ("loso", mode, "ckplus", ("tcce", "ckplus", "yale")),
+                 ("loso", mode, "yale", ("tcce", "ckplus", "yale")),
+                 ("cross", mode, "ckplus", ("tcce",)),
+                 ("cross", mode, "tcce", ("ckplus",)),
+                 ("cross", mode, "yale", ("tcce", "ckplus"))]
+    return rows
+
+
+def run_plan(rows, load, fit) -> list[Scores]:
+    """Score every planned row; ``load(set, mode)`` -> LabelledTable, ``fit(tables)`` -> model."""
+    out = []
+    for kind, mode, test, train in rows:
+        name = f"{test} ({mode} neutral), " + ("LOSO" if kind == "loso" else "cross-set") + \
+               f", trained on {'+'.join(train)}"
+        if kind == "loso":
+            others = [load(t, mode) for t in train if t != test]
+            s = leave_one_subject_out(name, fit, load(test, mode), others)
+        else:
+            s = cross_set(name, fit, [load(t, mode) for t in train], load(test, mode))
+        log.info("%s", format_row(s))
+        out.append(s)
+    return out
+
+
+def recipe(strength: float, iterations: int, soft: bool = True, calm: bool = False, leak: bool = True):
+    """The learning recipe every row applies to its training photos: `lab.model.learn.learn`
+    from the expert prior (with `soft`, tcce's photos with the observers' shares as their
+    label; with `calm`, the calm photos too, Theta unknown)."""
+    from lab.model.learn import learn
+    from lab.model.prior import expert_model
+
+    start = expert_model()
+
+    def fit(tables: list[FapTable]) -> ExpressionModel:
+        data = concat(tables)
+        if not soft:
+            data.soft = None
+        return learn(data, start, iterations=iterations, strength=strength, source_note="fold",
+                     calm_in_em=calm, calm_leak=leak)[0]
+    return fit
+
+
+def main_all(cache: str, strength: float, iterations: int) -> int:
+    import sys
+    from functools import lru_cache
+    from pathlib import Path
+
+    from lab.model.data import DataError
+    from lab.model.datasets import load_set
+    from lab.shared_data import shared_data_root
+
+    root = shared_data_root()
+    if root is None:
+        print("evaluate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        return 2
+    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, Path(cache), root))
+    try:
+        scores = run_plan(plan(), load, recipe(strength, iterations))
+    except (DataError, OSError) as exc:
+        print(f"evaluate: {exc}", file=sys.stderr)
+        return 2
+    print(HEADER)
+    for s in scores:
+        print(format_row(s))
+    for s in scores:
+        print(f"\n{s.name}: top-1 {s.accuracy:.1%} of {len(s.y)}" + "".join(f"; {n}" for n in s.notes))
+        print(format_confusion(s.confusion()))
+    return 0
