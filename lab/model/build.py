@@ -56,7 +56,7 @@ def held_out_weight(data: FapTable, fit, folds: int = FOLDS) -> tuple[float, str
         y.append(test.theta_index())
         p.append(still_posteriors(model, test))
     w, at_w, at_1 = fit_evidence_weight(np.concatenate(y), np.concatenate(p))
-    return w, (f"{w:g}: temperature scaling (max mean log P(label)) of held-out stills, {folds} person-disjoint "
+    return w, (f"temperature scaling (max mean log P(label)) of held-out stills, {folds} person-disjoint "
                f"folds over {', '.join(SETS)} (mean log P(label) {at_w:.3f}; {at_1:.3f} at weight 1)")
 
 

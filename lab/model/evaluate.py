@@ -105,11 +105,12 @@ def main(argv: list[str] | None = None) -> int:
                         help="every held-out row over the photo sets of ../shared/data (lab.model.heldout): "
                              "LOSO and cross-set, own and generic neutral, confusion matrices, calm photos")
     parser.add_argument("--cache", default="out/model_cache", help="with --all: where the analyzer's CSVs are kept")
+    parser.add_argument("--only", nargs="*", default=(), help="with --all: only the rows whose name contains one of these")
     parser.add_argument("--csv", action="append", help="analyzer FAP CSV of the stills (repeatable)")
     parser.add_argument("--labels", help="labels TSV (path, performer, posed_label ...)")
     parser.add_argument("--tsv-label", default="posed_label")
     parser.add_argument("--label-column")
-    parser.add_argument("--iterations", type=int, default=40)
+    parser.add_argument("--iterations", type=int, help="EM iterations (default: 40; with --all the build's)")
     parser.add_argument("--strength", type=float, default=PRIOR_STRENGTH)
     parser.add_argument("--no-learn", action="store_true", help="score the model given by --model as is")
     parser.add_argument("--model", help="model directory for --no-learn (default: expert prior)")
@@ -118,7 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(message)s")
     if args.all:
         from lab.model.heldout import main_all
-        return main_all(args.cache, args.strength, args.iterations)
+        from lab.model.build import ITERATIONS
+
+        return main_all(args.cache, args.strength, args.iterations or ITERATIONS, tuple(args.only))
+    args.iterations = args.iterations or 40
     if not args.csv:
         parser.error("give --csv (and labels), or --all")
     try:

@@ -12,7 +12,8 @@ semantics): top-1 accuracy against its label (tcce: the observers' majority), th
 matrix, and, on calm photos, the mean largest probability (neutral = uniform = 0.167; the
 target is <= 0.35), with the evidence weight the recipe fits on its own training people.
 Photos measured against the person's calm photo ("own") and against the generic face
-("generic") are separate rows; a model for one mode is learned on photos measured the same way.
+("generic") are separate rows; the generic rows are scored with the model learned on own-measured
+photos (what ships), and one row with a model learned on generic-measured photos (`plan`).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from protocol.model.model import ExpressionModel
 from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger(__name__)
+SETS = ("tcce", "ckplus", "yale")
 
 
 def concat(tables: list[FapTable]) -> FapTable:
@@ -92,16 +94,20 @@ def cross_set(name: str, fit, train: list[LabelledTable], test: LabelledTable) -
     return Scores(name, y, p, np.zeros((0, 6)), ["calm photos: see the LOSO rows (the still weight is fitted held out there)"])
 
 
-def leave_one_subject_out(name: str, fit, test: LabelledTable, others: list[LabelledTable]) -> Scores:
-    """For each person of `test`: learn on the set's other people and on every table of
-    `others` (whole), score that person's photos.  The still weight of each person's
-    probabilities is fitted on every *other* person's held-out probabilities (cross-validated
-    temperature scaling), so no person's own labels set it."""
+def leave_one_subject_out(name: str, fit, test: LabelledTable, others: list[LabelledTable],
+                          train_test: LabelledTable | None = None) -> Scores:
+    """For each person of `test`: learn on the other people of `train_test` (the same set
+    measured the training way; default `test`) and on every table of `others` (whole), score
+    that person's photos of `test`.  The still weight of each person's probabilities is fitted
+    on every *other* person's held-out probabilities (cross-validated temperature scaling), so
+    no person's own labels set it."""
+    train_test = train_test or test
     subjects = sorted({s for s in test.table.performers if s is not None})
     people = np.array(test.table.performers)
+    train_people = np.array(train_test.table.performers)
     y, p, calm, who, calm_who = [], [], [], [], []
     for s in subjects:
-        rest = test.table.subset(people != s)
+        rest = train_test.table.subset(train_people != s)
         model = fit([rest] + [t.table for t in others]).replace(evidence_weight=1.0)
         ys, ps, cs = _score(model, test.table.subset(people == s))
         y.append(ys)
@@ -111,15 +117,18 @@ def leave_one_subject_out(name: str, fit, test: LabelledTable, others: list[Labe
         calm_who += [s] * len(cs)
         log.info("%s: subject %s done", name, s)
     y, p, calm = np.concatenate(y), np.concatenate(p), np.concatenate(calm)
-    who, calm_who = np.array(who), np.array(calm_who)
+    return _tempered(Scores(name, y, p, calm), subjects, np.array(who), np.array(calm_who))
+
+
+def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray) -> Scores:
     weights = []
-    for s in subjects:
-        w = fit_evidence_weight(y[who != s], p[who != s])[0]
-        p[who == s] = _temper(p[who == s], w)
-        calm[calm_who == s] = _temper(calm[calm_who == s], w)
+    for person in subjects:
+        w = fit_evidence_weight(s.y[who != person], s.p[who != person])[0]
+        s.p[who == person] = _temper(s.p[who == person], w)
+        s.calm[calm_who == person] = _temper(s.calm[calm_who == person], w)
         weights.append(w)
-    notes = [f"still weight per person (fitted on the others): {min(weights):g}..{max(weights):g}"]
-    return Scores(name, y, p, calm, notes)
+    s.notes.append(f"still weight per person (fitted on the others): {min(weights):g}..{max(weights):g}")
+    return s
 
 
 def _temper(p: np.ndarray, w: float) -> np.ndarray:
@@ -147,30 +156,34 @@ def format_row(s: Scores) -> str:
 HEADER = f"{'held-out row':<58} {'n':>5} {'top-1':>8} {'calm max P':>14}"
 
 
-def plan(modes: tuple[str, ...] = ("own", "generic")) -> list[tuple[str, str, str, tuple[str, ...]]]:
-    """Rows: (kind, mode, test set, training sets); kind "loso" or "cross"."""
+def plan() -> list[tuple[str, str, str, str, tuple[str, ...]]]:
+    """Rows: (kind, test mode, train mode, test set, training sets); kind "loso" or "cross".
+    Test mode "generic" with train mode "own" is what ships (one model: a still without a
+    calm photo is measured against the generic face and read by the same model); "generic"
+    trained "generic" says what a model fitted to that measurement would add (not shipped)."""
     rows = []
-    for mode in modes:
-        rows += [("loso", mode, "tcce", ("tcce", "ckplus", "yale")),
-                 ("loso", mode, "ckplus", ("tcce", "ckplus", "yale")),
-                 ("loso", mode, "yale", ("tcce", "ckplus", "yale")),
-                 ("cross", mode, "ckplus", ("tcce",)),
-                 ("cross", mode, "tcce", ("ckplus",)),
-                 ("cross", mode, "yale", ("tcce", "ckplus"))]
-    return rows
+    for test_mode in ("own", "generic"):
+        rows += [("loso", test_mode, "own", test, SETS) for test in SETS]
+        rows += [("cross", test_mode, "own", "ckplus", ("tcce",)), ("cross", test_mode, "own", "tcce", ("ckplus",)),
+                 ("cross", test_mode, "own", "yale", ("tcce", "ckplus"))]
+    return rows + [("loso", "generic", "generic", "tcce", SETS)]
+
+
+def row_name(kind: str, test_mode: str, train_mode: str, test: str, train: tuple[str, ...]) -> str:
+    trained = "+".join(train) + ("" if train_mode == test_mode else f" ({train_mode})")
+    return f"{test} ({test_mode} neutral), {'LOSO' if kind == 'loso' else 'cross-set'}, trained on {trained}"
 
 
 def run_plan(rows, load, fit) -> list[Scores]:
     """Score every planned row; ``load(set, mode)`` -> LabelledTable, ``fit(tables)`` -> model."""
     out = []
-    for kind, mode, test, train in rows:
-        name = f"{test} ({mode} neutral), " + ("LOSO" if kind == "loso" else "cross-set") + \
-               f", trained on {'+'.join(train)}"
+    for kind, test_mode, train_mode, test, train in rows:
+        name = row_name(kind, test_mode, train_mode, test, train)
         if kind == "loso":
-            others = [load(t, mode) for t in train if t != test]
-            s = leave_one_subject_out(name, fit, load(test, mode), others)
+            others = [load(t, train_mode) for t in train if t != test]
+            s = leave_one_subject_out(name, fit, load(test, test_mode), others, load(test, train_mode))
         else:
-            s = cross_set(name, fit, [load(t, mode) for t in train], load(test, mode))
+            s = cross_set(name, fit, [load(t, train_mode) for t in train], load(test, test_mode))
         log.info("%s", format_row(s))
         out.append(s)
     return out
@@ -194,7 +207,8 @@ def recipe(strength: float, iterations: int, soft: bool = True, calm: bool = Fal
     return fit
 
 
-def main_all(cache: str, strength: float, iterations: int) -> int:
+def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...] = ()) -> int:
+    """Every row of `plan` (those whose name contains one of `only`, if given)."""
     import sys
     from functools import lru_cache
     from pathlib import Path
@@ -209,7 +223,8 @@ def main_all(cache: str, strength: float, iterations: int) -> int:
         return 2
     load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, Path(cache), root))
     try:
-        scores = run_plan(plan(), load, recipe(strength, iterations))
+        rows = [r for r in plan() if not only or any(o in row_name(*r) for o in only)]
+        scores = run_plan(rows, load, recipe(strength, iterations))
     except (DataError, OSError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2

@@ -1,0 +1,98 @@
+"""The issue's reference: a plain multinomial logistic regression on the same FAP columns.
+
+    python -m lab.model.baseline [--cache out/model_cache]
+
+Same photo sets, same held-out rows (`lab.model.heldout.plan`, own neutral) as the model's
+`python -m lab.model.evaluate --all`: standardised FAP columns (NaN -> the training mean),
+C = 0.1, trained on the expression photos' labels (tcce: the observers' majority).  It says how
+much of what the measurements carry the model's structure keeps, within a set and across sets.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from lab.model.data import DataError, FapTable
+from lab.model.heldout import concat, plan, row_name
+
+
+def _softmax_regression(x: np.ndarray, y: np.ndarray, c: float) -> np.ndarray:
+    """(d + 1, 6) weights minimising sum -log softmax + |W|^2 / (2c) (the bias unpenalised),
+    scikit-learn's multinomial LogisticRegression(C=c), by L-BFGS (scipy, a runtime dependency)."""
+    from scipy.optimize import minimize
+    from scipy.special import log_softmax
+
+    xb = np.hstack([x, np.ones((len(x), 1))])
+    onehot = np.eye(6)[y]
+
+    def loss(w_flat):
+        w = w_flat.reshape(xb.shape[1], 6)
+        logp = log_softmax(xb @ w, axis=1)
+        reg = np.sum(w[:-1] ** 2) / (2 * c)
+        grad = xb.T @ (np.exp(logp) - onehot)
+        grad[:-1] += w[:-1] / c
+        return -np.sum(onehot * logp) + reg, grad.ravel()
+
+    return minimize(loss, np.zeros(xb.shape[1] * 6), jac=True, method="L-BFGS-B").x.reshape(xb.shape[1], 6)
+
+
+def fit_predict(train: FapTable, test: FapTable, c: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """(labels, predictions) of `test`'s expression photos from a regression fitted on `train`'s
+    (columns standardised on `train`; NaN = the training mean; never-measured columns dropped)."""
+    tr, te = train.theta_index(), test.theta_index()
+    x, xt = train.values[tr >= 0], test.values[te >= 0]
+    keep = ~np.all(np.isnan(x), axis=0)
+    x, xt = x[:, keep], xt[:, keep]
+    mean, sd = np.nanmean(x, axis=0), np.nanstd(x, axis=0)
+    sd = np.where(sd > 0, sd, 1.0)
+    z = (np.where(np.isnan(x), mean, x) - mean) / sd
+    zt = (np.where(np.isnan(xt), mean, xt) - mean) / sd
+    w = _softmax_regression(z, tr[tr >= 0], c)
+    return te[te >= 0], (np.hstack([zt, np.ones((len(zt), 1))]) @ w).argmax(axis=1)
+
+
+def score_row(kind: str, test: FapTable, others: list[FapTable]) -> float:
+    """Top-1 of one held-out row: LOSO over `test`'s people (with `others` whole), or cross-set."""
+    if kind == "cross":
+        y, yhat = fit_predict(concat(others), test)
+        return float(np.mean(y == yhat))
+    people = np.array(test.performers)
+    hits = []
+    for s in sorted(set(people.tolist())):
+        held = test.subset(people == s)
+        if (held.theta_index() >= 0).any():
+            y, yhat = fit_predict(concat([test.subset(people != s), *others]), held)
+            hits.append(y == yhat)
+    return float(np.mean(np.concatenate(hits)))
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lab.model.baseline", description=__doc__.splitlines()[0])
+    ap.add_argument("--cache", default="out/model_cache", help="where the analyzer's CSVs are kept")
+    args = ap.parse_args(argv)
+    from lab.model.datasets import load_set
+    from lab.shared_data import shared_data_root
+
+    root = shared_data_root()
+    if root is None:
+        print("baseline: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        return 2
+    try:
+        tables = {n: load_set(n, "own", Path(args.cache), root).table for n in ("tcce", "ckplus", "yale")}
+    except (DataError, OSError) as exc:
+        print(f"baseline: {exc}", file=sys.stderr)
+        return 2
+    for kind, test_mode, train_mode, test, train in plan():
+        if test_mode == train_mode == "own":
+            others = [tables[t] for t in train if t != test]
+            acc = score_row(kind, tables[test], others)
+            print(f"{row_name(kind, test_mode, train_mode, test, train):<58} logistic regression {acc:6.1%}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,59 @@
+"""The held-out rows: who is trained on what, and the regression baseline they are compared with."""
+
+import numpy as np
+
+from lab.model.baseline import fit_predict
+from lab.model.data import FapTable
+from lab.model.datasets import LabelledTable
+from lab.model.heldout import plan, row_name, run_plan
+from protocol.vocabulary import EXPRESSIONS
+
+
+def _table(rng, people, per_person=6, shift=0.0, name="x"):
+    """Six classes, each a bump on its own column (plus noise and one never-measured column)."""
+    labels = [EXPRESSIONS[i % 6] for i in range(per_person)]
+    rows, who = [], []
+    for p in people:
+        for i in range(per_person):
+            v = rng.normal(0, 0.3, 8) + shift
+            v[i % 6] += 3.0
+            v[7] = np.nan
+            rows.append(v)
+            who.append(p)
+    return FapTable(np.array(rows), labels * len(people), who, [f"{name}{i}" for i in range(len(rows))])
+
+
+def test_the_regression_separates_separable_classes_and_ignores_a_never_measured_column():
+    rng = np.random.default_rng(0)
+    train, test = _table(rng, ["a", "b", "c"]), _table(rng, ["d"])
+    test.values[0, 0] = np.nan  # a missing cell reads as the training mean, not as a crash
+    y, yhat = fit_predict(train, test)
+    assert len(y) == 6 and np.mean(y == yhat) >= 5 / 6
+
+
+def test_generic_rows_score_generic_photos_with_a_model_learned_on_own_photos_without_the_person(monkeypatch):
+    rng = np.random.default_rng(1)
+    tables = {(s, m): LabelledTable(s, m, _table(rng, [f"{s}1", f"{s}2"], name=f"{s}-{m}-"))
+              for s in ("tcce", "ckplus", "yale") for m in ("own", "generic")}
+    seen = []
+
+    class Model:
+        def replace(self, **_):
+            return self
+
+    def fit(training):
+        seen.append([(src[:src.rindex("-")], p) for t in training for src, p in zip(t.sources, t.performers)])
+        return Model()
+
+    def posteriors(model, table):
+        return np.full((len(table), 6), 1 / 6)
+
+    monkeypatch.setattr("lab.model.heldout.still_posteriors", posteriors)
+    row = [r for r in plan() if row_name(*r) == "tcce (generic neutral), LOSO, trained on tcce+ckplus+yale (own)"]
+    assert len(row) == 1
+    run_plan(row, lambda s, m: tables[(s, m)], fit)
+    assert len(seen) == 2  # one model per tcce person, learned on own-measured photos of the others
+    for held_out, rows in zip(("tcce1", "tcce2"), seen):
+        assert {m for m, _ in rows} == {"tcce-own", "ckplus-own", "yale-own"}
+        assert {p for m, p in rows if m == "tcce-own"} == {"tcce1", "tcce2"} - {held_out}
+    assert any(r[1] == r[2] == "generic" for r in plan())  # and one row says what a generic-trained model adds
