@@ -8,8 +8,9 @@ peer.  A header rate so low that the window expects fewer than `MIN_EXPECTED` fr
 left to the idle timeout.
 
 The meter runs from the peer's first frame, not from Accept: a sender may take a while to
-start (an analyzer whose landmarker is still loading on a busy machine), and a peer that
-never sends a frame is the idle timeout's to end.
+start (a live analyzer whose landmarker is still loading on a busy machine).  But no later
+than `START_GRACE` after Accept: else a client that waits just under the idle timeout before
+each frame would hold its slot for the idle timeout plus a window, not the window alone.
 """
 
 from __future__ import annotations
@@ -20,16 +21,18 @@ from collections import deque
 STALL_WINDOW = 5.0  # s of the peer's time judged at once
 STALL_FRACTION = 0.1  # of the declared rate: a camera at half its rate is slow, not stalled
 MIN_EXPECTED = 2.0  # frames: below this per window the rate says nothing
+START_GRACE = 5.0  # s after Accept that a sender may take to send its first frame
 
 
 class StallMeter:
     def __init__(self, fps: float, window: float = STALL_WINDOW, fraction: float = STALL_FRACTION,
-                 clock=time.monotonic):
+                 clock=time.monotonic, start_grace: float = START_GRACE):
         self.window, self.clock = window, clock
         self.needed = fps * window * fraction
         self.enabled = window > 0 and self.needed >= MIN_EXPECTED
         self._paused = 0.0  # total seconds not reading, by our own choice
-        self._start: float | None = None  # peer time of the first frame: nothing is judged before it
+        self._start: float | None = None  # peer time of the first frame
+        self._latest_start = self._peer_time() + start_grace  # the meter runs from here if no frame came yet
         self._frames = 0
         self._samples: deque[tuple[float, int]] = deque()  # (peer time, frames so far)
 
@@ -50,11 +53,12 @@ class StallMeter:
         self._paused += max(0.0, seconds)
 
     def stalled(self) -> bool:
-        if not self.enabled or self._start is None:
+        if not self.enabled:
             return False
         now = self._peer_time()
-        if now - self._start < self.window:
-            return False  # not judged before one whole window has passed since the first frame
+        start = self._latest_start if self._start is None else min(self._start, self._latest_start)
+        if now - start < self.window:
+            return False  # not judged before one whole window has passed since the meter started
         since = now - self.window
         before = 0
         for t, n in self._samples:

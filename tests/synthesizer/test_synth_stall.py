@@ -59,3 +59,23 @@ def test_the_wait_for_the_first_frame_is_not_a_stall_and_the_meter_runs_from_tha
     assert not meter.stalled()
     clock.t += 1.5  # 5 s without the 15 frames the window needs
     assert meter.stalled()
+
+
+def test_a_first_frame_held_back_does_not_buy_more_than_the_grace():
+    """A drip that waits just under the idle timeout before its first frame is judged from
+    START_GRACE after Accept, not from that frame."""
+    clock = Clock()
+    meter = StallMeter(30.0, window=5.0, clock=clock, start_grace=5.0)
+    clock.t += 9.9
+    meter.received()  # one frame, then nothing
+    clock.t += 0.2
+    assert meter.stalled()  # judged from 5 s after Accept (not from 9.9 s): one frame in the window
+
+
+def test_a_peer_that_never_sends_a_frame_is_stalled_after_the_grace_and_a_window():
+    clock = Clock()
+    meter = StallMeter(30.0, window=5.0, clock=clock, start_grace=2.0)
+    clock.t += 6.9
+    assert not meter.stalled()
+    clock.t += 0.2
+    assert meter.stalled()
