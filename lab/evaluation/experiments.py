@@ -61,7 +61,7 @@ EXPERIMENTS: tuple[tuple[str, Callable[[Context], Section]], ...] = (
     ("2. Missing features (Fig. 14)", missing_features),
     ("3. Fidelity of the reconstructed expression (Fig. 23)", fidelity_section),
     ("4. Tolerance to FAP measurement errors (Fig. 24)", tolerance_section),
-    ("5. Accuracy on real faces (tcce_dev)", accuracy_section),
+    ("5. Accuracy on real faces, held out: per dataset (issue 10)", accuracy_section),
     ("6. Bit rate and delay against MPEG-4 FAP coding", bitrate_section),
     ("7. FAP fidelity: measured vs rebuilt FAPs", fap_fidelity_section),
     ("8. Time course: CK+ sequences and video_dev dynamics (Figs. 13, 15)", temporal_section),
