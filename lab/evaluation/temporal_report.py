@@ -42,12 +42,14 @@ def _ck_part(s: Section, ctx: Context) -> None:
     s.text(f"{len(seqs)} CK+ sequences of {len({q.subject for q in seqs})} subjects.  Per sequence: the largest "
            "probability on frame 1 (uniform = 0.167), the arg max on the apex (last) frame, P(label) there, and "
            "Kendall's tau of P(label) against time (1 = it rises on every frame).  The committed model's dynamics "
-           "were fitted on these sequences (`python -m lab.model.dynamics`), so its rows are in-sample; the held-out "
-           "row refits them without each subject.")
+           "were fitted on these sequences (`python -m lab.model.dynamics`), so its rows are in-sample; the second "
+           "row refits them without each subject, but the model's evidence tables were learned on CK+ photos, "
+           "these sequences' apex frames included (`lab.model.datasets`), so it is held out in its dynamics only.")
     s.table(["sequence", "label", "frame 1: largest P", "apex: arg max", "apex: P(label)", "Kendall tau"],
             [[x.name, x.label, x.first_max, x.apex, x.apex_p, x.rise_tau] for x in scores])
     rows = []
-    for label, ss in (("committed model (in-sample)", scores), ("dynamics refitted leave-one-subject-out", held)):
+    for label, ss in (("committed model (in-sample)", scores),
+                      ("dynamics refitted leave-one-subject-out (evidence tables still in-sample)", held)):
         rows.append([label, *summary(ss).values()])
     s.table(["", *summary(scores).keys()], rows)
     s.text("Held-out transitions (stay per frame at 30 fps, video-frame evidence weight): "
