@@ -36,6 +36,9 @@ class NeutralFace:
     points: np.ndarray
     fapus: dict[str, float]
     description: str
+    # The population-average face, not this person's: the model reads FAPs measured against it
+    # with its generic FAP nodes (`protocol.model.structure`), learned for that measurement.
+    generic: bool = False
 
 
 def fapus_from_points(points: np.ndarray) -> dict[str, float]:
@@ -55,7 +58,7 @@ def generic_neutral() -> NeutralFace:
     """
     canon = load_canonical_face().vertices
     points = np.array(canon)
-    return NeutralFace(np.array(canon), points, fapus_from_points(points), "generic (canonical face)")
+    return NeutralFace(np.array(canon), points, fapus_from_points(points), "generic (canonical face)", generic=True)
 
 
 def neutral_from_detections(detections: Sequence[Detection], description: str = "",

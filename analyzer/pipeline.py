@@ -108,6 +108,8 @@ class FrameMeasurer:
         # `analyze_frames` / `analyze_stills` set these: calm zero points learned over the session, or none.
         self.zero_points: CalmZeroPoints | None = None
         self.neutral_kind = "fixed"
+        # frames the model read with its own / its generic FAP nodes (what the FAPs were measured against)
+        self.evidence_frames = {"own": 0, "generic": 0}
 
     def meters(self, neutral: NeutralFace) -> tuple[FapExtractor, EyeballMeter]:
         """The FAP extractor and the gaze meter against this neutral face, made once per neutral
@@ -126,7 +128,7 @@ class FrameMeasurer:
 
     def neutral_report(self) -> dict:
         """For the stats: what the FAPs were measured against, and the learned zero points."""
-        out: dict = {"kind": self.neutral_kind}
+        out: dict = {"kind": self.neutral_kind, "model_evidence_frames": dict(self.evidence_frames)}
         if self.zero_points is not None:
             z = self.zero_points
             out.update(frames=z.frames, calm_frames=z.calm_frames,
@@ -155,7 +157,12 @@ class FrameMeasurer:
         t2 = time.perf_counter()
         probabilities = frame_bytes = None
         if self.filter is not None:
-            probabilities = np.asarray(self.filter.update(faps, frame.timestamp_s), dtype=np.float64)
+            # Measured against the generic face, a person's resting shape reads as motion: the
+            # model's generic FAP nodes, learned on FAPs measured that way, read those frames.
+            evidence = "generic" if neutral is not None and neutral.generic else "own"
+            if faps is not None:
+                self.evidence_frames[evidence] += 1
+            probabilities = np.asarray(self.filter.update(faps, frame.timestamp_s, evidence), dtype=np.float64)
             t3 = time.perf_counter()
             timings["dbn"] = (t3 - t2) * 1000.0
             # The head holds its last pose while the face is lost (no jump to frontal).

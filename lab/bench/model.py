@@ -31,6 +31,8 @@ def main() -> None:
         f.update(fr)
     dbn = _median_us(f.update, frames)
     dbn_levels = _median_us(f.update_levels, model.discretize_array(values))
+    # FAPs measured against the generic face: the same update on the generic FAP nodes
+    dbn_generic = _median_us(lambda fr: f.update(fr, None, "generic"), frames)
     s = FapSynthesizer(model)
     ps = rng.dirichlet(np.ones(6), size=3000)
     fap = _median_us(s.fap_values, ps)
@@ -40,6 +42,7 @@ def main() -> None:
     many = (time.perf_counter() - t0) / len(ps) * 1e6
     print(f"DBN update (dict of FAPU values -> P(Theta)), median: {dbn:.1f} us  (budget 1000 us)")
     print(f"DBN update (pre-discretized levels), median:        {dbn_levels:.1f} us")
+    print(f"DBN update, generic-neutral FAPs (GFAP nodes), median: {dbn_generic:.1f} us  (budget 1000 us)")
     print(f"synthesis fap_values(p), median:                     {fap:.1f} us  (budget 100 us)")
     print(f"synthesis amplitudes(p), median:                     {amp:.1f} us")
     print(f"synthesis fap_values_many, per frame (3000 frames):  {many:.2f} us")

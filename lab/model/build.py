@@ -3,12 +3,14 @@
     python -m lab.model.build [--out protocol/model] [--cache out/model_cache]
 
 1. The photo sets of ``../shared/data`` (`lab.model.datasets`: tcce_dev, CK+, yalefaces), each
-   photo measured by the shipped analyzer against the same person's calm photo.
-2. The CPTs, cut points and f_max learned on all of them (`lab.model.learn.learn`, from the
-   expert prior `lab.model.prior`; tcce_dev's photos with the observers' shares as label, calm
-   photos as observations of the FAP tables' no-AU row).
-3. The still-photo evidence weight: temperature scaling (`lab.model.evaluate.fit_evidence_weight`)
-   of held-out probabilities, FOLDS folds of whole people over all sets.
+   photo measured by the shipped analyzer against the same person's calm photo ("own") and
+   against the generic face ("generic").
+2. `fit_model` on all of them: the own FAP nodes, cut points, f_max and the hidden layer
+   (`lab.model.learn.learn` from the expert prior `lab.model.prior`; tcce_dev's photos with
+   the observers' shares as label, calm photos on the FAP tables' no-AU rows), then the
+   generic FAP nodes under that hidden layer (`lab.model.learn.learn_generic`).
+3. The two still-photo evidence weights: temperature scaling (`lab.model.evaluate.fit_evidence_weight`)
+   of held-out probabilities, FOLDS folds of whole people over all sets, each mode on its own nodes.
 4. The DBN transition and the synthesis gains from the CK+ sequences (`lab.model.dynamics`).
 
 Without the data (``--prior``): the expert prior alone.
@@ -24,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.data import DataError, FapTable
-from lab.model.learn import PRIOR_STRENGTH, learn
+from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
 from lab.model.prior import expert_model
 from protocol.model.model import DEFAULT_DIR, ExpressionModel, ModelError
 
@@ -33,54 +35,78 @@ log = logging.getLogger(__name__)
 SETS = ("tcce", "ckplus", "yale")
 FOLDS = 5
 ITERATIONS = 30
+NOTE = "the photo sets " + ", ".join(SETS) + " (lab.model.datasets, {} neutral)"
 
 
-def person_folds(table: FapTable, folds: int) -> np.ndarray:
-    """(n,) fold index per row, whole people per fold (sorted, dealt round-robin)."""
-    people = sorted({p for p in table.performers})
-    fold_of = {p: i % folds for i, p in enumerate(people)}
-    return np.array([fold_of[p] for p in table.performers])
+def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *,
+              strength: float = PRIOR_STRENGTH, iterations: int = ITERATIONS) -> ExpressionModel:
+    """The learning recipe: everything but the evidence weights and the dynamics."""
+    model = learn(own, start, iterations=iterations, strength=strength, source_note=NOTE.format("own"))[0]
+    if generic is not None:
+        model = learn_generic(model, generic, start, iterations=iterations, strength=strength,
+                              source_note=NOTE.format("generic"))
+    return model
 
 
-def held_out_weight(data: FapTable, fit, folds: int = FOLDS) -> tuple[float, str]:
-    """The still weight fitted on held-out probabilities of `folds` person-disjoint folds."""
+def person_folds(own: list[str], generic: list[str], folds: int) -> dict[str, int]:
+    """Fold of each person: whole people per fold, dealt round-robin in sorted order; the
+    people with own-measured photos first (so the own folds are the own-only build's), then
+    those with generic-measured photos only (no calm photo of them)."""
+    people = sorted(set(own)) + sorted(set(generic) - set(own))
+    return {p: i % folds for i, p in enumerate(people)}
+
+
+def held_out_weights(own: FapTable, generic: FapTable, fit, folds: int = FOLDS) -> tuple[tuple[float, str], ...]:
+    """(weight, provenance) of the own and the generic still weight, each fitted on held-out
+    probabilities (read by its own FAP nodes) of `folds` person-disjoint folds."""
     from lab.model.evaluate import fit_evidence_weight
     from lab.model.heldout import still_posteriors
 
-    fold = person_folds(data, folds)
-    theta = data.theta_index()
-    y, p = [], []
+    fold_of = person_folds(own.performers, generic.performers, folds)
+    tables = {"own": own, "generic": generic}
+    ys = {"own": [], "generic": []}
+    ps = {"own": [], "generic": []}
     for k in range(folds):
-        model = fit(data.subset(fold != k)).replace(evidence_weight=1.0)
-        test = data.subset((fold == k) & (theta >= 0))
-        y.append(test.theta_index())
-        p.append(still_posteriors(model, test))
-    w, at_w, at_1 = fit_evidence_weight(np.concatenate(y), np.concatenate(p))
-    return w, (f"temperature scaling (max mean log P(label)) of held-out stills, {folds} person-disjoint "
-               f"folds over {', '.join(SETS)} (mean log P(label) {at_w:.3f}; {at_1:.3f} at weight 1)")
+        split = {m: np.array([fold_of[p] == k for p in t.performers]) for m, t in tables.items()}
+        model = fit(own.subset(~split["own"]), generic.subset(~split["generic"]))
+        model = model.replace(evidence_weight=1.0, generic_evidence_weight=None)
+        for mode, table in tables.items():
+            test = table.subset(split[mode] & (table.theta_index() >= 0))
+            ys[mode].append(test.theta_index())
+            ps[mode].append(still_posteriors(model, test, mode))
+    out = []
+    for mode in ("own", "generic"):
+        w, at_w, at_1 = fit_evidence_weight(np.concatenate(ys[mode]), np.concatenate(ps[mode]))
+        against = "the person's calm photo" if mode == "own" else "the generic face"
+        out.append((w, f"temperature scaling (max mean log P(label)) of held-out stills measured against {against}, "
+                       f"{folds} person-disjoint folds over {', '.join(SETS)} (mean log P(label) {at_w:.3f}; "
+                       f"{at_1:.3f} at weight 1)"))
+    return tuple(out)
 
 
-def learn_all(root: Path, cache: Path, strength: float = PRIOR_STRENGTH,
-              iterations: int = ITERATIONS) -> ExpressionModel:
+def _tables(root: Path, cache: Path, mode: str) -> FapTable:
     from lab.model.datasets import load_set
     from lab.model.heldout import concat
 
     tables = []
     for name in SETS:
-        t = load_set(name, "own", cache, root).table
-        t.performers = [f"{name}:{p}" for p in t.performers]
-        tables.append(t)
-    data = concat(tables)
-    note = "the photo sets " + ", ".join(SETS) + " (lab.model.datasets, own neutral)"
+        t = load_set(name, mode, cache, root).table
+        tables.append(FapTable(t.values, t.labels, [f"{name}:{p}" for p in t.performers], t.sources, t.soft))
+    return concat(tables)
+
+
+def learn_all(root: Path, cache: Path, strength: float = PRIOR_STRENGTH) -> ExpressionModel:
+    own, generic = _tables(root, cache, "own"), _tables(root, cache, "generic")
     start = expert_model()
 
-    def fit(d: FapTable) -> ExpressionModel:
-        return learn(d, start, iterations=iterations, strength=strength, source_note=note)[0]
+    def fit(o: FapTable, g: FapTable) -> ExpressionModel:
+        return fit_model(o, g, start, strength=strength)
 
-    w, why = held_out_weight(data, fit)
-    log.info("still evidence weight %s", why)
-    return learn(data, start, iterations=iterations, strength=strength, source_note=note,
-                 evidence_weight=w, evidence_note=why)[0]
+    (w_own, why_own), (w_gen, why_gen) = held_out_weights(own, generic, fit)
+    log.info("still evidence weights: own %s; generic %s", why_own, why_gen)
+    model = fit(own, generic)
+    prov = dict(model.provenance, evidence_weight=f"{w_own:g}: {why_own}", generic_evidence_weight=f"{w_gen:g}: {why_gen}")
+    return model.replace(evidence_weight=w_own, generic_evidence_weight=w_gen, provenance=prov)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -20,7 +20,7 @@ import numpy as np
 from scipy import sparse
 
 from protocol.model.compiled import CompiledModel, node_weights
-from protocol.model.structure import FAP_NODES, NODES
+from protocol.model.structure import FAP_NODES, NODES, leaf_nodes
 
 _LEVELS = 3
 
@@ -92,11 +92,12 @@ def _expr(theta: int) -> str:
     return EXPRESSIONS[theta]
 
 
-def expected_counts(cmap: CountMap, levels: np.ndarray, rho: np.ndarray) -> Counts:
-    """Expected counts of every table entry for frames ``levels`` (n, n_fap) weighted by
-    ``rho`` (n, 6) over Theta (rows need not sum to 1; a row's weight scales its counts)."""
+def expected_counts(cmap: CountMap, levels: np.ndarray, rho: np.ndarray, evidence: str = "own") -> Counts:
+    """Expected counts of every table entry for frames ``levels`` (n, n_fap) observed on the
+    `evidence` FAP nodes, weighted by ``rho`` (n, 6) over Theta (rows need not sum to 1; a
+    row's weight scales its counts).  ``fap`` holds the counts of that evidence's nodes."""
     c = cmap.c
-    leaf = c.config_likelihood(levels)  # (n, configs)
+    leaf = c.config_likelihood(levels, evidence)  # (n, configs)
     mixed = np.add.reduceat(leaf[:, c._mix_config] * c._mix_weight, c._bc_start, axis=1)  # (n, bc)
     branch = np.multiply.reduceat(mixed, c._b_start, axis=1) * c.branch_probability  # (n, B): pi_b P(e | b)
     per_theta = np.add.reduceat(branch, c._theta_start, axis=1)  # (n, 6): P(e | t)
@@ -114,7 +115,7 @@ def expected_counts(cmap: CountMap, levels: np.ndarray, rho: np.ndarray) -> Coun
     for level in range(_LEVELS):
         np.add.at(flat, cmap.fac_target + level, per_config[cmap.fac_config, cmap.fac_fap * _LEVELS + level])
     fap = {name: flat[o:o + r * _LEVELS].reshape(r, _LEVELS)
-           for name, o, r in zip(FAP_NODES, cmap.count_offset, c.n_rows)}
+           for name, o, r in zip(leaf_nodes(evidence), cmap.count_offset, c.n_rows)}
     wsum = wb.sum(axis=0)
     entry_sum = entry.sum(axis=0)
     yes_h = wsum @ cmap.yes_branch + cmap.yes_entry.T @ entry_sum

@@ -12,8 +12,11 @@ semantics): top-1 accuracy against its label (tcce: the observers' majority), th
 matrix, and, on calm photos, the mean largest probability (neutral = uniform = 0.167; the
 target is <= 0.35), with the evidence weight the recipe fits on its own training people.
 Photos measured against the person's calm photo ("own") and against the generic face
-("generic") are separate rows; the generic rows are scored with the model learned on own-measured
-photos (what ships), and one row with a model learned on generic-measured photos (`plan`).
+("generic") are separate rows.  A generic row is read by the model's generic FAP nodes, learned
+(`lab.model.learn.learn_generic`) on generic-measured photos of the same training people under
+the hidden layer their own-measured photos set - what ships; two reference rows read the same
+stills with the own nodes (what shipped before) and with a model learned wholly on
+generic-measured photos (`plan`).
 """
 
 from __future__ import annotations
@@ -72,44 +75,68 @@ class Scores:
         return m
 
 
-def still_posteriors(model: ExpressionModel, table: FapTable) -> np.ndarray:
-    """(n, 6) P(Theta | e) of each row as a still: uniform prior, the model's still weight."""
-    lik = model.compiled.likelihood_many(model.discretize_array(table.values))
+def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray:
+    """(n, 6) P(Theta | e) of each row as a still read by the `evidence` FAP nodes: uniform
+    prior, the model's still weight for that evidence."""
+    lik = model.compiled.likelihood_many(model.discretize_array(table.values, evidence), evidence)
     top = lik.max(axis=1, keepdims=True)
-    lik = (lik / np.where(top > 0, top, 1.0)) ** model.evidence_weight
+    lik = (lik / np.where(top > 0, top, 1.0)) ** model.still_weight(evidence)
     return lik / lik.sum(axis=1, keepdims=True)
 
 
-def _score(model: ExpressionModel, table: FapTable) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    p = still_posteriors(model, table)
+def _score(model: ExpressionModel, table: FapTable, evidence: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    p = still_posteriors(model, table, evidence)
     theta = table.theta_index()
     calm = np.array([lb == "neutral" for lb in table.labels])
     return theta[theta >= 0], p[theta >= 0], p[calm]
 
 
-def cross_set(name: str, fit, train: list[LabelledTable], test: LabelledTable) -> Scores:
+# train mode -> (what the own FAP nodes learn on, what the generic FAP nodes learn on: None = the expert prior)
+TRAIN_MODES = {"own": ("own", None), "generic": ("generic", None), "own+generic": ("own", "generic")}
+
+
+def reading_nodes(test_mode: str, train_mode: str) -> str:
+    """Which FAP nodes read a row's photos: the generic ones where they were learned for them."""
+    return "generic" if test_mode == "generic" and TRAIN_MODES[train_mode][1] else "own"
+
+
+def training_tables(load, train_mode: str, test: str, train: tuple[str, ...],
+                    held_out: str | None = None) -> tuple[list[FapTable], list[FapTable]]:
+    """(own-node tables, generic-node tables) of a model: the sets `train` (the test set first)
+    measured as `train_mode` says, without the person `held_out` of the test set."""
+    def table(name: str, mode: str) -> FapTable:
+        t = load(name, mode).table
+        return t if name != test or held_out is None else t.subset(np.array(t.performers) != held_out)
+
+    names = [n for n in train if n == test] + [n for n in train if n != test]
+    own_mode, generic_mode = TRAIN_MODES[train_mode]
+    return [table(n, own_mode) for n in names], [table(n, generic_mode) for n in names] if generic_mode else []
+
+
+def cross_set(name: str, fit, load, row: tuple) -> Scores:
     """Learn on whole sets, score another set."""
-    model = fit([t.table for t in train])
-    y, p, _ = _score(model, test.table)
+    kind, test_mode, train_mode, test, train = row
+    model = fit(*training_tables(load, train_mode, test, train))
+    y, p, _ = _score(model, load(test, test_mode).table, reading_nodes(test_mode, train_mode))
     return Scores(name, y, p, np.zeros((0, 6)), ["calm photos: see the LOSO rows (the still weight is fitted held out there)"])
 
 
-def leave_one_subject_out(name: str, fit, test: LabelledTable, others: list[LabelledTable],
-                          train_test: LabelledTable | None = None) -> Scores:
-    """For each person of `test`: learn on the other people of `train_test` (the same set
-    measured the training way; default `test`) and on every table of `others` (whole), score
-    that person's photos of `test`.  The still weight of each person's probabilities is fitted
-    on every *other* person's held-out probabilities (cross-validated temperature scaling), so
-    no person's own labels set it."""
-    train_test = train_test or test
-    subjects = sorted({s for s in test.table.performers if s is not None})
-    people = np.array(test.table.performers)
-    train_people = np.array(train_test.table.performers)
+def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
+    """For each person of the test set: learn on the set's other people and on the other
+    training sets (whole), each measured as the row's train mode says, and score that person's
+    photos of the test mode.  The still weight of each person's probabilities is fitted on
+    every *other* person's held-out probabilities (cross-validated temperature scaling), so no
+    person's own labels set it."""
+    kind, test_mode, train_mode, test, train = row
+    table = load(test, test_mode).table
+    subjects = sorted({s for s in table.performers if s is not None})
+    people = np.array(table.performers)
+    evidence = reading_nodes(test_mode, train_mode)
     y, p, calm, who, calm_who = [], [], [], [], []
     for s in subjects:
-        rest = train_test.table.subset(train_people != s)
-        model = fit([rest] + [t.table for t in others]).replace(evidence_weight=1.0)
-        ys, ps, cs = _score(model, test.table.subset(people == s))
+        model = fit(*training_tables(load, train_mode, test, train, s))
+        ys, ps, cs = _score(model.replace(evidence_weight=1.0, generic_evidence_weight=None),
+                            table.subset(people == s), evidence)
         y.append(ys)
         p.append(ps)
         calm.append(cs)
@@ -150,60 +177,57 @@ def format_confusion(m: np.ndarray) -> str:
 
 def format_row(s: Scores) -> str:
     calm = f"{s.calm_max:.3f} ({len(s.calm)})" if len(s.calm) else "-"
-    return f"{s.name:<58} {len(s.y):>5} {s.accuracy:>8.1%} {calm:>14}"
+    return f"{s.name:<72} {len(s.y):>5} {s.accuracy:>8.1%} {calm:>14}"
 
 
-HEADER = f"{'held-out row':<58} {'n':>5} {'top-1':>8} {'calm max P':>14}"
+HEADER = f"{'held-out row':<72} {'n':>5} {'top-1':>8} {'calm max P':>14}"
 
 
 def plan() -> list[tuple[str, str, str, str, tuple[str, ...]]]:
-    """Rows: (kind, test mode, train mode, test set, training sets); kind "loso" or "cross".
-    Test mode "generic" with train mode "own" is what ships (one model: a still without a
-    calm photo is measured against the generic face and read by the same model); "generic"
-    trained "generic" says what a model fitted to that measurement would add (not shipped)."""
+    """Rows: (kind, test mode, train mode, test set, training sets); kind "loso" or "cross";
+    train mode a `TRAIN_MODES` key.  Test mode "generic" with train mode "own+generic" is what
+    ships: a still without a calm photo is measured against the generic face and read by the
+    generic FAP nodes, learned on generic-measured photos under the hidden layer the own
+    photos set.  Two reference rows: the same stills read by the own nodes ("own", what shipped
+    before), and a model whose own nodes were learned on generic-measured photos ("generic")."""
     rows = []
-    for test_mode in ("own", "generic"):
-        rows += [("loso", test_mode, "own", test, SETS) for test in SETS]
-        rows += [("cross", test_mode, "own", "ckplus", ("tcce",)), ("cross", test_mode, "own", "tcce", ("ckplus",)),
-                 ("cross", test_mode, "own", "yale", ("tcce", "ckplus"))]
-    return rows + [("loso", "generic", "generic", "tcce", SETS)]
+    for test_mode, train_mode in (("own", "own"), ("generic", "own+generic")):
+        rows += [("loso", test_mode, train_mode, test, SETS) for test in SETS]
+        rows += [("cross", test_mode, train_mode, "ckplus", ("tcce",)),
+                 ("cross", test_mode, train_mode, "tcce", ("ckplus",)),
+                 ("cross", test_mode, train_mode, "yale", ("tcce", "ckplus"))]
+    return rows + [("loso", "generic", "own", "tcce", SETS), ("loso", "generic", "generic", "tcce", SETS)]
 
 
 def row_name(kind: str, test_mode: str, train_mode: str, test: str, train: tuple[str, ...]) -> str:
-    trained = "+".join(train) + ("" if train_mode == test_mode else f" ({train_mode})")
+    # a generic row names what its FAP nodes learned on (`TRAIN_MODES`); an own row is plain
+    trained = "+".join(train) + ("" if train_mode == test_mode == "own" else f" ({train_mode})")
     return f"{test} ({test_mode} neutral), {'LOSO' if kind == 'loso' else 'cross-set'}, trained on {trained}"
 
 
 def run_plan(rows, load, fit) -> list[Scores]:
-    """Score every planned row; ``load(set, mode)`` -> LabelledTable, ``fit(tables)`` -> model."""
+    """Score every planned row; ``load(set, mode)`` -> LabelledTable, ``fit(own tables,
+    generic tables)`` -> model (no generic tables: the generic FAP nodes stay the prior's)."""
     out = []
-    for kind, test_mode, train_mode, test, train in rows:
-        name = row_name(kind, test_mode, train_mode, test, train)
-        if kind == "loso":
-            others = [load(t, train_mode) for t in train if t != test]
-            s = leave_one_subject_out(name, fit, load(test, test_mode), others, load(test, train_mode))
-        else:
-            s = cross_set(name, fit, [load(t, train_mode) for t in train], load(test, test_mode))
+    for row in rows:
+        run = leave_one_subject_out if row[0] == "loso" else cross_set
+        s = run(row_name(*row), fit, load, row)
         log.info("%s", format_row(s))
         out.append(s)
     return out
 
 
-def recipe(strength: float, iterations: int, soft: bool = True, calm: bool = False, leak: bool = True):
-    """The learning recipe every row applies to its training photos: `lab.model.learn.learn`
-    from the expert prior (with `soft`, tcce's photos with the observers' shares as their
-    label; with `calm`, the calm photos too, Theta unknown)."""
-    from lab.model.learn import learn
+def recipe(strength: float, iterations: int):
+    """The learning recipe every row applies to its training photos, as the build does
+    (`lab.model.build.fit_model`)."""
+    from lab.model.build import fit_model
     from lab.model.prior import expert_model
 
     start = expert_model()
 
-    def fit(tables: list[FapTable]) -> ExpressionModel:
-        data = concat(tables)
-        if not soft:
-            data.soft = None
-        return learn(data, start, iterations=iterations, strength=strength, source_note="fold",
-                     calm_in_em=calm, calm_leak=leak)[0]
+    def fit(own: list[FapTable], generic: list[FapTable]) -> ExpressionModel:
+        return fit_model(concat(own), concat(generic) if generic else None, start,
+                         strength=strength, iterations=iterations)
     return fit
 
 

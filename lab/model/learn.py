@@ -39,7 +39,7 @@ from lab.model.counts import CountMap, Counts, expected_counts
 from lab.model.data import NEUTRAL, DataError, FapTable, read_fap_csv, read_labels_tsv
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
 from lab.model.prior import FMAX_BY_FAPU, expert_model
-from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
+from protocol.model.structure import LEVELS, MEASURE_KEYS, NODES, leaf_nodes
 from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger(__name__)
@@ -122,7 +122,7 @@ def estimate_f_max(data: FapTable, prior: ExpressionModel) -> tuple[dict[str, di
 
 
 def _theta_weights(model: ExpressionModel, levels: np.ndarray, theta: np.ndarray,
-                   soft: np.ndarray | None = None) -> np.ndarray:
+                   soft: np.ndarray | None = None, evidence: str = "own") -> np.ndarray:
     """(n, 6): the row's soft label where given (its label's one-hot where not); a row
     without one (neutral, unlabelled) gets the model's posterior from a uniform prior (the
     E-step's Theta)."""
@@ -134,27 +134,29 @@ def _theta_weights(model: ExpressionModel, levels: np.ndarray, theta: np.ndarray
         rho[given] = soft[given] / soft[given].sum(axis=1, keepdims=True)
         known = known | given
     if (~known).any():
-        lik = model.compiled.likelihood_many(levels[~known])
+        lik = model.compiled.likelihood_many(levels[~known], evidence)
         rho[~known] = lik / lik.sum(axis=1, keepdims=True)
     return rho
 
 
-def _leak_counts(calm_levels: np.ndarray | None) -> dict[str, np.ndarray]:
+def _leak_counts(calm_levels: np.ndarray | None, evidence: str = "own") -> dict[str, np.ndarray]:
     """FAP node -> (3,) how often the calm photos show each level of it."""
     if calm_levels is None or len(calm_levels) == 0:
         return {}
     lv = np.asarray(calm_levels)
     return {name: np.array([(lv[:, j] == level).sum() for level in range(len(LEVELS))], dtype=np.float64)
-            for j, name in enumerate(FAP_NODES)}
+            for j, name in enumerate(leaf_nodes(evidence))}
 
 
-def m_step(model: ExpressionModel, counts: Counts, prior: ExpressionModel, strength: float) -> ExpressionModel:
+def m_step(model: ExpressionModel, counts: Counts, prior: ExpressionModel, strength: float,
+           hidden: bool = True) -> ExpressionModel:
     """MAP tables from expected counts under a Dirichlet prior of `strength` pseudo-counts per
-    row spread as `prior`; structural zeros and the FACS ORs stay as they are."""
+    row spread as `prior`; structural zeros and the FACS ORs stay as they are.  ``hidden``
+    False: only the FAP tables of the counts' evidence are re-estimated."""
     cpts = {n: np.array(t) for n, t in model.cpts.items()}
     for name, c in counts.fap.items():
         cpts[name] = c + strength * prior.cpts[name]
-    for name in counts.yes:
+    for name in counts.yes if hidden else ():
         r = EXPRESSIONS.index(NODES[name].expression) if NODES[name].role == "expression" else 1
         yes = counts.yes[name][r] + strength * prior.cpts[name][r, 1]
         cpts[name][r] = [counts.total[name][r] + strength - yes, yes]
@@ -164,28 +166,31 @@ def m_step(model: ExpressionModel, counts: Counts, prior: ExpressionModel, stren
 def fit_cpts(levels: np.ndarray, theta: np.ndarray, start: ExpressionModel, *,
              prior: ExpressionModel | None = None, strength: float = PRIOR_STRENGTH,
              iterations: int = 100, tol: float = 1e-7, soft: np.ndarray | None = None,
-             calm_levels: np.ndarray | None = None) -> tuple[ExpressionModel, list[float]]:
+             calm_levels: np.ndarray | None = None, evidence: str = "own",
+             hidden: bool = True) -> tuple[ExpressionModel, list[float]]:
     """EM for the CPTs. ``levels`` (n, n_fap) ints (-1 unobserved); ``theta`` (n,) expression
     index or -1 (unknown); ``soft`` (n, 6) optional soft labels (a zero row: unknown).
     ``calm_levels`` (m, n_fap): calm photos, i.e. faces on which no expression node acts (the
     paper's neutral): they are observations of each FAP table's no-AU row (its leak), counted
-    there directly - no hidden variable to infer, and no say in the onsets.
+    there directly - no hidden variable to infer, and no say in the onsets.  ``evidence``: the
+    FAP nodes the levels are observations of; ``hidden`` False keeps the hidden layer as it is
+    (the generic leaves are learned under the hidden layer the own ones set).
     Returns the fitted model and the log-likelihood per iteration."""
     prior = prior or start
     model, history = start, []
     levels = np.asarray(levels)
     theta = np.asarray(theta)
-    leak = _leak_counts(calm_levels)
+    leak = _leak_counts(calm_levels, evidence)
     for it in range(iterations):
         cmap = CountMap(model.compiled, model.cpts)
         try:
-            counts = expected_counts(cmap, levels, _theta_weights(model, levels, theta, soft))
+            counts = expected_counts(cmap, levels, _theta_weights(model, levels, theta, soft, evidence), evidence)
         except ValueError as exc:
             raise ModelError(f"EM: {exc}") from None
         for name, c in leak.items():
             counts.fap[name][0] += c
         history.append(counts.loglik)
-        model = m_step(model, counts, prior, strength)
+        model = m_step(model, counts, prior, strength, hidden)
         if it > 0 and abs(history[-1] - history[-2]) <= tol * max(1.0, abs(history[-1])):
             break
     return model, history
@@ -222,6 +227,35 @@ def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
     report = {"rows": len(data), "thresholds_estimated": n_th, "f_max_estimated": n_fm,
               "iterations": len(history), "loglik": history}
     return model, report
+
+
+def learn_generic(model: ExpressionModel, data: FapTable, prior: ExpressionModel, *, iterations: int = 100,
+                  strength: float = PRIOR_STRENGTH, source_note: str = "the given data",
+                  evidence_weight: float | None = None, evidence_note: str = "") -> ExpressionModel:
+    """The generic FAP nodes (stills measured against the generic face, `protocol.model.structure`)
+    learned on `data` measured that way, under `model`'s hidden layer (kept as it is): their
+    cut points, then EM on their tables alone (Dirichlet prior from `prior`'s generic tables),
+    calm photos on the no-AU rows as for the own ones."""
+    thresholds, n_th = estimate_thresholds(data, model)
+    staged = model.replace(generic_thresholds=thresholds)
+    calm = np.array([lb == NEUTRAL for lb in data.labels], dtype=bool)
+    calm_levels = staged.discretize_array(data.values[calm], "generic")
+    expr = data.subset(data.theta_index() >= 0)
+    levels = staged.discretize_array(expr.values, "generic")
+    fitted, history = fit_cpts(levels, expr.theta_index(), staged, prior=prior, strength=strength,
+                               iterations=iterations, soft=expr.soft, calm_levels=calm_levels,
+                               evidence="generic", hidden=False)
+    prov = dict(fitted.provenance)
+    prov["generic_evidence"] = (
+        f"GFAP nodes and generic_thresholds from {source_note} ({len(expr)} expression, {int(calm.sum())} calm "
+        f"photos measured against the generic face): cut points as for the own FAPs ({n_th} estimated), EM "
+        f"({len(history)} iterations) on the GFAP tables alone under the hidden layer above, Dirichlet prior "
+        f"{strength:g} from the expert prior")
+    changes = {}
+    if evidence_weight is not None:
+        changes["generic_evidence_weight"] = evidence_weight
+        prov["generic_evidence_weight"] = f"{evidence_weight:g}: " + (evidence_note or "given")
+    return fitted.replace(provenance=prov, **changes)
 
 
 def _provenance(start: dict, source: str, n_th: int, n_fm: int, history: list[float], strength: float,

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from protocol.model.structure import FAP_NODES, NODES, THETA, subtree
+from protocol.model.structure import EVIDENCE, FAP_NODES, NODES, THETA, leaf_nodes, subtree
 from protocol.vocabulary import EXPRESSION_ABBREVIATIONS, EXPRESSIONS
 
 MISSING = 3  # level index of an unobserved FAP in the compiled table
@@ -150,16 +150,19 @@ class CompiledModel:
 
     # ---- compilation ------------------------------------------------------------------
     def _compile_factors(self, cpts) -> None:
-        """One flat table of P(FAP_j = level | row), and per component configuration the
-        indices of the table entries whose product is its leaf likelihood."""
+        """One flat table of P(FAP_j = level | row) per evidence set (own, generic: the same
+        parents, so the same rows), and per component configuration the indices of the table
+        entries whose product is its leaf likelihood."""
         self.n_rows = np.array([cpts[f].shape[0] for f in FAP_NODES])
         self.table_offset = np.concatenate([[0], np.cumsum(4 * self.n_rows)[:-1]])
-        flat = []
-        for f in FAP_NODES:
-            t = np.ones((4, cpts[f].shape[0]))
-            t[:_LEVELS] = cpts[f].T
-            flat.append(t.ravel())
-        self.table = np.concatenate(flat)
+        self.tables = {}
+        for evidence in EVIDENCE:
+            flat = []
+            for f in leaf_nodes(evidence):
+                t = np.ones((4, cpts[f].shape[0]))
+                t[:_LEVELS] = cpts[f].T
+                flat.append(t.ravel())
+            self.tables[evidence] = np.concatenate(flat)
         fap, row, start = [], [], []
         self.config_offset = []  # first global configuration index of each component
         for comp in self.components:
@@ -228,24 +231,25 @@ class CompiledModel:
         assert NODES[THETA].role == "theta"
 
     # ---- inference --------------------------------------------------------------------
-    def config_likelihood(self, levels: np.ndarray) -> np.ndarray:
+    def config_likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """(n, n_configs) prod_{j in C} P(e_j | FACS AUs of x) for every component configuration
-        x; ``levels`` (n, n_fap) ints, -1 = unobserved."""
+        x; ``levels`` (n, n_fap) ints, -1 = unobserved, observed on the `evidence` FAP nodes."""
         lv = np.asarray(levels)
         lv = np.where(lv < 0, MISSING, lv)
-        entries = self.table[self._fac_base + lv[:, self._fac_fap] * self._fac_stride]
+        entries = self.tables[evidence][self._fac_base + lv[:, self._fac_fap] * self._fac_stride]
         return np.multiply.reduceat(entries, self._fac_start, axis=1)
 
-    def branch_likelihood(self, levels: np.ndarray) -> np.ndarray:
+    def branch_likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """(n, n_branches) P(e | branch) = prod_C sum_x W_bC(x) L_C(x)."""
-        leaf = self.config_likelihood(levels)
+        leaf = self.config_likelihood(levels, evidence)
         mixed = np.add.reduceat(leaf[:, self._mix_config] * self._mix_weight, self._bc_start, axis=1)
         return np.multiply.reduceat(mixed, self._b_start, axis=1)
 
-    def likelihood_many(self, levels: np.ndarray) -> np.ndarray:
+    def likelihood_many(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """P(e | Theta) for many frames, (n, 6)."""
-        return np.add.reduceat(self.branch_likelihood(levels) * self.branch_probability, self._theta_start, axis=1)
+        return np.add.reduceat(self.branch_likelihood(levels, evidence) * self.branch_probability,
+                               self._theta_start, axis=1)
 
-    def likelihood(self, levels: np.ndarray) -> np.ndarray:
+    def likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """P(e | Theta) for one frame, (6,); ``levels`` (n_fap,) ints, -1 = unobserved."""
-        return self.likelihood_many(np.asarray(levels)[None])[0]
+        return self.likelihood_many(np.asarray(levels)[None], evidence)[0]

@@ -44,7 +44,6 @@ class ExpressionFilter:
         self._compiled = model.compiled
         self._transition = transition = transition or model.transition
         self._nominal_dt = 1.0 / transition.fps
-        self._still_weight = model.evidence_weight
         w = transition.evidence_weight
         self._frame_weight = model.evidence_weight if w is None else w
         n = len(model.expressions)
@@ -63,31 +62,34 @@ class ExpressionFilter:
         self._posterior = self._initial.copy()
         self._last_time = None
 
-    def update(self, values: Values | None, timestamp_s: float | None = None) -> np.ndarray:
+    def update(self, values: Values | None, timestamp_s: float | None = None, evidence: str = "own") -> np.ndarray:
         """One frame. ``values``: FAPU quantities by MEASURES key; absent/None keys are
         unobserved (never imputed as low). ``None`` = no face: prediction only, which
         relaxes toward uniform (neutral). ``timestamp_s``: the frame's time, for the interval
-        since the previous frame (None: one nominal frame). Returns P(Theta_t | e_1..t), (6,)."""
-        levels = None if values is None else self.model.discretize(values)
-        return self.update_levels(levels, timestamp_s)
+        since the previous frame (None: one nominal frame). ``evidence``: what the values were
+        measured against, the person's own calm face ("own") or the generic face ("generic",
+        `protocol.model.structure`). Returns P(Theta_t | e_1..t), (6,)."""
+        levels = None if values is None else self.model.discretize(values, evidence)
+        return self.update_levels(levels, timestamp_s, evidence)
 
-    def update_levels(self, levels: np.ndarray | None, timestamp_s: float | None = None) -> np.ndarray:
+    def update_levels(self, levels: np.ndarray | None, timestamp_s: float | None = None,
+                      evidence: str = "own") -> np.ndarray:
         """As `update`, with already discretized levels ((n_fap,) ints, -1 unobserved)."""
         stay = self._stay(timestamp_s)
         prior = stay * self._posterior + (1.0 - stay) * self._uniform
         if levels is None:
             self._posterior = prior
         else:
-            likelihood = _tempered(self._compiled.likelihood(levels), self._frame_weight)
+            likelihood = _tempered(self._compiled.likelihood(levels, evidence), self._frame_weight)
             self._posterior = _bayes(likelihood, prior)
         return self._posterior.copy()
 
-    def classify(self, values: Values) -> np.ndarray:
+    def classify(self, values: Values, evidence: str = "own") -> np.ndarray:
         """A still: one step from the initial prior, without touching the filter's state."""
         s = self._transition.stay_over(self._nominal_dt)
         prior = s * self._initial + (1.0 - s) * self._uniform
-        likelihood = self._compiled.likelihood(self.model.discretize(values))
-        return _bayes(_tempered(likelihood, self._still_weight), prior)
+        likelihood = self._compiled.likelihood(self.model.discretize(values, evidence), evidence)
+        return _bayes(_tempered(likelihood, self.model.still_weight(evidence)), prior)
 
     def _stay(self, timestamp_s: float | None) -> float:
         if timestamp_s is None or self._last_time is None:

@@ -62,7 +62,9 @@ class ExpressionModel:
                  provenance: Mapping[str, str], evidence_weight: float = 1.0,
                  transition_fps: float = DEFAULT_FPS, frame_evidence_weight: float | None = None,
                  synthesis_gain: Mapping[str, float] | None = None,
-                 residual: ResidualBasis | None = None):
+                 residual: ResidualBasis | None = None,
+                 generic_thresholds: Mapping[str, tuple[float, float]] | None = None,
+                 generic_evidence_weight: float | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -75,13 +77,9 @@ class ExpressionModel:
             # Quantised exactly as the BIF stores it, so memory and file agree bit for bit.
             self.cpts[name] = quantize_rows(table)
             self.cpts[name].setflags(write=False)
-        if set(thresholds) != set(MEASURE_KEYS):
-            raise ModelError("thresholds must list every FAP measure")
-        th = np.array([[float(thresholds[k][0]), float(thresholds[k][1])] for k in MEASURE_KEYS])
-        if not np.all(np.isfinite(th)) or np.any(th[:, 0] > th[:, 1]):
-            raise ModelError("every threshold pair must be finite with low_middle <= middle_high")
-        self.thresholds = th  # (n_fap, 2): low|middle and middle|high cut points, FAPU
-        self.thresholds.setflags(write=False)
+        self.thresholds = _cut_points(thresholds)  # (n_fap, 2): low|middle and middle|high cut points, FAPU
+        # the same for FAPs measured against the generic face (the GFAP nodes); None: as own
+        self.generic_thresholds = self.thresholds if generic_thresholds is None else _cut_points(generic_thresholds)
         if set(f_max) != set(EXPRESSIONS) or any(set(f_max[e]) != set(MEASURE_KEYS) for e in EXPRESSIONS):
             raise ModelError("f_max must give every FAP measure for every expression")
         fm = np.array([[float(f_max[e][k]) for k in MEASURE_KEYS] for e in EXPRESSIONS])
@@ -97,6 +95,10 @@ class ExpressionModel:
         if not 0.0 < float(evidence_weight) <= 1.0:
             raise ModelError("evidence weight must be in (0, 1]")
         self.evidence_weight = float(evidence_weight)
+        if generic_evidence_weight is not None and not 0.0 < float(generic_evidence_weight) <= 1.0:
+            raise ModelError("generic evidence weight must be in (0, 1]")
+        # a still measured against the generic face: its own tempering (None: as own)
+        self.generic_evidence_weight = None if generic_evidence_weight is None else float(generic_evidence_weight)
         self.synthesis_gain = None
         if synthesis_gain is not None:
             if set(synthesis_gain) != set(MEASURE_KEYS):
@@ -126,8 +128,8 @@ class ExpressionModel:
             "version": VERSION,
             "expressions": list(EXPRESSIONS),
             "levels": list(LEVELS),
-            "thresholds": {k: {"fapu": MEASURES[k].fapu, "low_middle": float(t[0]), "middle_high": float(t[1])}
-                           for k, t in zip(MEASURE_KEYS, self.thresholds)},
+            "thresholds": _cut_points_json(self.thresholds),
+            "generic_thresholds": _cut_points_json(self.generic_thresholds),
             "f_max": {e: {k: float(v) for k, v in zip(MEASURE_KEYS, row)} for e, row in zip(EXPRESSIONS, self.f_max)},
             "transition": self.transition.json_object(),
             "evidence": {
@@ -136,8 +138,9 @@ class ExpressionModel:
                        "tempering): the FAP nodes are treated as independent given the AUs, but left/right "
                        "pairs and a FAP and its opposite variant measure nearly the same motion, so the plain "
                        "product counts evidence several times and is overconfident. weight = 1 is the plain "
-                       "BN posterior; the arg max of a still does not depend on it.",
-            },
+                       "BN posterior; the arg max of a still does not depend on it. generic_weight: the same "
+                       "for a still measured against the generic face (its GFAP nodes; absent: weight).",
+            } | ({} if self.generic_evidence_weight is None else {"generic_weight": self.generic_evidence_weight}),
             "provenance": dict(sorted(self.provenance.items())),
         } | ({} if self.synthesis_gain is None else {"synthesis": {
             "map": "calibrated_linear",
@@ -193,7 +196,10 @@ class ExpressionModel:
                        evidence_weight=meta.get("evidence", {}).get("weight", 1.0),
                        transition_fps=transition.fps, frame_evidence_weight=transition.evidence_weight,
                        synthesis_gain=meta["synthesis"]["gain"] if "synthesis" in meta else None,
-                       residual=residual)
+                       residual=residual,
+                       generic_thresholds={k: (v["low_middle"], v["middle_high"])
+                                           for k, v in meta.get("generic_thresholds", meta["thresholds"]).items()},
+                       generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"))
         except ValueError as exc:
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
@@ -208,7 +214,10 @@ class ExpressionModel:
                     transition_fps=self.transition.fps, frame_evidence_weight=self.transition.evidence_weight,
                     synthesis_gain=(None if self.synthesis_gain is None
                                     else dict(zip(MEASURE_KEYS, self.synthesis_gain.tolist()))),
-                    residual=self.residual)
+                    residual=self.residual,
+                    generic_thresholds=(None if self.generic_thresholds is self.thresholds
+                                        else dict(zip(MEASURE_KEYS, map(tuple, self.generic_thresholds)))),
+                    generic_evidence_weight=self.generic_evidence_weight)
         if "cpts" in changes and "synthesis_gain" not in changes:
             # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
             # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
@@ -249,15 +258,38 @@ class ExpressionModel:
                 out[j] = fv if math.isfinite(fv) else np.nan
         return out
 
-    def discretize_array(self, x: np.ndarray) -> np.ndarray:
-        """(..., n_fap) FAPU values (NaN = unobserved) -> int8 levels 0 low / 1 middle / 2 high, -1 unobserved."""
+    def discretize_array(self, x: np.ndarray, evidence: str = "own") -> np.ndarray:
+        """(..., n_fap) FAPU values (NaN = unobserved) -> int8 levels 0 low / 1 middle / 2 high, -1
+        unobserved, with the cut points of `evidence` ("own", "generic": what x was measured against)."""
+        th = self.thresholds if evidence == "own" else self.generic_thresholds
         x = np.asarray(x, dtype=np.float64)
-        lv = (x >= self.thresholds[:, 0]).astype(np.int8) + (x >= self.thresholds[:, 1]).astype(np.int8)
+        lv = (x >= th[:, 0]).astype(np.int8) + (x >= th[:, 1]).astype(np.int8)
         return np.where(np.isnan(x), np.int8(-1), lv).astype(np.int8)
 
-    def discretize(self, values: Mapping[str, float | None]) -> np.ndarray:
+    def discretize(self, values: Mapping[str, float | None], evidence: str = "own") -> np.ndarray:
         """Levels (n_fap,) int8 in `measure_keys` order; absent / None / NaN -> -1 (unobserved)."""
-        return self.discretize_array(self.values_vector(values))
+        return self.discretize_array(self.values_vector(values), evidence)
+
+    def still_weight(self, evidence: str = "own") -> float:
+        """The tempering of a still's likelihood measured against `evidence`."""
+        if evidence == "generic" and self.generic_evidence_weight is not None:
+            return self.generic_evidence_weight
+        return self.evidence_weight
+
+
+def _cut_points(thresholds: Mapping[str, tuple[float, float]]) -> np.ndarray:
+    if set(thresholds) != set(MEASURE_KEYS):
+        raise ModelError("thresholds must list every FAP measure")
+    th = np.array([[float(thresholds[k][0]), float(thresholds[k][1])] for k in MEASURE_KEYS])
+    if not np.all(np.isfinite(th)) or np.any(th[:, 0] > th[:, 1]):
+        raise ModelError("every threshold pair must be finite with low_middle <= middle_high")
+    th.setflags(write=False)
+    return th
+
+
+def _cut_points_json(th: np.ndarray) -> dict:
+    return {k: {"fapu": MEASURES[k].fapu, "low_middle": float(t[0]), "middle_high": float(t[1])}
+            for k, t in zip(MEASURE_KEYS, th)}
 
 
 def _load_residual(path: Path) -> ResidualBasis | None:

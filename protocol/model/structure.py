@@ -27,7 +27,14 @@ Layers, top to bottom (every hidden node is binary: "no"/"yes"):
   shared and learnable from few faces, (b) the tables stay small (<= 16 rows), and (c)
   inference stays exact and cheap (see `protocol.model.compiled`).
 * FAP nodes ``FAP3`` ... - one per `protocol.facs.MEASURES` key (33, incl. ``FAP41``/``FAP42``
-  which the analyzer never observes), 3 states low/middle/high.
+  which the analyzer never observes), 3 states low/middle/high: the FAPs measured against the
+  person's own calm face (a neutral photo, the first frames, the running neutral).  The
+  synthesis end reads these.
+* generic FAP nodes ``GFAP3`` ... - the same measures taken against the generic face (a lone
+  still without a neutral photo, ``--neutral generic``), same parents, own tables: against the
+  population-average face every measure carries the person's own offset (a wide mouth, low
+  brows), so the same AUs give other values.  A frame observes one of the two sets, never
+  both; the other is unobserved, which leaves the likelihood as it is.
 """
 
 from __future__ import annotations
@@ -59,10 +66,14 @@ class Node:
     aus: tuple[int, ...] = ()  # per-expression AU nodes: the AUs it combines; FACS nodes: (au,)
     measure: str | None = None  # FAP nodes: the MEASURES key
     table_v: bool = True  # per-expression AU nodes and groups: listed by Table V (False: added for the data)
+    evidence: str | None = None  # FAP nodes: "own" or "generic" (what the measure was taken against)
 
 
-def fap_node_name(key: str) -> str:
-    return f"FAP{key}"
+EVIDENCE = ("own", "generic")  # what a frame's FAPs were measured against: the person's calm face, or the generic one
+
+
+def fap_node_name(key: str, evidence: str = "own") -> str:
+    return ("G" if evidence == "generic" else "") + f"FAP{key}"
 
 
 def _groups(expr: str) -> list[tuple[bool, list[tuple[tuple[int, ...], bool]]]]:
@@ -93,10 +104,12 @@ def _build() -> dict[str, Node]:
                     facs_parents[au].append(a_name)
     for au in sorted(ACTION_UNITS):
         nodes[f"AU{au}"] = Node(f"AU{au}", BINARY, tuple(facs_parents[au]), "facs", aus=(au,))
-    for key in MEASURES:
-        parents = tuple(f"AU{au}" for au in sorted(AU_FAPS) if key in AU_FAPS[au])
-        assert parents, f"FAP {key} is coded by no AU"
-        nodes[fap_node_name(key)] = Node(fap_node_name(key), LEVELS, parents, "fap", measure=key)
+    for evidence in EVIDENCE:
+        for key in MEASURES:
+            parents = tuple(f"AU{au}" for au in sorted(AU_FAPS) if key in AU_FAPS[au])
+            assert parents, f"FAP {key} is coded by no AU"
+            name = fap_node_name(key, evidence)
+            nodes[name] = Node(name, LEVELS, parents, "fap", measure=key, evidence=evidence)
     return nodes
 
 
@@ -104,6 +117,14 @@ def _build() -> dict[str, Node]:
 NODES: dict[str, Node] = _build()
 MEASURE_KEYS: tuple[str, ...] = tuple(MEASURES)
 FAP_NODES: tuple[str, ...] = tuple(fap_node_name(k) for k in MEASURE_KEYS)
+GENERIC_FAP_NODES: tuple[str, ...] = tuple(fap_node_name(k, "generic") for k in MEASURE_KEYS)
+
+
+def leaf_nodes(evidence: str = "own") -> tuple[str, ...]:
+    """The FAP nodes a frame measured against `evidence` ("own" or "generic") observes."""
+    if evidence not in EVIDENCE:
+        raise ValueError(f"evidence must be one of {EVIDENCE}, got {evidence!r}")
+    return FAP_NODES if evidence == "own" else GENERIC_FAP_NODES
 
 
 def subtree(expression: str) -> tuple[str, ...]:

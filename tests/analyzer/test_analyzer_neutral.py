@@ -58,3 +58,23 @@ def test_labels_without_neutral_rows_is_a_clear_error(tmp_path):
     (tmp_path / "m.tsv").write_text("image\tneutral\n")
     with pytest.raises(NeutralError, match="missing column"):
         NeutralMap(tmp_path / "m.tsv")
+
+
+def test_a_photo_measured_against_the_generic_face_is_read_by_the_models_generic_fap_nodes(collection):
+    """Performer 02 has no calm photo: its FAPs are measured against the generic face and the
+    model reads them with its generic FAP nodes; performer 01's with the own ones."""
+    from analyzer.pipeline import FrameMeasurer
+    from protocol.model import ExpressionFilter, load_default_model
+
+    model = load_default_model()
+    measurer = FrameMeasurer(ExpressionFilter(model))
+    results = {r.name: r for r in analyze_stills(str(collection / "images"), measurer=measurer,
+                                                  neutral_from_labels=collection / "labels.tsv")}
+    assert measurer.neutral_report()["model_evidence_frames"] == {"own": 2, "generic": 1}
+    posed = results["02_posed.jpg"]
+    generic = ExpressionFilter(model).update(posed.faps, None, "generic")
+    own = ExpressionFilter(model).update(posed.faps, None, "own")
+    np.testing.assert_allclose(posed.probabilities, generic, atol=1e-12)
+    assert not np.allclose(generic, own, atol=1e-6)
+    np.testing.assert_allclose(results["01_other.jpg"].probabilities,
+                               ExpressionFilter(model).update(results["01_other.jpg"].faps, None, "own"), atol=1e-12)

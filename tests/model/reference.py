@@ -14,10 +14,11 @@ def load_bn(model, tmp_path):
     return gum.loadBN(str(path))
 
 
-def posterior_theta(bn, prior, levels) -> np.ndarray:
+def posterior_theta(bn, prior, levels, nodes=FAP_NODES) -> np.ndarray:
+    """P(Theta | levels observed on `nodes`: the own FAP nodes, or the generic ones)."""
     bn.cpt(THETA).fillWith([float(p) for p in prior])
     ie = gum.LazyPropagation(bn)
-    ie.setEvidence({FAP_NODES[j]: LEVELS[int(lv)] for j, lv in enumerate(levels) if lv >= 0})
+    ie.setEvidence({nodes[j]: LEVELS[int(lv)] for j, lv in enumerate(levels) if lv >= 0})
     ie.makeInference()
     return ie.posterior(THETA).toarray()
 

@@ -5,7 +5,7 @@ import pyagrum as gum
 
 from protocol.model import ExpressionFilter, FapSynthesizer
 from lab.model.sampling import sample_levels, levels_to_values
-from protocol.model.structure import FAP_NODES, MEASURE_KEYS, NODES
+from protocol.model.structure import FAP_NODES, GENERIC_FAP_NODES, MEASURE_KEYS, NODES
 from tests.model.reference import fap_marginals, load_bn, posterior_theta
 
 
@@ -86,3 +86,34 @@ def test_tempered_filter_step_equals_pyagrum_likelihood_raised(model, tmp_path, 
         ref = tempered.predict(previous) * lik ** 0.35
         np.testing.assert_allclose(mine, ref / ref.sum(), atol=1e-9, rtol=0)
         previous = mine
+
+
+def test_generic_evidence_step_equals_pyagrum_on_the_generic_fap_nodes(model, tmp_path, rng):
+    """FAPs measured against the generic face are evidence on the GFAP nodes of the same BIF:
+    the filter's step equals pyAgrum's posterior with that evidence (the own FAP nodes unobserved)."""
+    model = model.replace(evidence_weight=1.0, frame_evidence_weight=1.0)
+    bn = load_bn(model, tmp_path)
+    theta = rng.integers(0, 6, 10)
+    levels = sample_levels(model, theta, rng).astype(int)
+    levels[rng.random(levels.shape) < 0.3] = -1
+    levels[:, [MEASURE_KEYS.index("41"), MEASURE_KEYS.index("42")]] = -1
+    f = ExpressionFilter(model)
+    previous = f.posterior
+    differs = False
+    for lv in levels:
+        mine = f.update_levels(lv, evidence="generic")
+        prior = model.predict(previous)
+        ref = posterior_theta(bn, prior, lv, GENERIC_FAP_NODES)
+        np.testing.assert_allclose(mine, ref, atol=1e-9, rtol=0)
+        differs |= not np.allclose(ref, posterior_theta(bn, prior, lv), atol=1e-6)
+        previous = mine
+    assert differs  # the generic tables are their own, not a copy of the own ones
+
+
+def test_generic_values_use_the_generic_cut_points(model):
+    """A value between the two modes' cut points reads differently through each."""
+    j = int(np.argmax(np.abs(model.generic_thresholds[:, 0] - model.thresholds[:, 0])))
+    assert model.generic_thresholds[j, 0] != model.thresholds[j, 0]
+    x = np.full(len(MEASURE_KEYS), np.nan)
+    x[j] = (model.generic_thresholds[j, 0] + model.thresholds[j, 0]) / 2
+    assert model.discretize_array(x, "generic")[j] != model.discretize_array(x)[j]

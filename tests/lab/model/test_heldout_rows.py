@@ -31,29 +31,38 @@ def test_the_regression_separates_separable_classes_and_ignores_a_never_measured
     assert len(y) == 6 and np.mean(y == yhat) >= 5 / 6
 
 
-def test_generic_rows_score_generic_photos_with_a_model_learned_on_own_photos_without_the_person(monkeypatch):
+def test_the_shipped_generic_rows_learn_own_nodes_on_own_photos_and_generic_nodes_on_generic_photos(monkeypatch):
     rng = np.random.default_rng(1)
     tables = {(s, m): LabelledTable(s, m, _table(rng, [f"{s}1", f"{s}2"], name=f"{s}-{m}-"))
               for s in ("tcce", "ckplus", "yale") for m in ("own", "generic")}
-    seen = []
+    seen, read = [], []
 
     class Model:
         def replace(self, **_):
             return self
 
-    def fit(training):
-        seen.append([(src[:src.rindex("-")], p) for t in training for src, p in zip(t.sources, t.performers)])
+    def who(tables_):
+        return [(src[:src.rindex("-")], p) for t in tables_ for src, p in zip(t.sources, t.performers)]
+
+    def fit(own, generic):
+        seen.append((who(own), who(generic)))
         return Model()
 
-    def posteriors(model, table):
+    def posteriors(model, table, evidence):
+        read.append((table.sources[0][:table.sources[0].rindex("-")], evidence))
         return np.full((len(table), 6), 1 / 6)
 
     monkeypatch.setattr("lab.model.heldout.still_posteriors", posteriors)
-    row = [r for r in plan() if row_name(*r) == "tcce (generic neutral), LOSO, trained on tcce+ckplus+yale (own)"]
+    name = "tcce (generic neutral), LOSO, trained on tcce+ckplus+yale (own+generic)"
+    row = [r for r in plan() if row_name(*r) == name]
     assert len(row) == 1
     run_plan(row, lambda s, m: tables[(s, m)], fit)
-    assert len(seen) == 2  # one model per tcce person, learned on own-measured photos of the others
-    for held_out, rows in zip(("tcce1", "tcce2"), seen):
-        assert {m for m, _ in rows} == {"tcce-own", "ckplus-own", "yale-own"}
-        assert {p for m, p in rows if m == "tcce-own"} == {"tcce1", "tcce2"} - {held_out}
-    assert any(r[1] == r[2] == "generic" for r in plan())  # and one row says what a generic-trained model adds
+    assert len(seen) == 2  # one model per tcce person, learned without that person
+    for held_out, (own, generic) in zip(("tcce1", "tcce2"), seen):
+        assert {m for m, _ in own} == {"tcce-own", "ckplus-own", "yale-own"}
+        assert {m for m, _ in generic} == {"tcce-generic", "ckplus-generic", "yale-generic"}
+        for rows, m in ((own, "tcce-own"), (generic, "tcce-generic")):
+            assert {p for src, p in rows if src == m} == {"tcce1", "tcce2"} - {held_out}
+    assert read == [("tcce-generic", "generic")] * 2  # the held-out stills are read by the generic nodes
+    # the references: the same stills read by own nodes learned on own photos, or on generic ones
+    assert {(r[2], r[3]) for r in plan() if r[1] == "generic" and r[0] == "loso"} >= {("own", "tcce"), ("generic", "tcce")}
