@@ -25,14 +25,19 @@ from protocol.vocabulary import EXPRESSIONS
 
 TITLE = "5. Accuracy on real faces, held out: per dataset (issue 10)"
 # issue 10's "What must hold" (top-1 against observer_max_label; calm photos' mean largest P)
-TARGETS = {("loso", "own", "own", "tcce"): ">= 0.70", ("loso", "generic", "own", "tcce"): ">= 0.65",
+TARGETS = {("loso", "own", "own", "tcce"): ">= 0.70", ("loso", "generic", "own+generic", "tcce"): ">= 0.65",
            ("loso", "own", "own", "ckplus"): ">= 0.85"}
 CALM_TARGET = 0.35
 SET_NAMES = {"tcce": "tcce_dev", "ckplus": "CK+ (ckplus_dev)", "yale": "yalefaces"}
 
 
+# what a generic row's FAP nodes learned on (`lab.model.heldout.TRAIN_MODES`)
+_GENERIC_TRAINING = {"own+generic": "generic FAP nodes", "own": "own FAP nodes only", "generic": "generic-measured"}
+
+
 def _trained(r: Row) -> str:
-    return "+".join(r.train) + ("" if r.train_mode == r.test_mode else f" ({r.train_mode}-measured)")
+    plain = r.train_mode == r.test_mode == "own"
+    return "+".join(r.train) + ("" if plain else f" ({_GENERIC_TRAINING.get(r.train_mode, r.train_mode)})")
 
 
 def _calm(r: Row) -> str:
@@ -101,8 +106,9 @@ def accuracy(ctx: Context) -> Section:
     s.text("Every figure in the next two tables is held out (`lab.model.heldout`): the model is learned with the "
            "shipped recipe (EM from the expert prior) on other people, and scored on each photo as a still "
            "(chance 1/6 = 0.167); tcce_dev against the observers' majority label.  'own' = measured against the "
-           "person's calm photo, 'generic' = against the generic face (the shipped model reads both; the "
-           "'generic-measured' row says what a model learned on that measurement would add).  The logistic "
+           "person's calm photo, 'generic' = against the generic face (the shipped model reads those with its "
+           "generic FAP nodes; the 'own FAP nodes only' row is what shipped before them, the 'generic-measured' "
+           "row a model learned wholly on that measurement).  The logistic "
            "regression (`python -m lab.model.baseline`) is the issue's reference on the same own-neutral rows.")
     s.text("", "**In-dataset, held out (leave-one-subject-out; the model also learns from the other sets whole):**")
     s.table(HEADER, _table_rows([r for r in rows if r.in_dataset]))
