@@ -110,6 +110,7 @@ class FrameMeasurer:
         self.neutral_kind = "fixed"
         # frames the model read with its own / its generic FAP nodes (what the FAPs were measured against)
         self.evidence_frames = {"own": 0, "generic": 0}
+        self.stills = False  # `analyze_stills` sets it: each image is classified on its own
 
     def meters(self, neutral: NeutralFace) -> tuple[FapExtractor, EyeballMeter]:
         """The FAP extractor and the gaze meter against this neutral face, made once per neutral
@@ -118,6 +119,17 @@ class FrameMeasurer:
         if meters is None or meters[0].neutral is not neutral:  # an id reused by another neutral
             meters = self._meters[id(neutral)] = (FapExtractor(neutral, self.limits), EyeballMeter(neutral, self.limits))
         return meters
+
+    def _probabilities(self, faps, timestamp_s: float | None, evidence: str) -> np.ndarray:
+        """P(Theta) for this frame: a video frame updates the filter; a still is classified on its
+        own, with the model's still weight (`ExpressionFilter.classify`), as the model was
+        evaluated, not tempered like one of 30 correlated video frames a second."""
+        if faps is None:
+            return np.asarray(self.filter.update(None, timestamp_s, evidence), dtype=np.float64)
+        self.evidence_frames[evidence] += 1
+        if self.stills:
+            return np.asarray(self.filter.classify(faps, evidence), dtype=np.float64)
+        return np.asarray(self.filter.update(faps, timestamp_s, evidence), dtype=np.float64)
 
     def reset(self) -> None:
         if self.filter is not None:
@@ -160,9 +172,7 @@ class FrameMeasurer:
             # Measured against the generic face, a person's resting shape reads as motion: the
             # model's generic FAP nodes, learned on FAPs measured that way, read those frames.
             evidence = "generic" if neutral is not None and neutral.generic else "own"
-            if faps is not None:
-                self.evidence_frames[evidence] += 1
-            probabilities = np.asarray(self.filter.update(faps, frame.timestamp_s, evidence), dtype=np.float64)
+            probabilities = self._probabilities(faps, frame.timestamp_s, evidence)
             t3 = time.perf_counter()
             timings["dbn"] = (t3 - t2) * 1000.0
             # The head holds its last pose while the face is lost (no jump to frontal).
@@ -322,7 +332,7 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
         folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
         # Tracked in this thread: the per-image neutrals use the same landmarker between images.
         with _tracking(src, tracker, stop, max_frames, ahead=False) as tracked:
-            m.zero_points = None
+            m.zero_points, m.stills = None, True
             m.neutral_kind = ("labels" if neutral_from_labels else "map" if neutral_map
                               else _neutral_kind(neutral or GENERIC))
             if neutral_from_labels:

@@ -72,9 +72,25 @@ def test_a_photo_measured_against_the_generic_face_is_read_by_the_models_generic
                                                   neutral_from_labels=collection / "labels.tsv")}
     assert measurer.neutral_report()["model_evidence_frames"] == {"own": 2, "generic": 1}
     posed = results["02_posed.jpg"]
-    generic = ExpressionFilter(model).update(posed.faps, None, "generic")
-    own = ExpressionFilter(model).update(posed.faps, None, "own")
+    generic = ExpressionFilter(model).classify(posed.faps, "generic")
+    own = ExpressionFilter(model).classify(posed.faps, "own")
     np.testing.assert_allclose(posed.probabilities, generic, atol=1e-12)
     assert not np.allclose(generic, own, atol=1e-6)
     np.testing.assert_allclose(results["01_other.jpg"].probabilities,
-                               ExpressionFilter(model).update(results["01_other.jpg"].faps, None, "own"), atol=1e-12)
+                               ExpressionFilter(model).classify(results["01_other.jpg"].faps, "own"), atol=1e-12)
+
+
+def test_a_still_is_classified_with_the_still_weight_not_as_a_video_frame(collection):
+    """Each image is one still (`ExpressionFilter.classify`, the model's still weight, as the
+    model is evaluated), not one of 30 video frames a second (the filter's frame weight)."""
+    from protocol.model import ExpressionFilter, load_default_model
+
+    model = load_default_model()
+    results = {r.name: r for r in analyze_stills(str(collection / "images"), expression_filter=ExpressionFilter(model),
+                                                  neutral_from_labels=collection / "labels.tsv")}
+    for name, r in results.items():
+        evidence = "own" if name.startswith("01") else "generic"
+        np.testing.assert_allclose(r.probabilities, ExpressionFilter(model).classify(r.faps, evidence), atol=1e-12)
+    posed = results["02_posed.jpg"]  # the 01 photos are the neutral's own bytes: uniform either way
+    as_frame = ExpressionFilter(model).update(posed.faps, None, "generic")
+    assert not np.allclose(posed.probabilities, as_frame, atol=1e-6)
