@@ -13,7 +13,9 @@ with other processes' load, wall time does.  It answers, per clip:
   one core whatever its thread count; this build offers no thread-count option);
 * image size and colour conversion: the BGR->RGB conversion and the mediapipe.Image copy
   per frame (`analyzer.tracker.FaceTracker.prepare`), which the pipeline does in its decode
-  thread, against the landmarker call itself; and decoding, in that same thread.
+  thread, against the landmarker call itself; and decoding, in that same thread;
+* the other core (``--busy-neighbour``): the landmarker alone, then beside a busy loop on the
+  other core, then alone again: how much the analyzer's other threads can cost it at best.
 
 Clips as `lab.bench.analyzer` (the bench clip, the demo clip, video_dev's s18 and d0) or ``--clip``.
 """
@@ -24,6 +26,7 @@ import argparse
 import logging
 import os
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -122,19 +125,42 @@ def measure_clip(label: str, clip: Path, rounds: int, max_frames: int | None) ->
         print(line)
 
 
+def busy_neighbour(label: str, clip: Path, max_frames: int | None) -> None:
+    """The landmarker (the analyzer's configuration) alone, beside a busy loop, alone again."""
+    from lab.bench.analyzer import landmarker_floor
+
+    frames = read_video_frames(clip)[:max_frames]
+    for trial in ("alone", "beside a busy loop", "alone"):
+        loop = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if trial != "alone" else None
+        try:
+            time.sleep(0.5 if loop else 0.0)
+            r = landmarker_floor(frames, 30.0, False)
+        finally:
+            if loop:
+                loop.kill()
+                loop.wait()
+        print(f"  {label} {trial}: {r['fps']:.1f} fps, median call {r['median_ms']:.2f} ms, "
+              f"{r['cpu_ms']:.2f} CPU-ms a frame ({load()})")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.bench.landmarker", description=__doc__.splitlines()[0])
     p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable)")
     p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
     p.add_argument("--max-frames", type=int, default=150)
     p.add_argument("--rounds", type=int, default=2)
+    p.add_argument("--busy-neighbour", action="store_true",
+                   help="instead: the landmarker alone and beside a busy loop on the other core")
     args = p.parse_args(argv)
     logging.basicConfig(level="ERROR")
     os.environ.setdefault("GLOG_minloglevel", "2")
     print(f"landmarker bench on {os.cpu_count()} CPU(s), {len(os.listdir('/proc/self/task'))} threads at start")
     with tempfile.TemporaryDirectory() as tmp:
         for label, clip in clips_to_measure(args, Path(tmp)):
-            measure_clip(label, clip, args.rounds, args.max_frames)
+            if args.busy_neighbour:
+                busy_neighbour(label, clip, args.max_frames)
+            else:
+                measure_clip(label, clip, args.rounds, args.max_frames)
     print(f"done ({load()})")
     return 0
 
