@@ -17,7 +17,10 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
 5. a mouth cavity behind the lips: a static dark back with the upper teeth, and a
    jaw plate with the lower teeth that the jaw FAP rotates;
 6. the eyes are opened a little (the canonical mean face is half-lidded) with the
-   model's own eyelid tables, and the FAPUs (Table II) are measured on the result.
+   model's own eyelid tables, and the FAPUs (Table II) are measured on the result;
+7. a coarse level for small pictures (`FaceModel.detail_for`): the cut canonical mesh's own
+   triangles over the same first 468 vertices, eyes and mouth as they are, its lip and brow
+   outlines painted, so a gallery thumbnail costs half the rasterizer's work.
 
 The head pose pivots about `FaceModel.head_centre`; everything (eyes, cavity) turns with it.
 
@@ -58,6 +61,9 @@ LEFT_EYE_UPPER = (362, 398, 384, 385, 386, 387, 388, 466, 263)
 LEFT_EYE_LOWER = (362, 382, 381, 380, 374, 373, 390, 249, 263)
 RIGHT_BROW = (70, 63, 105, 66, 107, 55, 65, 52, 53, 46)  # upper edge out->in, lower edge in->out
 LEFT_BROW = (300, 293, 334, 296, 336, 285, 295, 282, 283, 276)
+
+COARSE_MAX_HEIGHT = 160  # px: pictures this tall or smaller are drawn with the coarse level (FaceModel.detail_for)
+COARSE_BROW = 0.75  # brow weight on the coarse level's brow outline (1 looked twice as heavy as the fine level, 0.6 washed out)
 
 SKIN = (0.86, 0.66, 0.55)
 LIP = (0.70, 0.33, 0.33)
@@ -102,6 +108,18 @@ class FaceModel:
     feature_vertices: dict[str, int]  # MPEG-4 feature point "2.1" -> vertex index
     fapu: dict[str, float] = field(default_factory=dict)  # FAPU name -> centimetres per unit
     head_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # pose rotation pivot
+    # The coarse level for small pictures (`detail_for`): the canonical mesh's own skin triangles over
+    # the same vertices (so every deformation is the fine level's), with colours painted for them.
+    coarse_faces: np.ndarray | None = None
+    coarse_colors: np.ndarray | None = None
+
+    def detail_for(self, height: int) -> tuple[np.ndarray, np.ndarray]:
+        """(faces, colors) to draw a picture ``height`` pixels tall: the refined skin's triangles are
+        under about two pixels at `COARSE_MAX_HEIGHT` rows and below, where llvmpipe's work per
+        triangle, not per pixel, is most of a frame; the coarse level then halves it."""
+        if height <= COARSE_MAX_HEIGHT and self.coarse_faces is not None:
+            return self.coarse_faces, self.coarse_colors
+        return self.faces, self.colors
 
     @property
     def n_vertices(self) -> int:
@@ -173,7 +191,7 @@ def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray,
 
 def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
     """The face model of the module docstring, step by step (1-6)."""
-    skin_v, skin_f = _skin_mesh(canonical or load_canonical_face())
+    skin_v, skin_f, coarse_skin_f = _skin_mesh(canonical or load_canonical_face())
     n_skin = len(skin_v)
     parts = _MeshParts(skin_v, skin_f, _skin_colors(skin_v, skin_f))
     left, right = _add_eyes(parts, skin_v)
@@ -183,13 +201,18 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
     # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
     # the face mask, so a nod or a turn keeps the face in the picture.
     head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
+    coarse_faces = np.concatenate([coarse_skin_f, faces[len(skin_f):]])  # the skin's faces come first
+    coarse_colors = colors.copy()
+    coarse_colors[:N_MESH] = _coarse_skin_colors(skin_v[:N_MESH])
     model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
-                      feature_vertices, measure_fapus(vertices, feature_vertices), head_centre)
+                      feature_vertices, measure_fapus(vertices, feature_vertices), head_centre,
+                      coarse_faces, coarse_colors)
     return _with_eyes_opened(model) if open_eyes else model
 
 
-def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray]:
-    """Steps 1-2: the canonical mesh with its openings cut, refined; (n, 3) float64 and (m, 3) int64."""
+def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Steps 1-2: the canonical mesh with its openings cut, refined; (n, 3) float64 and (m, 3) int64,
+    and the cut mesh's own triangles (over its vertices, the refined mesh's first `N_MESH`)."""
     base = np.array(canonical.vertices[:N_MESH])  # the mesh proper; the iris points are the analyzer's
     tri = remove_filling(canonical.triangles, [
         INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
@@ -202,7 +225,7 @@ def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray]:
                              + RIGHT_EYE_UPPER + RIGHT_EYE_LOWER + LEFT_EYE_UPPER + LEFT_EYE_LOWER
                              + RIGHT_BROW + LEFT_BROW))]
     near = cKDTree(points).query(skin_v[skin_f].mean(axis=1))[0] < REFINE_RADIUS
-    return refine_faces(skin_v, skin_f, near)
+    return (*refine_faces(skin_v, skin_f, near), np.asarray(tri, np.int64))
 
 
 def _skin_colors(skin_v: np.ndarray, skin_f: np.ndarray) -> np.ndarray:
@@ -213,6 +236,21 @@ def _skin_colors(skin_v: np.ndarray, skin_f: np.ndarray) -> np.ndarray:
     brows = (inside_polygon(xy, skin_v[list(RIGHT_BROW), :2]) | inside_polygon(xy, skin_v[list(LEFT_BROW), :2])).astype(float)
     lips = smooth_field(lips, skin_f, n_skin, 2)
     brows = smooth_field(brows, skin_f, n_skin, 1)
+    rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
+    rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
+    return np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
+
+
+def _coarse_skin_colors(base_v: np.ndarray) -> np.ndarray:
+    """Step 3 for the coarse level's landmark vertices: the lip and brow outlines are landmarks, with no
+    landmark inside a brow, so the outlines themselves take the colour (the triangles between them are
+    then lip or brow), unsmoothed. (N_MESH, 4) float32."""
+    xy = base_v[:, :2]
+    lip_outline = list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1])
+    lips = inside_polygon(xy, base_v[lip_outline, :2]).astype(float)
+    lips[lip_outline + list(INNER_LIP_UPPER + INNER_LIP_LOWER)] = 1.0
+    brows = np.zeros(len(base_v))
+    brows[list(RIGHT_BROW + LEFT_BROW)] = COARSE_BROW  # its colour spreads over every triangle touching the outline
     rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
     rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
     return np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)

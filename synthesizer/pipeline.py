@@ -136,7 +136,8 @@ class FrameRenderer:
                  antialias: str = defaults.ANTIALIAS, animator: FaceAnimator | None = None, timer: StageTimer | None = None):
         self.animator = animator or FaceAnimator()
         face = self.animator.face
-        self.renderer = Renderer(face.faces, face.colors, face.n_vertices, width, height,
+        faces, colors = face.detail_for(height)
+        self.renderer = Renderer(faces, colors, face.n_vertices, width, height,
                                  antialias=antialias, channel_order=channel_order)
         self.timer = timer or StageTimer()
         self.width, self.height = width, height

@@ -102,3 +102,41 @@ def test_partial_refinement_splits_only_what_it_must():
     assert np.allclose(v2[:4], v)  # old vertices keep place and index
     area = lambda vv, ff: 0.5 * np.abs(np.cross(vv[ff[:, 1]] - vv[ff[:, 0]], vv[ff[:, 2]] - vv[ff[:, 0]])[:, 2]).sum()
     assert area(v2, f2) == pytest.approx(area(v, f))  # flat: the new points stay in the plane
+
+
+def test_small_pictures_draw_the_coarse_level_over_the_same_vertices():
+    from protocol.canonical_face import N_MESH
+    from synthesizer.face_model import COARSE_MAX_HEIGHT, LEFT_BROW, RIGHT_BROW
+
+    face = default_face_model()
+    assert face.detail_for(COARSE_MAX_HEIGHT + 1) == (face.faces, face.colors)
+    faces, colors = face.detail_for(COARSE_MAX_HEIGHT)
+    assert len(faces) < len(face.faces) / 2
+    n_skin = face.face_vertices.stop
+    skin = (faces < n_skin).all(axis=1)
+    assert faces[skin].max() < N_MESH  # the coarse skin is the canonical mesh's own triangles
+    np.testing.assert_array_equal(faces[~skin], face.faces[(face.faces >= n_skin).any(axis=1)])  # eyes, mouth as they are
+    # the brows are outlines of landmarks with none inside: the coarse level paints the outlines
+    brow = list(RIGHT_BROW + LEFT_BROW)
+    assert colors[brow, :3].sum(axis=1).max() < colors[10, :3].sum() - 0.5  # darker than the forehead (landmark 10)
+    assert face.colors[brow, :3].sum(axis=1).mean() > colors[brow, :3].sum(axis=1).mean()
+
+
+def test_the_coarse_level_draws_nearly_the_fine_picture():
+    from synthesizer.pipeline import FaceAnimator
+    from synthesizer.renderer import Renderer
+
+    animator = FaceAnimator()
+    face = animator.face
+    vertices, normals = animator.pose({3: 400.0, 59: 200.0, 60: 200.0}, 10.0, 5.0, 0.0)  # jaw open, a smile, turned
+
+    def draw(faces, colors):
+        r = Renderer(faces, colors, face.n_vertices, 160, 120)
+        try:
+            return r.render(vertices, normals).astype(float)
+        finally:
+            r.release()
+
+    fine, coarse = draw(face.faces, face.colors), draw(*face.detail_for(120))
+    assert np.abs(coarse - fine).mean() < 4.0  # of 255: the same face, eyes and open mouth in place
+    assert np.abs(coarse - fine).mean() > 0.0  # and it is another mesh
