@@ -59,6 +59,7 @@ RIGHT_EYE_UPPER = (33, 246, 161, 160, 159, 158, 157, 173, 133)
 RIGHT_EYE_LOWER = (33, 7, 163, 144, 145, 153, 154, 155, 133)
 LEFT_EYE_UPPER = (362, 398, 384, 385, 386, 387, 388, 466, 263)
 LEFT_EYE_LOWER = (362, 382, 381, 380, 374, 373, 390, 249, 263)
+LIP_OUTLINE = OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1]  # the outer lip contour as one closed polygon
 RIGHT_BROW = (70, 63, 105, 66, 107, 55, 65, 52, 53, 46)  # upper edge out->in, lower edge in->out
 LEFT_BROW = (300, 293, 334, 296, 336, 285, 295, 282, 283, 276)
 
@@ -190,7 +191,7 @@ def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray,
 # --- building ----------------------------------------------------------------------------
 
 def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
-    """The face model of the module docstring, step by step (1-6)."""
+    """The face model of the module docstring, step by step (1-7)."""
     skin_v, skin_f, coarse_skin_f = _skin_mesh(canonical or load_canonical_face())
     n_skin = len(skin_v)
     parts = _MeshParts(skin_v, skin_f, _skin_colors(skin_v, skin_f))
@@ -232,10 +233,14 @@ def _skin_colors(skin_v: np.ndarray, skin_f: np.ndarray) -> np.ndarray:
     """Step 3: skin, lips (inside the outer lip contour), brows; borders softened on the mesh. (n, 4) float32."""
     n_skin = len(skin_v)
     xy = skin_v[:, :2]
-    lips = inside_polygon(xy, skin_v[list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1]), :2]).astype(float)
+    lips = inside_polygon(xy, skin_v[list(LIP_OUTLINE), :2]).astype(float)
     brows = (inside_polygon(xy, skin_v[list(RIGHT_BROW), :2]) | inside_polygon(xy, skin_v[list(LEFT_BROW), :2])).astype(float)
-    lips = smooth_field(lips, skin_f, n_skin, 2)
-    brows = smooth_field(brows, skin_f, n_skin, 1)
+    return _paint(smooth_field(lips, skin_f, n_skin, 2), smooth_field(brows, skin_f, n_skin, 1))
+
+
+def _paint(lips: np.ndarray, brows: np.ndarray) -> np.ndarray:
+    """Per-vertex colour from how much lip and brow each vertex is (0..1): (n, 4) float32, rgb +
+    specular strength (lips shine more)."""
     rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
     rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
     return np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
@@ -245,15 +250,11 @@ def _coarse_skin_colors(base_v: np.ndarray) -> np.ndarray:
     """Step 3 for the coarse level's landmark vertices: the lip and brow outlines are landmarks, with no
     landmark inside a brow, so the outlines themselves take the colour (the triangles between them are
     then lip or brow), unsmoothed. (N_MESH, 4) float32."""
-    xy = base_v[:, :2]
-    lip_outline = list(OUTER_LIP_UPPER + OUTER_LIP_LOWER[::-1][1:-1])
-    lips = inside_polygon(xy, base_v[lip_outline, :2]).astype(float)
-    lips[lip_outline + list(INNER_LIP_UPPER + INNER_LIP_LOWER)] = 1.0
+    lips = inside_polygon(base_v[:, :2], base_v[list(LIP_OUTLINE), :2]).astype(float)
+    lips[list(LIP_OUTLINE + INNER_LIP_UPPER + INNER_LIP_LOWER)] = 1.0
     brows = np.zeros(len(base_v))
     brows[list(RIGHT_BROW + LEFT_BROW)] = COARSE_BROW  # its colour spreads over every triangle touching the outline
-    rgb = np.asarray(SKIN)[None] * (1 - lips[:, None]) + np.asarray(LIP)[None] * lips[:, None]
-    rgb = rgb * (1 - 0.92 * brows[:, None]) + np.asarray(BROW)[None] * 0.92 * brows[:, None]
-    return np.c_[rgb, 0.25 + 0.35 * lips].astype(np.float32)
+    return _paint(lips, brows)
 
 
 class _MeshParts:

@@ -36,7 +36,7 @@ import numpy as np
 
 from analyzer.sources import read_video_frames
 from analyzer.tracker import FaceTracker
-from lab.bench.analyzer import clips_to_measure, load
+from lab.bench.analyzer import clips_to_measure, landmarker_floor, load
 
 # (label, FaceTracker options); the first is the pipeline's (`analyzer.pipeline.video_tracker`).
 CONFIGS = (
@@ -127,8 +127,6 @@ def measure_clip(label: str, clip: Path, rounds: int, max_frames: int | None) ->
 
 def busy_neighbour(label: str, clip: Path, max_frames: int | None) -> None:
     """The landmarker (the analyzer's configuration) alone, beside a busy loop, alone again."""
-    from lab.bench.analyzer import landmarker_floor
-
     frames = read_video_frames(clip)[:max_frames]
     for trial in ("alone", "beside a busy loop", "alone"):
         loop = subprocess.Popen([sys.executable, "-c", "while True: pass"]) if trial != "alone" else None
