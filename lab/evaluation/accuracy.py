@@ -28,7 +28,7 @@ TITLE = "5. Accuracy on real faces, held out: per dataset (issue 10)"
 TARGETS = {("loso", "own", "own", "tcce"): ">= 0.70", ("loso", "generic", "own+generic", "tcce"): ">= 0.65",
            ("loso", "own", "own", "ckplus"): ">= 0.85"}
 CALM_TARGET = 0.35
-SET_NAMES = {"tcce": "tcce_dev", "ckplus": "CK+ (ckplus_dev)", "yale": "yalefaces"}
+SET_NAMES = {"tcce": "tcce_dev", "ckplus": "CK+ (ckplus_dev)", "yale": "yalefaces", "wild": "wild_stills"}
 
 
 # what a generic row's FAP nodes learned on (`lab.model.heldout.TRAIN_MODES`)

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.datasets import MODES, PHOTO_SETS, analysed_csv, load_set
-from lab.model.heldout import SETS, Scores, plan, recipe, row_name, run_plan
+from lab.model.heldout import EVALUATION_ONLY, SETS, Scores, plan, recipe, row_name, run_plan
 from protocol.asset_dir import PROJECT_ROOT
 
 log = logging.getLogger(__name__)
@@ -61,9 +61,9 @@ def rows_key(root: Path, cache: Path = MODEL_CACHE) -> str:
     from lab.model.learn import PRIOR_STRENGTH
 
     h = hashlib.sha256()
-    for name in SETS:
+    for name in SETS + EVALUATION_ONLY:
         photo_set = PHOTO_SETS[name](root)
-        for mode in MODES:
+        for mode in (MODES if name in SETS else ("generic",)):
             h.update(analysed_csv(photo_set, mode, cache).name.encode())
     h.update(_sources_digest().encode())
     h.update(f"{PRIOR_STRENGTH!r} {ITERATIONS!r}".encode())
@@ -87,13 +87,10 @@ def _load(path: Path) -> tuple[Scores, float]:
 
 
 def _regression(row, load) -> float:
-    from lab.model.baseline import score_row
+    from lab.model.baseline import regression_row
 
-    kind, test_mode, train_mode, test, train = row
-    if test_mode != "own" or train_mode != "own":
-        return float("nan")  # lab.model.baseline scores the own-neutral rows
-    others = [load(t, "own").table for t in train if t != test]
-    return score_row(kind, load(test, "own").table, others)
+    acc = regression_row(row, lambda name, mode: load(name, mode).table)
+    return float("nan") if acc is None else acc
 
 
 def held_out_rows(root: Path, store: Path, cache: Path = MODEL_CACHE) -> tuple[list[Row], Path]:

@@ -2,7 +2,8 @@
 
     python -m lab.model.baseline [--cache out/model_cache]
 
-Same photo sets, same held-out rows (`lab.model.heldout.plan`, own neutral) as the model's
+Same photo sets, same held-out rows (`lab.model.heldout.plan`: own neutral, and generic neutral
+with the regression fitted on photos measured against the generic face) as the model's
 `python -m lab.model.evaluate --all`: standardised FAP columns (NaN -> the training mean),
 C = 0.1, trained on the expression photos' labels (tcce: the observers' majority).  It says how
 much of what the measurements carry the model's structure keeps, within a set and across sets.
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -70,6 +72,16 @@ def score_row(kind: str, test: FapTable, others: list[FapTable]) -> float:
     return float(np.mean(np.concatenate(hits)))
 
 
+def regression_row(row: tuple, load) -> float | None:
+    """Top-1 of the regression on one `plan` row, ``load(set, mode)`` -> FapTable; None for the
+    reference rows (the shipped ones only: own photos, and generic-measured photos with the
+    regression fitted on photos measured so)."""
+    kind, test_mode, train_mode, test, train = row
+    if train_mode not in ("own", "own+generic") or (test_mode == "own") != (train_mode == "own"):
+        return None
+    return score_row(kind, load(test, test_mode), [load(t, test_mode) for t in train if t != test])
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lab.model.baseline", description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default="out/model_cache", help="where the analyzer's CSVs are kept")
@@ -81,16 +93,15 @@ def main(argv: list[str] | None = None) -> int:
     if root is None:
         print("baseline: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 2
+    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, Path(args.cache), root).table)
     try:
-        tables = {n: load_set(n, "own", Path(args.cache), root).table for n in ("tcce", "ckplus", "yale")}
+        for row in plan():
+            acc = regression_row(row, load)
+            if acc is not None:
+                print(f"{row_name(*row):<75} logistic regression {acc:6.1%}")
     except (DataError, OSError) as exc:
         print(f"baseline: {exc}", file=sys.stderr)
         return 2
-    for kind, test_mode, train_mode, test, train in plan():
-        if test_mode == train_mode == "own":
-            others = [tables[t] for t in train if t != test]
-            acc = score_row(kind, tables[test], others)
-            print(f"{row_name(kind, test_mode, train_mode, test, train):<58} logistic regression {acc:6.1%}")
     return 0
 
 

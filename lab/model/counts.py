@@ -104,7 +104,11 @@ def expected_counts(cmap: CountMap, levels: np.ndarray, rho: np.ndarray, evidenc
     if np.any(per_theta <= 0):
         raise ValueError("a frame has zero probability under the model")
     wb = branch / per_theta[:, c.branch_theta] * rho[:, c.branch_theta]  # (n, B)
-    entry = (wb[:, cmap.entry_branch] * c._mix_weight * leaf[:, c._mix_config]) / mixed[:, cmap.entry_bc]
+    # A component whose every configuration has zero likelihood (a table entry driven to 0) has a
+    # branch of weight 0: its entries count nothing (not 0/0).
+    denom = mixed[:, cmap.entry_bc]
+    entry = np.divide(wb[:, cmap.entry_branch] * c._mix_weight * leaf[:, c._mix_config], denom,
+                      out=np.zeros_like(denom), where=denom > 0)
     config_mass = np.asarray((cmap.entry_to_config.T @ entry.T).T)  # (n, configs)
     lv = np.asarray(levels)
     seen = np.zeros((len(lv), len(FAP_NODES) * _LEVELS))

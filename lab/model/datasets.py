@@ -11,6 +11,9 @@ the same person's calm photos to measure it against:
   a neutral crop against another neutral crop of the same subject.  Contempt is left out.
 * ``yale``: yalefaces (neutral, happiness, sadness, surprise), against the subject's
   "normal" photo.
+* ``wild``: wild_stills (in-the-wild news and film crops, at most two per person, noisy labels;
+  contempt left out).  No calm photo of anyone, so generic neutral only; never learned from
+  (`lab.model.heldout.EVALUATION_ONLY`): the one set of faces no choice of the model has seen.
 
 Each set is run through the shipped analyzer once per neutral mode, exactly as a user would
 (``python -m analyzer DIR --stills --no-model`` with ``--neutral-map`` for "own" or
@@ -127,7 +130,20 @@ def yale_photos(root: Path) -> PhotoSet:
     return PhotoSet("yale", tuple(photos))
 
 
-PHOTO_SETS = {"tcce": tcce_photos, "ckplus": ckplus_photos, "yale": yale_photos}
+def wild_photos(root: Path) -> PhotoSet:
+    folder = root / "wild_stills"
+    photos = [Photo(folder / r["path"], r["label"], _person(Path(r["path"]).stem), ())
+              for r in _tsv(folder / "labels.tsv") if r["label"] in EXPRESSIONS or r["label"] == NEUTRAL]
+    return PhotoSet("wild", tuple(photos))
+
+
+def _person(stem: str) -> str:
+    """``Colin_Powell_0030`` -> ``Colin_Powell``: the set's file names are the person and a number."""
+    name, _, number = stem.rpartition("_")
+    return name if name and number.isdigit() else stem
+
+
+PHOTO_SETS = {"tcce": tcce_photos, "ckplus": ckplus_photos, "yale": yale_photos, "wild": wild_photos}
 
 
 def fap_code_version() -> str:

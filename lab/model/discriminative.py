@@ -12,6 +12,10 @@ cheap: for a table entry it is the expected count under the label minus the expe
 under the model's own posterior (`lab.model.counts`), minus the prior's pull.  The structure,
 the structural zeros and the FACS ORs do not change, so the result is a model of the same
 family (the exact filter and pyAgrum read it as before).
+
+The build applies it to the generic FAP nodes alone (`lab.model.learn.learn_generic`,
+``evidence="generic", hidden=False``); for the own nodes it was measured and not adopted
+(lab/model/README.md: better within a set, worse across sets).
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ from scipy.optimize import minimize
 
 from lab.model.counts import CountMap, expected_counts
 from protocol.model.model import ExpressionModel
-from protocol.model.structure import FAP_NODES, NODES
+from protocol.model.structure import NODES, leaf_nodes
 from protocol.vocabulary import EXPRESSIONS
 
 ALPHA = 5.0  # prior pseudo-counts per row, centred on the EM tables
@@ -34,25 +38,25 @@ def _row(name: str) -> int:
     return EXPRESSIONS.index(node.expression) if node.role == "expression" else 1
 
 
-def _pack(model: ExpressionModel) -> np.ndarray:
-    parts = [np.log(np.clip(model.cpts[f], 1e-12, None)).ravel() for f in FAP_NODES]
-    p = np.array([model.cpts[h][_row(h), 1] for h in _HIDDEN])
+def _pack(model: ExpressionModel, faps: tuple[str, ...], hidden: tuple[str, ...]) -> np.ndarray:
+    parts = [np.log(np.clip(model.cpts[f], 1e-12, None)).ravel() for f in faps]
+    p = np.array([model.cpts[h][_row(h), 1] for h in hidden])
     p = np.clip(p, 1e-9, 1 - 1e-9)
     parts.append(np.log(p / (1 - p)))
     return np.concatenate(parts)
 
 
-def _unpack(model: ExpressionModel, x: np.ndarray) -> ExpressionModel:
+def _unpack(model: ExpressionModel, x: np.ndarray, faps: tuple[str, ...], hidden: tuple[str, ...]) -> ExpressionModel:
     cpts = {n: np.array(t) for n, t in model.cpts.items()}
     o = 0
-    for f in FAP_NODES:
+    for f in faps:
         size = cpts[f].size
         eta = x[o:o + size].reshape(cpts[f].shape)
         o += size
         e = np.exp(eta - eta.max(axis=1, keepdims=True))
         cpts[f] = e / e.sum(axis=1, keepdims=True)
     q = 1.0 / (1.0 + np.exp(-x[o:]))
-    for h, v in zip(_HIDDEN, q):
+    for h, v in zip(hidden, q):
         cpts[h][_row(h)] = [1.0 - v, v]
     return model.replace(cpts=cpts)
 
@@ -69,31 +73,36 @@ def targets(theta: np.ndarray, soft: np.ndarray | None, calm: np.ndarray) -> np.
 
 
 def refine(model: ExpressionModel, levels: np.ndarray, q: np.ndarray, *, alpha: float = ALPHA,
-           iterations: int = MAX_ITERATIONS) -> tuple[ExpressionModel, float]:
+           iterations: int = MAX_ITERATIONS, evidence: str = "own",
+           hidden: bool = True) -> tuple[ExpressionModel, float]:
     """The model whose tables maximise the conditional log-likelihood of ``q`` given ``levels``
-    under a prior of `alpha` pseudo-counts centred on `model`; returns it and the final value."""
+    (observed on the `evidence` FAP nodes) under a prior of `alpha` pseudo-counts centred on
+    `model`; returns it and the final value.  ``hidden=False`` keeps the hidden layer as it is
+    and fits that evidence's FAP tables alone (the generic nodes: their hidden layer is the
+    own photos')."""
     keep = q.sum(axis=1) > 0
     levels, q = np.asarray(levels)[keep], q[keep]
     centre = model
     weight = q.sum(axis=1)
+    faps, free_hidden = leaf_nodes(evidence), (_HIDDEN if hidden else ())
 
     def objective(x):
-        m = _unpack(centre, x)
+        m = _unpack(centre, x, faps, free_hidden)
         cmap = CountMap(m.compiled, m.cpts)
-        lik = m.compiled.likelihood_many(levels)
+        lik = m.compiled.likelihood_many(levels, evidence)
         post = lik / lik.sum(axis=1, keepdims=True)
         loss = -float((q * np.log(np.clip(post, 1e-300, None))).sum())
-        clamped = expected_counts(cmap, levels, q)
-        free = expected_counts(cmap, levels, post * weight[:, None])
+        clamped = expected_counts(cmap, levels, q, evidence)
+        free = expected_counts(cmap, levels, post * weight[:, None], evidence)
         grad = []
-        for f in FAP_NODES:
+        for f in faps:
             t, t0 = m.cpts[f], centre.cpts[f]
             g = (clamped.fap[f] - t * clamped.fap[f].sum(axis=1, keepdims=True)) \
                 - (free.fap[f] - t * free.fap[f].sum(axis=1, keepdims=True)) + alpha * (t0 - t)
             loss -= alpha * float((t0 * np.log(np.clip(t, 1e-300, None))).sum())
             grad.append(-g.ravel())
         gh = []
-        for h in _HIDDEN:
+        for h in free_hidden:
             r = _row(h)
             p, p0 = m.cpts[h][r, 1], centre.cpts[h][r, 1]
             d = (clamped.yes[h][r] - p * clamped.total[h][r]) - (free.yes[h][r] - p * free.total[h][r])
@@ -101,5 +110,6 @@ def refine(model: ExpressionModel, levels: np.ndarray, q: np.ndarray, *, alpha: 
             loss -= alpha * (p0 * np.log(max(p, 1e-300)) + (1 - p0) * np.log(max(1 - p, 1e-300)))
         return loss, np.concatenate(grad + [np.array(gh)])
 
-    result = minimize(objective, _pack(model), jac=True, method="L-BFGS-B", options={"maxiter": iterations})
-    return _unpack(centre, result.x), float(result.fun)
+    result = minimize(objective, _pack(model, faps, free_hidden), jac=True, method="L-BFGS-B",
+                      options={"maxiter": iterations})
+    return _unpack(centre, result.x, faps, free_hidden), float(result.fun)

@@ -16,7 +16,8 @@ Photos measured against the person's calm photo ("own") and against the generic 
 (`lab.model.learn.learn_generic`) on generic-measured photos of the same training people under
 the hidden layer their own-measured photos set - what ships; two reference rows read the same
 stills with the own nodes (what shipped before) and with a model learned wholly on
-generic-measured photos (`plan`).
+generic-measured photos (`plan`).  wild_stills (`EVALUATION_ONLY`) is scored by a model of all
+three sets and learned from by nothing.
 """
 
 from __future__ import annotations
@@ -33,7 +34,8 @@ from protocol.model.model import ExpressionModel
 from protocol.vocabulary import EXPRESSIONS
 
 log = logging.getLogger(__name__)
-SETS = ("tcce", "ckplus", "yale")
+SETS = ("tcce", "ckplus", "yale")  # learned from (and scored held out)
+EVALUATION_ONLY = ("wild",)  # scored only, generic neutral (no calm photo of anyone), by a model of all of SETS
 
 
 def concat(tables: list[FapTable]) -> FapTable:
@@ -196,6 +198,7 @@ def plan() -> list[tuple[str, str, str, str, tuple[str, ...]]]:
         rows += [("cross", test_mode, train_mode, "ckplus", ("tcce",)),
                  ("cross", test_mode, train_mode, "tcce", ("ckplus",)),
                  ("cross", test_mode, train_mode, "yale", ("tcce", "ckplus"))]
+    rows += [("cross", "generic", "own+generic", name, SETS) for name in EVALUATION_ONLY]
     return rows + [("loso", "generic", "own", "tcce", SETS), ("loso", "generic", "generic", "tcce", SETS)]
 
 
@@ -231,8 +234,11 @@ def recipe(strength: float, iterations: int):
     return fit
 
 
-def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...] = ()) -> int:
-    """Every row of `plan` (those whose name contains one of `only`, if given)."""
+def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...] = (), fit=None,
+             transform=None) -> int:
+    """Every row of `plan` (those whose name contains one of `only`, if given), learned by
+    `recipe` or by ``fit`` (a trial's recipe, `lab.model.trials`), each table passed through
+    ``transform(LabelledTable) -> LabelledTable`` if given."""
     import sys
     from functools import lru_cache
     from pathlib import Path
@@ -245,10 +251,10 @@ def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...]
     if root is None:
         print("evaluate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, Path(cache), root))
+    load = lru_cache(maxsize=None)(lambda name, mode: (transform or (lambda t: t))(load_set(name, mode, Path(cache), root)))
     try:
         rows = [r for r in plan() if not only or any(o in row_name(*r) for o in only)]
-        scores = run_plan(rows, load, recipe(strength, iterations))
+        scores = run_plan(rows, load, fit or recipe(strength, iterations))
     except (DataError, OSError) as exc:
         print(f"evaluate: {exc}", file=sys.stderr)
         return 2

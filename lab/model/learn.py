@@ -22,6 +22,9 @@
    learned model inside the family the exact fast filter handles. (pyAgrum's
    BNLearner/useEM would smooth the zeros away, so we do not use it here.)
 4. Neutral calibration of the onsets (`lab.model.calibrate`).
+5. The generic FAP nodes (`learn_generic`): cut points and EM as above on the photos measured
+   against the generic face, under the hidden layer of 3-4, then their tables refined for the
+   conditional likelihood of the label (`lab.model.discriminative`, the hidden layer fixed).
 """
 
 from __future__ import annotations
@@ -37,6 +40,8 @@ from protocol.facs import MEASURES
 from lab.model.calibrate import calibrate_neutral
 from lab.model.counts import CountMap, Counts, expected_counts
 from lab.model.data import NEUTRAL, DataError, FapTable, read_fap_csv, read_labels_tsv
+from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
+from lab.model.discriminative import refine, targets
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
 from lab.model.prior import FMAX_BY_FAPU, expert_model
 from protocol.model.structure import LEVELS, MEASURE_KEYS, NODES, leaf_nodes
@@ -231,11 +236,20 @@ def learn(data: FapTable, start: ExpressionModel, *, iterations: int = 100,
 
 def learn_generic(model: ExpressionModel, data: FapTable, prior: ExpressionModel, *, iterations: int = 100,
                   strength: float = PRIOR_STRENGTH, source_note: str = "the given data",
-                  evidence_weight: float | None = None, evidence_note: str = "") -> ExpressionModel:
+                  evidence_weight: float | None = None, evidence_note: str = "",
+                  discriminative_alpha: float | None = DISCRIMINATIVE_ALPHA) -> ExpressionModel:
     """The generic FAP nodes (stills measured against the generic face, `protocol.model.structure`)
     learned on `data` measured that way, under `model`'s hidden layer (kept as it is): their
     cut points, then EM on their tables alone (Dirichlet prior from `prior`'s generic tables),
-    calm photos on the no-AU rows as for the own ones."""
+    calm photos on the no-AU rows as for the own ones; then (unless `discriminative_alpha` is
+    None) those tables refined for the conditional likelihood of the labels, calm photos
+    uniform, centred on the EM tables with that many pseudo-counts.
+
+    Why discriminative here and not for the own nodes: against the generic face every measure
+    also carries the person's resting offset, and EM spends the tables on describing that
+    spread; fitted for telling the labels apart they gain ~10 points held out within a set and
+    a little across sets, and calm photos read calmer, while the same step on the own nodes
+    gains 1.6 within tcce_dev and loses 2 across sets (lab/model/README.md)."""
     thresholds, n_th = estimate_thresholds(data, model)
     staged = model.replace(generic_thresholds=thresholds)
     calm = np.array([lb == NEUTRAL for lb in data.labels], dtype=bool)
@@ -246,11 +260,19 @@ def learn_generic(model: ExpressionModel, data: FapTable, prior: ExpressionModel
                                iterations=iterations, soft=expr.soft, calm_levels=calm_levels,
                                evidence="generic", hidden=False)
     prov = dict(fitted.provenance)
+    refined = ""
+    if discriminative_alpha is not None:
+        all_levels = staged.discretize_array(data.values, "generic")
+        q = targets(data.theta_index(), data.soft, calm)
+        fitted = refine(fitted, all_levels, q, alpha=discriminative_alpha, evidence="generic", hidden=False)[0]
+        refined = (f", then refined for the conditional log-likelihood of the labels (calm photos: uniform; "
+                   f"L-BFGS, prior of {discriminative_alpha:g} pseudo-counts per row centred on the EM tables; "
+                   "hidden layer fixed)")
     prov["generic_evidence"] = (
         f"GFAP nodes and generic_thresholds from {source_note} ({len(expr)} expression, {int(calm.sum())} calm "
         f"photos measured against the generic face): cut points as for the own FAPs ({n_th} estimated), EM "
         f"({len(history)} iterations) on the GFAP tables alone under the hidden layer above, Dirichlet prior "
-        f"{strength:g} from the expert prior")
+        f"{strength:g} from the expert prior" + refined)
     changes = {}
     if evidence_weight is not None:
         changes["generic_evidence_weight"] = evidence_weight

@@ -13,7 +13,7 @@ from lab.model.datasets import LabelledTable
 from lab.model.heldout import Scores, plan, row_name
 
 ROWS = [r for r in plan() if r[1] == "own"][:1] + [r for r in plan() if r[0] == "cross"][:1] \
-    + [r for r in plan() if r[1] == "generic"][:1]
+    + [r for r in plan() if r[1] == "generic" and r[2] == "own"][:1]  # a reference row: read by the own nodes
 
 
 def _table(n_people=2):
@@ -50,7 +50,7 @@ def test_rows_are_computed_once_then_read_back_identically(fake):
     for a, b in zip(first, again):
         assert a.scores.name == b.scores.name and a.scores.notes == ["a note"]
         assert np.array_equal(a.scores.p, b.scores.p) and a.scores.accuracy == pytest.approx(2 / 3)
-    # the regression is the own-neutral rows' reference only
+    # the regression is the shipped rows' reference, none for a reference row
     assert [np.isnan(r.regression) for r in first] == [False, False, True]
 
 

@@ -66,3 +66,33 @@ def test_the_shipped_generic_rows_learn_own_nodes_on_own_photos_and_generic_node
     assert read == [("tcce-generic", "generic")] * 2  # the held-out stills are read by the generic nodes
     # the references: the same stills read by own nodes learned on own photos, or on generic ones
     assert {(r[2], r[3]) for r in plan() if r[1] == "generic" and r[0] == "loso"} >= {("own", "tcce"), ("generic", "tcce")}
+
+
+def test_the_regression_reference_follows_what_the_row_reads():
+    from lab.model.baseline import regression_row
+
+    loaded = []
+    def load(name, mode):
+        loaded.append((name, mode))
+        return FapTable(np.zeros((6, 2)) + np.arange(6)[:, None], list(EXPRESSIONS), [f"p{i % 2}" for i in range(6)],
+                        [""] * 6)
+    by_name = {row_name(*r): r for r in plan()}
+    shipped = by_name["tcce (generic neutral), LOSO, trained on tcce+ckplus+yale (own+generic)"]
+    assert regression_row(shipped, load) is not None and set(loaded) == {(n, "generic") for n in ("tcce", "ckplus", "yale")}
+    reference = by_name["tcce (generic neutral), LOSO, trained on tcce+ckplus+yale (own)"]
+    assert regression_row(reference, load) is None
+    assert regression_row(by_name["tcce (own neutral), LOSO, trained on tcce+ckplus+yale"], load) is not None
+
+
+def test_the_wild_set_is_scored_with_the_generic_neutral_by_a_model_of_the_three_sets(tmp_path):
+    from lab.model.datasets import wild_photos
+    from lab.model.heldout import SETS
+
+    folder = tmp_path / "wild_stills"
+    folder.mkdir()
+    (folder / "labels.tsv").write_text("path\tlabel\n" "images/Colin_Powell_0030.jpg\tanger\n"
+                                       "images/Colin_Powell_0031.jpg\tneutral\n" "images/Ann_Lee_0002.jpg\tcontempt\n")
+    photos = wild_photos(tmp_path).photos
+    assert [(p.label, p.subject, p.neutrals) for p in photos] == [("anger", "Colin_Powell", ()), ("neutral", "Colin_Powell", ())]
+    rows = [r for r in plan() if r[3] == "wild"]
+    assert rows == [("cross", "generic", "own+generic", "wild", SETS)]

@@ -1,0 +1,190 @@
+"""Screening of candidate measures with the regression, before any change to the model's structure.
+
+    python -m lab.model.screening dump [--out out/screening]       # landmarks of every photo, once
+    python -m lab.model.screening measures [--mode own|generic]     # one more landmark distance each
+    python -m lab.model.screening resting-offsets                   # a person's resting shape from the photo
+
+``dump`` runs the shipped analyzer's stages in-process on the photo sets (`lab.model.datasets`) and
+keeps each photo's pose-free points and its neutral's (`analyzer.pose.face_frame_points`), so a new
+distance is a few array operations away.  ``measures`` adds one candidate distance at a time (and all
+together) to the committed measures and prints the regression's leave-one-subject-out accuracy within
+tcce_dev and CK+; ``resting-offsets`` predicts each person's generic-measured calm FAPs from landmarks
+expression barely moves (ridge regression on other people's calm photos) and subtracts them.  Why: a
+regression on the same rows is the cheap upper reference of what a measure carries; only what helps
+it is worth a model node.  Figures: lab/model/README.md ("Tried and not adopted").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from lab.model.baseline import _softmax_regression
+from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.feature_points import landmark
+from protocol.vocabulary import AXIS_INDEX, EXPRESSIONS
+
+# (moving point, reference, axis, sign, FAPU): MPEG-4 FAPs the model does not measure yet, and two
+# distances that are no FAP (the nostrils' rise for AU9, the chin)
+CANDIDATES = {
+    "33": ("4.3", "3.11", "y", 1, "ENS"), "34": ("4.4", "3.12", "y", 1, "ENS"),
+    "55": ("8.5", "9.15", "y", -1, "MNS"), "56": ("8.6", "9.15", "y", -1, "MNS"),
+    "57": ("8.7", "9.15", "y", 1, "MNS"), "58": ("8.8", "9.15", "y", 1, "MNS"),
+    "4 inner": ("2.2", "9.15", "y", -1, "MNS"), "5 inner": ("2.3", "9.15", "y", 1, "MNS"),
+    "6": ("2.4", "9.15", "x", 1, "MW"), "7": ("2.5", "9.15", "x", -1, "MW"),
+    "8": ("2.6", "9.15", "y", -1, "MNS"), "9": ("2.7", "9.15", "y", -1, "MNS"),
+    "10": ("2.8", "9.15", "y", 1, "MNS"), "11": ("2.9", "9.15", "y", 1, "MNS"),
+    "12": ("2.4", "3.11", "y", 1, "MNS"), "13": ("2.5", "3.12", "y", 1, "MNS"),
+    "63": ("9.3", "3.11", "y", 1, "ENS"),
+    "left nostril up": ("9.1", "3.11", "y", 1, "ENS"), "right nostril up": ("9.2", "3.12", "y", 1, "ENS"),
+    "chin": ("2.1", "9.15", "y", -1, "MNS"),
+}
+# landmarks (MediaPipe indices) expression barely moves: the upper face outline, the nose, the eye corners
+RIGID = [10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 93, 234, 127, 162, 21, 54, 103, 67, 109,
+         1, 2, 4, 5, 6, 168, 195, 197, 98, 327, 129, 358, 48, 278, 33, 133, 263, 362]
+SETS = ("tcce", "ckplus", "yale")
+
+
+def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
+    from analyzer.pipeline import FrameMeasurer, analyze_stills
+    from analyzer.pose import face_frame_points
+    from lab.model.datasets import PHOTO_SETS, _stage
+
+    class Keeping(FrameMeasurer):
+        rows: list = []
+
+        def measure(self, frame, det, neutral, track_ms):
+            if det is not None and neutral is not None:
+                pose, pts = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
+                self.rows.append((frame.name, pts.copy(), neutral.points.copy(), dict(neutral.fapus)))
+            return super().measure(frame, det, neutral, track_ms)
+
+    out.mkdir(parents=True, exist_ok=True)
+    for name in SETS:
+        photo_set = PHOTO_SETS[name](root)
+        photos_dir, map_path, _ = _stage(photo_set, cache / name)
+        m = Keeping(None)
+        m.rows = []
+        kw = {"neutral_map": str(map_path)} if mode == "own" else {"neutral": "generic"}
+        for _ in analyze_stills(str(photos_dir), measurer=m, **kw):
+            pass
+        by = photo_set.by_name()
+        # own mode: only photos with a calm photo of the person (`lab.model.datasets.load_set`)
+        keep = [r for r in m.rows if r[0] in by and (mode == "generic" or by[r[0]].neutrals)]
+        keys = sorted(keep[0][3])
+        np.savez_compressed(out / f"{name}-{mode}.npz", labels=np.array([by[r[0]].label for r in keep]),
+                            subjects=np.array([f"{name}:{by[r[0]].subject}" for r in keep]),
+                            points=np.stack([r[1] for r in keep]), neutral=np.stack([r[2] for r in keep]),
+                            fapus=np.array([[r[3][k] for k in keys] for r in keep]), fapu_keys=np.array(keys))
+        print(f"{name} ({mode}): {len(keep)} photos", flush=True)
+
+
+def distance(z, point: str, ref: str, axis: str, sign: int, fapu: str) -> np.ndarray:
+    """(n,) the measure against each photo's neutral, FAPU (`analyzer.faps` semantics)."""
+    i, j, a = landmark(point), landmark(ref), AXIS_INDEX[axis]
+    d = (z["points"][:, i, a] - z["points"][:, j, a]) - (z["neutral"][:, i, a] - z["neutral"][:, j, a])
+    return sign * d / z["fapus"][:, list(z["fapu_keys"]).index(fapu)]
+
+
+def committed(z) -> np.ndarray:
+    keys = [k for k in MEASURED_KEYS if not k.endswith("_")]  # an opposite variant is the same number
+    m = [MEASURES[k] for k in keys]
+    return np.nan_to_num(np.stack([distance(z, x.point, x.reference, x.axis, x.sign, x.fapu) for x in m], axis=1))
+
+
+def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray, c: float = 0.1) -> float:
+    hits = []
+    for p in sorted(set(people)):
+        tr, te = people != p, people == p
+        mean, sd = x[tr].mean(0), x[tr].std(0) + 1e-9
+        w = _softmax_regression((x[tr] - mean) / sd, y[tr], c)
+        hits.append((np.hstack([(x[te] - mean) / sd, np.ones((te.sum(), 1))]) @ w).argmax(1) == y[te])
+    return float(np.concatenate(hits).mean())
+
+
+def _expressions(z):
+    e = np.isin(z["labels"], EXPRESSIONS)
+    y = np.array([EXPRESSIONS.index(lb) if lb in EXPRESSIONS else -1 for lb in z["labels"]])
+    return e, y
+
+
+def measures(folder: Path, mode: str) -> None:
+    for name in ("tcce", "ckplus"):
+        z = dict(np.load(folder / f"{name}-{mode}.npz"))
+        e, y = _expressions(z)
+        base, s = committed(z)[e], z["subjects"][e]
+        extra = {k: np.nan_to_num(distance(z, *v))[e][:, None] for k, v in CANDIDATES.items()}
+        print(f"{name} ({mode}, {e.sum()} photos): committed measures {loso(base, y[e], s):.3f}; "
+              f"all candidates {loso(np.hstack([base, *extra.values()]), y[e], s):.3f}", flush=True)
+        for k, col in extra.items():
+            print(f"  + {k:<18} {loso(np.hstack([base, col]), y[e], s):.3f}", flush=True)
+
+
+def _ridge(a: np.ndarray, b: np.ndarray, lam: float):
+    mean, sd, b_mean = a.mean(0), a.std(0) + 1e-9, b.mean(0)
+    az = (a - mean) / sd
+    w = np.linalg.solve(az.T @ az + lam * np.eye(az.shape[1]), az.T @ (b - b_mean))
+    return lambda q: ((q - mean) / sd) @ w + b_mean
+
+
+def resting_offsets(folder: Path, strengths: tuple[float, ...] = (10.0, 100.0, 1000.0)) -> None:
+    zs = [dict(np.load(folder / f"{name}-generic.npz")) for name in SETS]
+    x = np.concatenate([committed(z) for z in zs])
+    ens = [z["fapus"][:, list(z["fapu_keys"]).index("ENS")] for z in zs]
+    r = np.concatenate([((z["points"][:, RIGID] - z["neutral"][:, RIGID]) / e[:, None, None]).reshape(len(e), -1)
+                        for z, e in zip(zs, ens)])
+    labels, people = np.concatenate([z["labels"] for z in zs]), np.concatenate([z["subjects"] for z in zs])
+    set_of = np.concatenate([[n] * len(z["labels"]) for n, z in zip(SETS, zs)])
+    calm = labels == "neutral"
+    for lam in strengths:
+        corrected, err, err0 = np.empty_like(x), [], []
+        for p in np.unique(people):
+            te = people == p
+            f = _ridge(r[~te & calm], x[~te & calm], lam)
+            corrected[te] = x[te] - f(r[te])
+            if (te & calm).any():
+                err.append(np.abs(x[te & calm] - f(r[te & calm])).mean())
+                err0.append(np.abs(x[te & calm] - x[~te & calm].mean(0)).mean())
+        print(f"ridge strength {lam:g}: calm photos' offsets, mean abs error {np.mean(err):.1f} FAPU "
+              f"(population mean: {np.mean(err0):.1f})")
+        e = np.isin(labels, EXPRESSIONS)
+        y = np.array([EXPRESSIONS.index(lb) if lb in EXPRESSIONS else -1 for lb in labels])
+        for name in ("tcce", "ckplus"):
+            sel = e & (set_of == name)
+            print(f"  {name}, generic neutral, LOSO: as measured {loso(x[sel], y[sel], people[sel]):.3f}, "
+                  f"offsets removed {loso(corrected[sel], y[sel], people[sel]):.3f}", flush=True)
+
+
+def main(argv: list[str] | None = None) -> int:
+    from lab.shared_data import shared_data_root
+
+    ap = argparse.ArgumentParser(prog="python -m lab.model.screening", description=__doc__.splitlines()[0])
+    ap.add_argument("what", choices=("dump", "measures", "resting-offsets"))
+    ap.add_argument("--mode", choices=("own", "generic"), default="own", help="measures: the neutral")
+    ap.add_argument("--out", default="out/screening", help="where dump keeps the landmarks")
+    ap.add_argument("--cache", default="out/model_cache")
+    args = ap.parse_args(argv)
+    folder = Path(args.out)
+    if args.what == "dump":
+        root = shared_data_root()
+        if root is None:
+            print("screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+            return 2
+        for mode in ("own", "generic"):
+            dump(root, Path(args.cache), folder, mode)
+        return 0
+    if not (folder / "tcce-own.npz").is_file():
+        print(f"screening: no landmarks in {folder}; run `python -m lab.model.screening dump` first", file=sys.stderr)
+        return 2
+    if args.what == "measures":
+        measures(folder, args.mode)
+    else:
+        resting_offsets(folder)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

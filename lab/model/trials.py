@@ -1,0 +1,84 @@
+"""Recipes measured and not adopted, re-runnable: ``python -m lab.model.trials TRIAL [--only ROW ...]``.
+
+Each prints the held-out rows of `lab.model.evaluate --all` (same plan, same folds) for a
+variant of the build's recipe (`lab.model.build.fit_model`); lab/model/README.md gives the
+figures and why the variant was left out.
+
+* ``own-discriminative``: the own FAP nodes and the hidden layer refined for the conditional
+  likelihood of the labels after EM (`lab.model.discriminative.refine`), as the generic nodes
+  are in the build.
+* ``generic-em``: the generic FAP nodes by EM alone, without their discriminative refinement
+  (what shipped before it: the "before" of the generic rows).
+* ``no-opposites``: the opposite-direction measures (5_, 19_, 31_, ...) left unobserved, so each
+  measured distance is one observation instead of two dependent ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import replace
+
+import numpy as np
+
+from lab.model.build import ITERATIONS
+from lab.model.data import NEUTRAL
+from lab.model.discriminative import refine, targets
+from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
+from lab.model.prior import expert_model
+from protocol.model.structure import MEASURE_KEYS
+
+
+def _own_discriminative():
+    start = expert_model()
+
+    def fit(own, generic):
+        from lab.model.heldout import concat
+
+        own_t = concat(own)
+        model = learn(own_t, start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)[0]
+        calm = np.array([lb == NEUTRAL for lb in own_t.labels])
+        model = refine(model, model.discretize_array(own_t.values), targets(own_t.theta_index(), own_t.soft, calm))[0]
+        if generic:  # the generic nodes as the build makes them, under the refined hidden layer
+            model = learn_generic(model, concat(generic), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)
+        return model
+    return fit
+
+
+def _generic_em():
+    start = expert_model()
+
+    def fit(own, generic):
+        from lab.model.heldout import concat
+
+        model = learn(concat(own), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)[0]
+        if generic:
+            model = learn_generic(model, concat(generic), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH,
+                                  discriminative_alpha=None)
+        return model
+    return fit
+
+
+def _without_opposites(labelled):
+    drop = [j for j, k in enumerate(MEASURE_KEYS) if k.endswith("_")]
+    values = labelled.table.values.copy()
+    values[:, drop] = np.nan
+    return replace(labelled, table=replace(labelled.table, values=values))
+
+
+def main(argv: list[str] | None = None) -> int:
+    from lab.model.heldout import main_all
+
+    ap = argparse.ArgumentParser(prog="python -m lab.model.trials", description=__doc__.splitlines()[0])
+    ap.add_argument("trial", choices=("own-discriminative", "generic-em", "no-opposites"))
+    ap.add_argument("--only", nargs="*", default=(), help="only the rows whose name contains one of these")
+    ap.add_argument("--cache", default="out/model_cache")
+    args = ap.parse_args(argv)
+    if args.trial in ("own-discriminative", "generic-em"):
+        fit = _own_discriminative() if args.trial == "own-discriminative" else _generic_em()
+        return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
+    return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=_without_opposites)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
