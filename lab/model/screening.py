@@ -3,6 +3,7 @@
     python -m lab.model.screening dump [--out out/screening]       # landmarks of every photo, once
     python -m lab.model.screening measures [--mode own|generic]     # one more landmark distance each
     python -m lab.model.screening resting-offsets                   # a person's resting shape from the photo
+    python -m lab.model.screening padding                           # tight crops padded before the landmarker
 
 ``dump`` runs the shipped analyzer's stages in-process on the photo sets (`lab.model.datasets`) and
 keeps each photo's pose-free points and its neutral's (`analyzer.pose.face_frame_points`), so a new
@@ -158,21 +159,50 @@ def resting_offsets(folder: Path, strengths: tuple[float, ...] = (10.0, 100.0, 1
                   f"offsets removed {loso(corrected[sel], y[sel], people[sel]):.3f}", flush=True)
 
 
+def padding(root: Path, margin: float = 0.25, limit: int = 200) -> None:
+    """Faces found and how far the landmarks move when a tight crop is padded by `margin` of its
+    size on every side (edge pixels repeated) before the landmarker: the issue's "pad tight crops"."""
+    import cv2
+
+    from analyzer.tracker import FaceTracker
+
+    for folder in (root / "ckplus_dev" / "faces128", root / "wild_stills" / "images"):
+        files = sorted(p for p in folder.rglob("*") if p.suffix in {".png", ".jpg"})[:limit]
+        found, shifts = [0, 0], []
+        with FaceTracker(video=False, blendshapes=False, transform=False) as tracker:
+            for f in files:
+                img = cv2.imread(str(f))
+                m = int(margin * max(img.shape[:2]))
+                plain = tracker.track(img)
+                padded = tracker.track(cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_REPLICATE))
+                found[0] += plain is not None
+                found[1] += padded is not None
+                if plain is not None and padded is not None:
+                    eyes = np.linalg.norm(plain.pixels[33, :2] - plain.pixels[263, :2])
+                    shifts.append(np.median(np.linalg.norm(plain.pixels[:, :2] - (padded.pixels[:, :2] - m), axis=1)) / eyes)
+        print(f"{folder.relative_to(root)}: {len(files)} photos, faces found {found[0]} as they are, {found[1]} padded; "
+              f"landmarks move {np.median(shifts):.2%} of the eye distance (median; 90th percentile "
+              f"{np.percentile(shifts, 90):.2%})", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     from lab.shared_data import shared_data_root
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.screening", description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("dump", "measures", "resting-offsets"))
+    ap.add_argument("what", choices=("dump", "measures", "resting-offsets", "padding"))
     ap.add_argument("--mode", choices=("own", "generic"), default="own", help="measures: the neutral")
     ap.add_argument("--out", default="out/screening", help="where dump keeps the landmarks")
     ap.add_argument("--cache", default="out/model_cache")
     args = ap.parse_args(argv)
     folder = Path(args.out)
+    root = shared_data_root()
+    if args.what in ("dump", "padding") and root is None:
+        print("screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        return 2
+    if args.what == "padding":
+        padding(root)
+        return 0
     if args.what == "dump":
-        root = shared_data_root()
-        if root is None:
-            print("screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
-            return 2
         for mode in ("own", "generic"):
             dump(root, Path(args.cache), folder, mode)
         return 0
