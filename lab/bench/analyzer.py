@@ -225,7 +225,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-frames", type=int, default=None)
     p.add_argument("--rounds", type=int, default=7, help="floor/analyzer pairs per clip")
     p.add_argument("--no-live", action="store_true", help="skip the live-latency runs")
+    p.add_argument("--switch-interval", type=float, default=None,
+                   help="the interpreter's thread switch interval in seconds (sys.setswitchinterval; "
+                        "Python's default 0.005): does the landmarker's thread wait for the GIL?")
     args = p.parse_args(argv)
+    if args.switch_interval is not None:
+        sys.setswitchinterval(args.switch_interval)
     logging.basicConfig(level="ERROR")
     os.environ.setdefault("GLOG_minloglevel", "2")
     _, fingerprint = load_expression_filter()
