@@ -251,7 +251,11 @@ def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...]
     if root is None:
         print("evaluate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: (transform or (lambda t: t))(load_set(name, mode, Path(cache), root)))
+    def read(name: str, mode: str):
+        table = load_set(name, mode, Path(cache), root)
+        return transform(table) if transform is not None else table
+
+    load = lru_cache(maxsize=None)(read)
     try:
         rows = [r for r in plan() if not only or any(o in row_name(*r) for o in only)]
         scores = run_plan(rows, load, fit or recipe(strength, iterations))

@@ -247,9 +247,10 @@ def learn_generic(model: ExpressionModel, data: FapTable, prior: ExpressionModel
 
     Why discriminative here and not for the own nodes: against the generic face every measure
     also carries the person's resting offset, and EM spends the tables on describing that
-    spread; fitted for telling the labels apart they gain ~10 points held out within a set and
-    a little across sets, and calm photos read calmer, while the same step on the own nodes
-    gains 1.6 within tcce_dev and loses 2 across sets (lab/model/README.md)."""
+    spread; fitted for telling the labels apart they gain 9-10 points held out within tcce_dev
+    and yalefaces (CK+ loses 4.5), 0.2-2.3 on every set they did not see, and calm photos read
+    calm; the same step on the own nodes gains 1.6 within tcce_dev and loses 2 on the sets it
+    did not see (lab/model/README.md)."""
     thresholds, n_th = estimate_thresholds(data, model)
     staged = model.replace(generic_thresholds=thresholds)
     calm = np.array([lb == NEUTRAL for lb in data.labels], dtype=bool)
