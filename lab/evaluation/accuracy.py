@@ -104,12 +104,14 @@ def accuracy(ctx: Context) -> Section:
         raise Unavailable("../shared/data is absent (the photo sets live there)")
     rows, folder = held_out_rows(root, ctx.cache)
     s.text("Every figure in the next two tables is held out (`lab.model.heldout`): the model is learned with the "
-           "shipped recipe (EM from the expert prior) on other people, and scored on each photo as a still "
+           "shipped recipe (EM from the expert prior, the generic FAP nodes then refined for the labels' "
+           "conditional likelihood) on other people, and scored on each photo as a still "
            "(chance 1/6 = 0.167); tcce_dev against the observers' majority label.  'own' = measured against the "
            "person's calm photo, 'generic' = against the generic face (the shipped model reads those with its "
            "generic FAP nodes; the 'own FAP nodes only' row is what shipped before them, the 'generic-measured' "
-           "row a model learned wholly on that measurement).  The logistic "
-           "regression (`python -m lab.model.baseline`) is the issue's reference on the same own-neutral rows.")
+           "row a model learned wholly on that measurement).  The logistic regression "
+           "(`python -m lab.model.baseline`) is the issue's reference on the same rows (fitted on photos "
+           "measured as the row's are; none for the two reference rows).")
     s.text("", "**In-dataset, held out (leave-one-subject-out; the model also learns from the other sets whole):**")
     s.table(HEADER, _table_rows([r for r in rows if r.in_dataset]))
     s.text("**Cross-dataset (learned on whole sets, tested on a set none of whose people it saw):**")

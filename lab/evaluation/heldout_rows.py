@@ -6,8 +6,9 @@ stored under a key of everything they depend on: the analyzer's CSV of every pho
 neutral modes (their file names carry the photos' bytes and the analyzer's code, see
 `lab.model.datasets.analysed_csv`), the sources of `lab/model/` and `protocol/model/` (the
 recipe, inference, the expert prior), and the recipe's strength and EM iterations.  A change to
-any of them recomputes; a killed run keeps the rows it finished.  Beside each own-neutral row,
-the issue's logistic regression on the same row (`lab.model.baseline`).
+any of them recomputes; a killed run keeps the rows it finished.  Beside each shipped row (own
+neutral, and generic neutral read by the generic nodes), the issue's logistic regression on the
+same row (`lab.model.baseline.regression_row`).
 """
 
 from __future__ import annotations

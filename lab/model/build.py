@@ -26,6 +26,8 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.data import DataError, FapTable
+from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
+from lab.model.discriminative import refine_on
 from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
 from lab.model.prior import expert_model
 from protocol.model.model import DEFAULT_DIR, ExpressionModel, ModelError
@@ -39,12 +41,17 @@ NOTE = "the photo sets " + ", ".join(SETS) + " (lab.model.datasets, {} neutral)"
 
 
 def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *,
-              strength: float = PRIOR_STRENGTH, iterations: int = ITERATIONS) -> ExpressionModel:
-    """The learning recipe: everything but the evidence weights and the dynamics."""
+              strength: float = PRIOR_STRENGTH, iterations: int = ITERATIONS,
+              own_alpha: float | None = None, generic_alpha: float | None = DISCRIMINATIVE_ALPHA) -> ExpressionModel:
+    """The learning recipe: everything but the evidence weights and the dynamics.  ``own_alpha``
+    / ``generic_alpha``: the discriminative refinement of the own nodes and hidden layer (None: off,
+    measured and not adopted, `lab.model.trials`) / of the generic nodes (None: EM alone)."""
     model = learn(own, start, iterations=iterations, strength=strength, source_note=NOTE.format("own"))[0]
+    if own_alpha is not None:
+        model = refine_on(model, own, alpha=own_alpha)
     if generic is not None:
         model = learn_generic(model, generic, start, iterations=iterations, strength=strength,
-                              source_note=NOTE.format("generic"))
+                              source_note=NOTE.format("generic"), discriminative_alpha=generic_alpha)
     return model
 
 

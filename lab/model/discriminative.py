@@ -24,6 +24,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from lab.model.counts import CountMap, expected_counts
+from lab.model.data import NEUTRAL, FapTable
 from protocol.model.model import ExpressionModel
 from protocol.model.structure import NODES, leaf_nodes
 from protocol.vocabulary import EXPRESSIONS
@@ -113,3 +114,13 @@ def refine(model: ExpressionModel, levels: np.ndarray, q: np.ndarray, *, alpha: 
     result = minimize(objective, _pack(model, faps, free_hidden), jac=True, method="L-BFGS-B",
                       options={"maxiter": iterations})
     return _unpack(centre, result.x, faps, free_hidden), float(result.fun)
+
+
+def refine_on(model: ExpressionModel, data: FapTable, *, alpha: float = ALPHA, evidence: str = "own",
+              hidden: bool = True) -> ExpressionModel:
+    """`refine` on a table's photos measured against `evidence`: every row, its label (soft where
+    given) as the target, calm photos uniform."""
+    calm = np.array([lb == NEUTRAL for lb in data.labels], dtype=bool)
+    q = targets(data.theta_index(), data.soft, calm)
+    return refine(model, model.discretize_array(data.values, evidence), q, alpha=alpha, evidence=evidence,
+                  hidden=hidden)[0]

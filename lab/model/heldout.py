@@ -220,9 +220,9 @@ def run_plan(rows, load, fit) -> list[Scores]:
     return out
 
 
-def recipe(strength: float, iterations: int):
+def recipe(strength: float, iterations: int, **switches):
     """The learning recipe every row applies to its training photos, as the build does
-    (`lab.model.build.fit_model`)."""
+    (`lab.model.build.fit_model`; ``switches``: its variants, for `lab.model.trials`)."""
     from lab.model.build import fit_model
     from lab.model.prior import expert_model
 
@@ -230,7 +230,7 @@ def recipe(strength: float, iterations: int):
 
     def fit(own: list[FapTable], generic: list[FapTable]) -> ExpressionModel:
         return fit_model(concat(own), concat(generic) if generic else None, start,
-                         strength=strength, iterations=iterations)
+                         strength=strength, iterations=iterations, **switches)
     return fit
 
 

@@ -41,7 +41,7 @@ from lab.model.calibrate import calibrate_neutral
 from lab.model.counts import CountMap, Counts, expected_counts
 from lab.model.data import NEUTRAL, DataError, FapTable, read_fap_csv, read_labels_tsv
 from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
-from lab.model.discriminative import refine, targets
+from lab.model.discriminative import refine_on
 from protocol.model.model import ExpressionModel, ModelError, load_default_model
 from lab.model.prior import FMAX_BY_FAPU, expert_model
 from protocol.model.structure import LEVELS, MEASURE_KEYS, NODES, leaf_nodes
@@ -263,9 +263,7 @@ def learn_generic(model: ExpressionModel, data: FapTable, prior: ExpressionModel
     prov = dict(fitted.provenance)
     refined = ""
     if discriminative_alpha is not None:
-        all_levels = staged.discretize_array(data.values, "generic")
-        q = targets(data.theta_index(), data.soft, calm)
-        fitted = refine(fitted, all_levels, q, alpha=discriminative_alpha, evidence="generic", hidden=False)[0]
+        fitted = refine_on(fitted, data, alpha=discriminative_alpha, evidence="generic", hidden=False)
         refined = (f", then refined for the conditional log-likelihood of the labels (calm photos: uniform; "
                    f"L-BFGS, prior of {discriminative_alpha:g} pseudo-counts per row centred on the EM tables; "
                    "hidden layer fixed)")

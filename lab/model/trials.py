@@ -22,41 +22,12 @@ from dataclasses import replace
 import numpy as np
 
 from lab.model.build import ITERATIONS
-from lab.model.data import NEUTRAL
-from lab.model.discriminative import refine, targets
-from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
-from lab.model.prior import expert_model
+from lab.model.discriminative import ALPHA
+from lab.model.learn import PRIOR_STRENGTH
 from protocol.model.structure import MEASURE_KEYS
 
-
-def _own_discriminative():
-    start = expert_model()
-
-    def fit(own, generic):
-        from lab.model.heldout import concat
-
-        own_t = concat(own)
-        model = learn(own_t, start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)[0]
-        calm = np.array([lb == NEUTRAL for lb in own_t.labels])
-        model = refine(model, model.discretize_array(own_t.values), targets(own_t.theta_index(), own_t.soft, calm))[0]
-        if generic:  # the generic nodes as the build makes them, under the refined hidden layer
-            model = learn_generic(model, concat(generic), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)
-        return model
-    return fit
-
-
-def _generic_em():
-    start = expert_model()
-
-    def fit(own, generic):
-        from lab.model.heldout import concat
-
-        model = learn(concat(own), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH)[0]
-        if generic:
-            model = learn_generic(model, concat(generic), start, iterations=ITERATIONS, strength=PRIOR_STRENGTH,
-                                  discriminative_alpha=None)
-        return model
-    return fit
+# trial -> the build recipe's switches (`lab.model.build.fit_model`)
+RECIPES = {"own-discriminative": {"own_alpha": ALPHA}, "generic-em": {"generic_alpha": None}}
 
 
 def _without_opposites(labelled):
@@ -67,15 +38,15 @@ def _without_opposites(labelled):
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lab.model.heldout import main_all
+    from lab.model.heldout import main_all, recipe
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.trials", description=__doc__.splitlines()[0])
-    ap.add_argument("trial", choices=("own-discriminative", "generic-em", "no-opposites"))
+    ap.add_argument("trial", choices=(*RECIPES, "no-opposites"))
     ap.add_argument("--only", nargs="*", default=(), help="only the rows whose name contains one of these")
     ap.add_argument("--cache", default="out/model_cache")
     args = ap.parse_args(argv)
-    if args.trial in ("own-discriminative", "generic-em"):
-        fit = _own_discriminative() if args.trial == "own-discriminative" else _generic_em()
+    if args.trial in RECIPES:
+        fit = recipe(PRIOR_STRENGTH, ITERATIONS, **RECIPES[args.trial])
         return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
     return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=_without_opposites)
 
