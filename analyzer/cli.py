@@ -64,6 +64,8 @@ def _output_flags(p: argparse.ArgumentParser) -> None:
     out.add_argument("--record", metavar="FILE", default=env_default("NINEBYTE_RECORD"),
                      help="write the same bytes to a recording (.nb), flushed per frame")
     out.add_argument("--csv", metavar="FILE", default=env_default("NINEBYTE_CSV"), help="one row per frame")
+    out.add_argument("--blendshapes", action="store_true",
+                     help="also write the landmarker's 52 blendshape scores to the CSV (bs_<name> columns, 0..1)")
     out.add_argument("--stats-json", metavar="FILE", default=env_default("NINEBYTE_STATS_JSON"),
                      help="frames, frames_with_face, fps, stage_ms as JSON")
 
@@ -147,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
         session_name=args.session_name, use_model=not args.no_model, residual=args.residual, pose_points=args.pose_points, quiet=args.quiet,
         overwrite=not args.no_overwrite, wait_connect_s=args.wait_connect,
-        token_file=args.token_file, tls=args.tls, tls_ca=args.tls_ca,
+        token_file=args.token_file, tls=args.tls, tls_ca=args.tls_ca, blendshapes=args.blendshapes,
     )
     analyzer = Analyzer(config)
     try:

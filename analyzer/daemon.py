@@ -84,7 +84,7 @@ class AnalyzerConfig:
     tls: bool = False  # connect with TLS (implied by tls_ca)
     tls_ca: str | None = None  # trust this CA / self-signed certificate for the synthesizer's
     progress: bool = True
-    blendshapes: bool = False  # also ask the landmarker for its 52 blendshape scores (nothing here reads them)
+    blendshapes: bool = False  # also ask the landmarker for its 52 blendshape scores, and write them to the CSV
     extra: dict = field(default_factory=dict)
 
     def check(self) -> None:
@@ -210,7 +210,7 @@ class Analyzer:
     def _open_outputs(self, outputs: Outputs, source: Source, session: _Session) -> None:
         cfg = self.config
         if cfg.csv:
-            outputs.rows.append(CsvSink(cfg.csv, stills=source.still and cfg.stills))
+            outputs.rows.append(CsvSink(cfg.csv, stills=source.still and cfg.stills, blendshapes=cfg.blendshapes))
         if cfg.record:
             outputs.wire.append(RecordingSink(cfg.record, session.header, overwrite=cfg.overwrite))
         if cfg.progress and not cfg.quiet and not source.live:

@@ -17,8 +17,9 @@ in FAPU (empty: missing), the eyeball FAPs ``fap_23 .. fap_26`` in AU (`analyzer
 empty while an eye is closed), then ``p_<expression>`` in wire order (empty under --no-model),
 then ``neutral``: what the FAPs were measured against (``session``: the calm face learned as
 the session goes, `analyzer.running_neutral`; ``first-frames``; ``generic``; ``file``;
-``labels``/``map`` for stills; empty without a face). Empty cells, never zeros, for what was
-not measured.
+``labels``/``map`` for stills; empty without a face); with ``--blendshapes``, then the landmarker's
+52 blendshape scores ``bs_<name>`` (`analyzer.tracker.BLENDSHAPE_NAMES`, 0..1). Empty cells, never
+zeros, for what was not measured.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 from analyzer.residual import EYEBALL_FAPS
+from analyzer.tracker import BLENDSHAPE_NAMES
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.vocabulary import EXPRESSIONS
 
@@ -38,10 +40,12 @@ FAP_COLUMNS = tuple(MEASURES[k].column for k in MEASURED_KEYS)
 EYEBALL_COLUMNS = tuple(f"fap_{n}" for n in EYEBALL_FAPS)
 PROBABILITY_COLUMNS = tuple(f"p_{e}" for e in EXPRESSIONS)
 BASE_COLUMNS = ("frame", "timestamp_s", "success", "confidence", "yaw_deg", "pitch_deg", "roll_deg")
+BLENDSHAPE_COLUMNS = tuple(f"bs_{n}" for n in BLENDSHAPE_NAMES)
 
 
-def csv_columns(stills: bool = False) -> tuple[str, ...]:
-    return (("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS + ("neutral",)
+def csv_columns(stills: bool = False, blendshapes: bool = False) -> tuple[str, ...]:
+    return ((("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS
+            + ("neutral",) + (BLENDSHAPE_COLUMNS if blendshapes else ()))
 
 
 def _num(value: float | None, digits: int) -> str:
@@ -51,12 +55,13 @@ def _num(value: float | None, digits: int) -> str:
 class CsvSink:
     """One row per frame, OpenFace style; empty cells for missing values. Flushed per row."""
 
-    def __init__(self, path: str | Path, stills: bool = False):
+    def __init__(self, path: str | Path, stills: bool = False, blendshapes: bool = False):
         self.path = Path(path)
         self.stills = stills
+        self.blendshapes = blendshapes
         self._file = open(self.path, "w", newline="", buffering=1)
         self._writer = csv.writer(self._file)
-        self._writer.writerow(csv_columns(stills))
+        self._writer.writerow(csv_columns(stills, blendshapes))
 
     def write(self, r) -> None:
         angles = r.pose_angles or (None, None, None)
@@ -70,6 +75,9 @@ class CsvSink:
         probs = r.probabilities
         row += [_num(None if probs is None else float(p), 6) for p in (probs if probs is not None else [None] * 6)]
         row.append(r.neutral)
+        if self.blendshapes:
+            shapes = r.detection.blendshapes if r.detection is not None else None
+            row += [""] * len(BLENDSHAPE_NAMES) if shapes is None else [f"{v:.5f}" for v in shapes]
         self._writer.writerow(row)
 
     def close(self) -> None:

@@ -120,16 +120,24 @@ class FrameMeasurer:
             meters = self._meters[id(neutral)] = (FapExtractor(neutral, self.limits), EyeballMeter(neutral, self.limits))
         return meters
 
-    def _probabilities(self, faps, timestamp_s: float | None, evidence: str) -> np.ndarray:
+    def _probabilities(self, faps, timestamp_s: float | None, evidence: str, det: Detection | None) -> np.ndarray:
         """P(Theta) for this frame: a video frame updates the filter; a still is classified on its
         own, with the model's still weight (`ExpressionFilter.classify`), as the model was
         evaluated, not tempered like one of 30 correlated video frames a second."""
         if faps is None:
             return np.asarray(self.filter.update(None, timestamp_s, evidence), dtype=np.float64)
         self.evidence_frames[evidence] += 1
+        shapes = self._blendshapes(det, evidence)
         if self.stills:
-            return np.asarray(self.filter.classify(faps, evidence), dtype=np.float64)
-        return np.asarray(self.filter.update(faps, timestamp_s, evidence), dtype=np.float64)
+            return np.asarray(self.filter.classify(faps, evidence, shapes), dtype=np.float64)
+        return np.asarray(self.filter.update(faps, timestamp_s, evidence, shapes), dtype=np.float64)
+
+    def _blendshapes(self, det: Detection | None, evidence: str) -> np.ndarray | None:
+        """A generic-measured frame's blendshape scores as the model's own estimate reads them (None: no such reading)."""
+        estimate = self.filter.model.own_estimate
+        if evidence != "generic" or estimate is None or det is None or det.blendshapes is None:
+            return None
+        return estimate.scores(det.named_blendshapes())
 
     def reset(self) -> None:
         if self.filter is not None:
@@ -172,7 +180,7 @@ class FrameMeasurer:
             # Measured against the generic face, a person's resting shape reads as motion: the
             # model's generic FAP nodes, learned on FAPs measured that way, read those frames.
             evidence = "generic" if neutral is not None and neutral.generic else "own"
-            probabilities = self._probabilities(faps, frame.timestamp_s, evidence)
+            probabilities = self._probabilities(faps, frame.timestamp_s, evidence, det)
             t3 = time.perf_counter()
             timings["dbn"] = (t3 - t2) * 1000.0
             # The head holds its last pose while the face is lost (no jump to frontal).
@@ -267,7 +275,8 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
         fixed = (neutral if isinstance(neutral, NeutralFace)
                  else resolve_neutral(neutral, neutral_frames, **m.pose_points))
         # The landmarker loads before capture starts, so a live source drops nothing meanwhile.
-        tracker = video_tracker(blendshapes, transform)
+        # measured against the generic face, the model reads the blendshapes too (`ExpressionModel.likelihood_many`)
+        tracker = video_tracker(blendshapes or neutral == GENERIC, transform)
         m.neutral_kind = _neutral_kind(neutral)
         m.zero_points = CalmZeroPoints() if m.neutral_kind == "session" else None
         with _tracking(src, tracker, stop, max_frames, ahead=True) as tracked:
@@ -318,8 +327,11 @@ def _against_first_faces(tracked, collector: NeutralCollector, m: FrameMeasurer)
 def analyze_stills(source: Source | str, *, expression_filter=None, neutral: NeutralFace | str | None = GENERIC,
                    neutral_from_labels: str | Path | None = None, neutral_map: str | Path | None = None,
                    max_frames: int | None = None, stop: threading.Event | None = None,
-                   measurer: FrameMeasurer | None = None, blendshapes: bool = False) -> Iterator[FrameResult]:
+                   measurer: FrameMeasurer | None = None, blendshapes: bool = True) -> Iterator[FrameResult]:
     """Each image its own short session (IMAGE-mode tracking, DBN from its prior).
+
+    The landmarker gives its blendshape scores by default: an image measured against the generic
+    face (no calm photo of the person) is read with them (`ExpressionModel.likelihood_many`).
 
     Neutral per image: from the labels TSV (its performer's neutral photos), from the
     map TSV, or the given fixed one (a `NeutralFace`, "generic" or a file).

@@ -29,6 +29,22 @@ log = logging.getLogger(__name__)
 MAX_TRACK_PIXELS = 3840 * 2160
 
 
+# The landmarker's 52 blendshape scores, in the order its model gives them (its category names;
+# `tests/analyzer` checks them against the landmarker's own).
+BLENDSHAPE_NAMES: tuple[str, ...] = (
+    "_neutral", "browDownLeft", "browDownRight", "browInnerUp", "browOuterUpLeft", "browOuterUpRight",
+    "cheekPuff", "cheekSquintLeft", "cheekSquintRight", "eyeBlinkLeft", "eyeBlinkRight", "eyeLookDownLeft",
+    "eyeLookDownRight", "eyeLookInLeft", "eyeLookInRight", "eyeLookOutLeft", "eyeLookOutRight",
+    "eyeLookUpLeft", "eyeLookUpRight", "eyeSquintLeft", "eyeSquintRight", "eyeWideLeft", "eyeWideRight",
+    "jawForward", "jawLeft", "jawOpen", "jawRight", "mouthClose", "mouthDimpleLeft", "mouthDimpleRight",
+    "mouthFrownLeft", "mouthFrownRight", "mouthFunnel", "mouthLeft", "mouthLowerDownLeft",
+    "mouthLowerDownRight", "mouthPressLeft", "mouthPressRight", "mouthPucker", "mouthRight",
+    "mouthRollLower", "mouthRollUpper", "mouthShrugLower", "mouthShrugUpper", "mouthSmileLeft",
+    "mouthSmileRight", "mouthStretchLeft", "mouthStretchRight", "mouthUpperUpLeft", "mouthUpperUpRight",
+    "noseSneerLeft", "noseSneerRight",
+)
+
+
 @dataclass(frozen=True)
 class Detection:
     """One tracked face.
@@ -50,6 +66,10 @@ class Detection:
         """(478,) bool: landmarks inside the image (landmarks outside are guesses)."""
         xy = self.normalized[:, :2]
         return np.all((xy >= -margin) & (xy <= 1.0 + margin), axis=1)
+
+    def named_blendshapes(self) -> dict[str, float]:
+        """{`BLENDSHAPE_NAMES` name: score}, empty if the landmarker was not asked for them."""
+        return {} if self.blendshapes is None else dict(zip(BLENDSHAPE_NAMES, map(float, self.blendshapes)))
 
 
 def _within_track_size(bgr: np.ndarray) -> np.ndarray:

@@ -33,6 +33,11 @@ def main() -> None:
     dbn_levels = _median_us(f.update_levels, model.discretize_array(values))
     # FAPs measured against the generic face: the same update on the generic FAP nodes
     dbn_generic = _median_us(lambda fr: f.update(fr, None, "generic"), frames)
+    # ... and read a second time with the landmarker's blendshapes (`protocol.model.own_estimate`)
+    both = None
+    if model.own_estimate is not None:
+        shapes = rng.uniform(0, 1, (len(frames), len(model.own_estimate.blendshapes)))
+        both = _median_us(lambda i: f.update(frames[i], None, "generic", shapes[i]), range(len(frames)))
     s = FapSynthesizer(model)
     ps = rng.dirichlet(np.ones(6), size=3000)
     fap = _median_us(s.fap_values, ps)
@@ -43,6 +48,8 @@ def main() -> None:
     print(f"DBN update (dict of FAPU values -> P(Theta)), median: {dbn:.1f} us  (budget 1000 us)")
     print(f"DBN update (pre-discretized levels), median:        {dbn_levels:.1f} us")
     print(f"DBN update, generic-neutral FAPs (GFAP nodes), median: {dbn_generic:.1f} us  (budget 1000 us)")
+    if both is not None:
+        print(f"DBN update, generic FAPs + blendshapes (both readings), median: {both:.1f} us  (budget 1000 us)")
     print(f"synthesis fap_values(p), median:                     {fap:.1f} us  (budget 100 us)")
     print(f"synthesis amplitudes(p), median:                     {amp:.1f} us")
     print(f"synthesis fap_values_many, per frame (3000 frames):  {many:.2f} us")

@@ -29,6 +29,7 @@ from lab.model.data import DataError, FapTable
 from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
 from lab.model.discriminative import refine_on
 from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
+from lab.model.own_estimate import learn_own_estimate
 from lab.model.prior import expert_model
 from protocol.model.model import DEFAULT_DIR, ExpressionModel, ModelError
 
@@ -42,16 +43,21 @@ NOTE = "the photo sets " + ", ".join(SETS) + " (lab.model.datasets, {} neutral)"
 
 def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *,
               strength: float = PRIOR_STRENGTH, iterations: int = ITERATIONS,
-              own_alpha: float | None = None, generic_alpha: float | None = DISCRIMINATIVE_ALPHA) -> ExpressionModel:
+              own_alpha: float | None = None, generic_alpha: float | None = DISCRIMINATIVE_ALPHA,
+              own_estimate: bool = True) -> ExpressionModel:
     """The learning recipe: everything but the evidence weights and the dynamics.  ``own_alpha``
     / ``generic_alpha``: the discriminative refinement of the own nodes and hidden layer (None: off,
-    measured and not adopted, `lab.model.trials`) / of the generic nodes (None: EM alone)."""
+    measured and not adopted, `lab.model.trials`) / of the generic nodes (None: EM alone);
+    ``own_estimate``: learn the generic stills' second reading (`lab.model.own_estimate`; False: the
+    generic FAP nodes alone read them)."""
     model = learn(own, start, iterations=iterations, strength=strength, source_note=NOTE.format("own"))[0]
     if own_alpha is not None:
         model = refine_on(model, own, alpha=own_alpha)
     if generic is not None:
         model = learn_generic(model, generic, start, iterations=iterations, strength=strength,
                               source_note=NOTE.format("generic"), discriminative_alpha=generic_alpha)
+        if own_estimate:
+            model = model.replace(own_estimate=learn_own_estimate(own, generic))
     return model
 
 
@@ -98,7 +104,8 @@ def _tables(root: Path, cache: Path, mode: str) -> FapTable:
     tables = []
     for name in SETS:
         t = load_set(name, mode, cache, root).table
-        tables.append(FapTable(t.values, t.labels, [f"{name}:{p}" for p in t.performers], t.sources, t.soft))
+        tables.append(FapTable(t.values, t.labels, [f"{name}:{p}" for p in t.performers], t.sources, t.soft,
+                               t.blendshapes))
     return concat(tables)
 
 

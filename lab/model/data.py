@@ -16,6 +16,8 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
+from analyzer.outputs import BLENDSHAPE_COLUMNS
+from analyzer.tracker import BLENDSHAPE_NAMES
 from protocol.facs import MEASURES
 from protocol.model.structure import MEASURE_KEYS
 from protocol.vocabulary import EXPRESSIONS
@@ -35,6 +37,8 @@ class FapTable:
     sources: list[str]
     # (n, 6) a soft label per row (e.g. tcce_dev's observer shares), None: the labels' one-hot
     soft: np.ndarray | None = None
+    # (n, 52) the landmarker's blendshape scores (`BLENDSHAPE_NAMES` order, NaN: not given), None: none in the CSV
+    blendshapes: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -43,7 +47,14 @@ class FapTable:
         idx = np.flatnonzero(np.asarray(mask))
         return FapTable(self.values[idx], [self.labels[i] for i in idx],
                         [self.performers[i] for i in idx], [self.sources[i] for i in idx],
-                        None if self.soft is None else self.soft[idx])
+                        None if self.soft is None else self.soft[idx],
+                        None if self.blendshapes is None else self.blendshapes[idx])
+
+    def blendshape_columns(self, names) -> np.ndarray:
+        """(n, len(names)) the scores of the named blendshapes (all NaN without any in the table)."""
+        if self.blendshapes is None:
+            return np.full((len(self), len(names)), np.nan)
+        return self.blendshapes[:, [BLENDSHAPE_NAMES.index(n) for n in names]]
 
     def theta_index(self) -> np.ndarray:
         """(n,) expression index, -1 for neutral / unlabelled."""
@@ -87,7 +98,7 @@ def read_labels_tsv(path: str | Path, label_column: str = "posed_label") -> dict
 
 def read_fap_csv(paths: list[str | Path], label_column: str | None = None,
                  labels: dict[str, tuple[str | None, str | None]] | None = None) -> FapTable:
-    values, lbs, perf, srcs = [], [], [], []
+    values, lbs, perf, srcs, shapes = [], [], [], [], []
     for path in paths:
         try:
             with open(path, newline="", encoding="utf-8") as f:
@@ -111,9 +122,12 @@ def read_fap_csv(paths: list[str | Path], label_column: str | None = None,
             elif labels is not None:
                 label, performer = labels.get(PurePosixPath(source).name, (None, performer))
             values.append([_float(r.get(MEASURES[k].column)) for k in MEASURE_KEYS])
+            shapes.append([_float(r.get(c)) for c in BLENDSHAPE_COLUMNS])
             lbs.append(label)
             perf.append(performer)
             srcs.append(source)
     if not values:
         raise DataError("no usable rows (every row failed or the files are empty)")
-    return FapTable(np.array(values, dtype=np.float64), lbs, perf, srcs)
+    shapes = np.array(shapes, dtype=np.float64)
+    return FapTable(np.array(values, dtype=np.float64), lbs, perf, srcs,
+                    blendshapes=None if np.isnan(shapes).all() else shapes)

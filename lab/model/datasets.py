@@ -197,7 +197,7 @@ def analysed_csv(photo_set: PhotoSet, mode: str, cache: Path, version: str | Non
     path = folder / f"{mode}-{data_hash}-{version or fap_code_version()}.csv"
     if not path.is_file():
         neutral = ["--neutral-map", str(map_path)] if mode == "own" else ["--neutral", "generic"]
-        run_analyzer_to_csv([str(photos_dir), "--stills", "--no-model", *neutral], path,
+        run_analyzer_to_csv([str(photos_dir), "--stills", "--no-model", "--blendshapes", *neutral], path,
                             f"{photo_set.name} ({mode} neutral)", TIMEOUT_S)
         for stale in folder.glob(f"{mode}-*.csv"):
             if stale != path:

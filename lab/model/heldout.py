@@ -39,11 +39,14 @@ EVALUATION_ONLY = ("wild",)  # scored only, generic neutral (no calm photo of an
 
 
 def concat(tables: list[FapTable]) -> FapTable:
-    soft = None
+    soft = shapes = None
     if any(t.soft is not None for t in tables):
         soft = np.concatenate([t.soft if t.soft is not None else _one_hot(t) for t in tables])
+    if any(t.blendshapes is not None for t in tables):
+        from analyzer.tracker import BLENDSHAPE_NAMES
+        shapes = np.concatenate([t.blendshape_columns(BLENDSHAPE_NAMES) for t in tables])
     return FapTable(np.concatenate([t.values for t in tables]), [x for t in tables for x in t.labels],
-                    [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft)
+                    [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft, shapes)
 
 
 def _one_hot(t: FapTable) -> np.ndarray:
@@ -80,7 +83,9 @@ class Scores:
 def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray:
     """(n, 6) P(Theta | e) of each row as a still read by the `evidence` FAP nodes: uniform
     prior, the model's still weight for that evidence."""
-    lik = model.compiled.likelihood_many(model.discretize_array(table.values, evidence), evidence)
+    estimate = model.own_estimate
+    shapes = None if estimate is None else table.blendshape_columns(estimate.blendshapes)
+    lik = model.likelihood_many(table.values, evidence, shapes)
     top = lik.max(axis=1, keepdims=True)
     lik = (lik / np.where(top > 0, top, 1.0)) ** model.still_weight(evidence)
     return lik / lik.sum(axis=1, keepdims=True)

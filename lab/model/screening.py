@@ -4,10 +4,11 @@
     python -m lab.model.screening measures [--mode own|generic]     # one more landmark distance each
     python -m lab.model.screening resting-offsets                   # a person's resting shape from the photo
     python -m lab.model.screening padding                           # tight crops padded before the landmarker
+    python -m lab.model.screening blendshapes                       # the landmarker's blendshapes beside the FAPs
 
 ``dump`` runs the shipped analyzer's stages in-process on the photo sets (`lab.model.datasets`) and
 keeps each photo's pose-free points and its neutral's (`analyzer.pose.face_frame_points`), so a new
-distance is a few array operations away.  ``measures`` adds one candidate distance at a time (and all
+distance is a few array operations away (and its blendshape scores).  ``measures`` adds one candidate distance at a time (and all
 together) to the committed measures and prints the regression's leave-one-subject-out accuracy within
 tcce_dev and CK+; ``resting-offsets`` predicts each person's generic-measured calm FAPs from landmarks
 expression barely moves (ridge regression on other people's calm photos) and subtracts them.  Why: a
@@ -60,7 +61,7 @@ def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
         def measure(self, frame, det, neutral, track_ms):
             if det is not None and neutral is not None:
                 pose, pts = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
-                self.rows.append((frame.name, pts.copy(), neutral.points.copy(), dict(neutral.fapus)))
+                self.rows.append((frame.name, pts.copy(), neutral.points.copy(), dict(neutral.fapus), det.blendshapes))
             return super().measure(frame, det, neutral, track_ms)
 
     out.mkdir(parents=True, exist_ok=True)
@@ -70,7 +71,7 @@ def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
         m = Keeping(None)
         m.rows = []
         kw = {"neutral_map": str(map_path)} if mode == "own" else {"neutral": "generic"}
-        for _ in analyze_stills(str(photos_dir), measurer=m, **kw):
+        for _ in analyze_stills(str(photos_dir), measurer=m, blendshapes=True, **kw):
             pass
         by = photo_set.by_name()
         # own mode: only photos with a calm photo of the person (`lab.model.datasets.load_set`)
@@ -79,7 +80,8 @@ def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
         np.savez_compressed(out / f"{name}-{mode}.npz", labels=np.array([by[r[0]].label for r in keep]),
                             subjects=np.array([f"{name}:{by[r[0]].subject}" for r in keep]),
                             points=np.stack([r[1] for r in keep]), neutral=np.stack([r[2] for r in keep]),
-                            fapus=np.array([[r[3][k] for k in keys] for r in keep]), fapu_keys=np.array(keys))
+                            fapus=np.array([[r[3][k] for k in keys] for r in keep]), fapu_keys=np.array(keys),
+                            blendshapes=np.stack([r[4] for r in keep]))
         print(f"{name} ({mode}): {len(keep)} photos", flush=True)
 
 
@@ -100,10 +102,15 @@ def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray, c: float = 0.1) -> fl
     hits = []
     for p in sorted(set(people)):
         tr, te = people != p, people == p
-        mean, sd = x[tr].mean(0), x[tr].std(0) + 1e-9
-        w = _softmax_regression((x[tr] - mean) / sd, y[tr], c)
-        hits.append((np.hstack([(x[te] - mean) / sd, np.ones((te.sum(), 1))]) @ w).argmax(1) == y[te])
+        hits.append(_predict(x[tr], y[tr], x[te], c) == y[te])
     return float(np.concatenate(hits).mean())
+
+
+def _predict(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, c: float = 0.1) -> np.ndarray:
+    """The regression's labels for x_test, fitted on standardised x_train."""
+    mean, sd = x_train.mean(0), x_train.std(0) + 1e-9
+    w = _softmax_regression((x_train - mean) / sd, y_train, c)
+    return (np.hstack([(x_test - mean) / sd, np.ones((len(x_test), 1))]) @ w).argmax(1)
 
 
 def _expressions(z):
@@ -122,6 +129,29 @@ def measures(folder: Path, mode: str) -> None:
               f"all candidates {loso(np.hstack([base, *extra.values()]), y[e], s):.3f}", flush=True)
         for k, col in extra.items():
             print(f"  + {k:<18} {loso(np.hstack([base, col]), y[e], s):.3f}", flush=True)
+
+
+def blendshapes(folder: Path) -> None:
+    """The regression on the committed measures, then with the blendshapes `lab.model.own_estimate`
+    reads, then with all 52: leave-one-subject-out within each set and across sets."""
+    from analyzer.tracker import BLENDSHAPE_NAMES
+    from lab.model.own_estimate import BLENDSHAPES
+
+    used = [BLENDSHAPE_NAMES.index(b) for b in BLENDSHAPES]
+    columns = {"measures": lambda z: committed(z),
+               "+ the model's 30": lambda z: np.hstack([committed(z), z["blendshapes"][:, used]]),
+               "+ all 52": lambda z: np.hstack([committed(z), z["blendshapes"]])}
+    for mode in ("generic", "own"):
+        zs = {name: dict(np.load(folder / f"{name}-{mode}.npz")) for name in SETS}
+        for what, cols in columns.items():
+            scores = []
+            for name, z in zs.items():
+                e, y = _expressions(z)
+                scores.append(f"{name} {loso(cols(z)[e], y[e], z['subjects'][e]):.3f}")
+            for a, b in (("tcce", "ckplus"), ("ckplus", "tcce")):
+                (ea, ya), (eb, yb) = _expressions(zs[a]), _expressions(zs[b])
+                scores.append(f"{a}->{b} {np.mean(_predict(cols(zs[a])[ea], ya[ea], cols(zs[b])[eb]) == yb[eb]):.3f}")
+            print(f"{mode} neutral, {what:<16} LOSO " + ", ".join(scores), flush=True)
 
 
 def _ridge(a: np.ndarray, b: np.ndarray, lam: float):
@@ -189,7 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     from lab.shared_data import shared_data_root
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.screening", description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("dump", "measures", "resting-offsets", "padding"))
+    ap.add_argument("what", choices=("dump", "measures", "resting-offsets", "padding", "blendshapes"))
     ap.add_argument("--mode", choices=("own", "generic"), default="own", help="measures: the neutral")
     ap.add_argument("--out", default="out/screening", help="where dump keeps the landmarks")
     ap.add_argument("--cache", default="out/model_cache")
@@ -211,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     if args.what == "measures":
         measures(folder, args.mode)
+    elif args.what == "blendshapes":
+        blendshapes(folder)
     else:
         resting_offsets(folder)
     return 0

@@ -7,8 +7,15 @@ figures and why the variant was left out.
 * ``own-discriminative``: the own FAP nodes and the hidden layer refined for the conditional
   likelihood of the labels after EM (`lab.model.discriminative.refine`), as the generic nodes
   are in the build.
-* ``generic-em``: the generic FAP nodes by EM alone, without their discriminative refinement
-  (what shipped before it: the "before" of the generic rows).
+* ``generic-em``: the generic FAP nodes by EM alone, without their discriminative refinement, and
+  read alone (what shipped at 8917cbf).
+* ``generic-nodes-alone``: generic-measured stills read by the generic FAP nodes alone, without the
+  second reading by the own nodes on their estimated own-neutral FAPs (`lab.model.own_estimate`;
+  what shipped at 0c90591: the "before" of the generic rows).
+* ``own-estimate-alone``: generic-measured stills read by the own nodes on their estimated
+  own-neutral FAPs alone (the generic FAP nodes' tables made uniform, so their reading is a constant).
+* ``own-estimate-hard``: the estimated own-neutral FAPs read as hard levels (one level each) instead
+  of soft evidence under the estimate's error.
 * ``no-opposites``: the opposite-direction measures (5_, 19_, 31_, ...) left unobserved, so each
   measured distance is one observation instead of two dependent ones.
 """
@@ -24,10 +31,12 @@ import numpy as np
 from lab.model.build import ITERATIONS
 from lab.model.discriminative import ALPHA
 from lab.model.learn import PRIOR_STRENGTH
-from protocol.model.structure import MEASURE_KEYS
+from protocol.model.own_estimate import OwnFapEstimate
+from protocol.model.structure import GENERIC_FAP_NODES, MEASURE_KEYS
 
 # trial -> the build recipe's switches (`lab.model.build.fit_model`)
-RECIPES = {"own-discriminative": {"own_alpha": ALPHA}, "generic-em": {"generic_alpha": None}}
+RECIPES = {"own-discriminative": {"own_alpha": ALPHA}, "generic-em": {"generic_alpha": None, "own_estimate": False},
+           "generic-nodes-alone": {"own_estimate": False}}
 
 
 def _without_opposites(labelled):
@@ -37,16 +46,39 @@ def _without_opposites(labelled):
     return replace(labelled, table=replace(labelled.table, values=values))
 
 
+def _own_estimate_alone(fit):
+    def alone(own, generic):
+        model = fit(own, generic)
+        cpts = {n: (np.full_like(t, 1.0 / t.shape[1]) if n in GENERIC_FAP_NODES else t) for n, t in model.cpts.items()}
+        return model.replace(cpts=cpts)
+    return alone
+
+
+def _own_estimate_hard(fit):
+    def hard(own, generic):
+        model = fit(own, generic)
+        e = model.own_estimate  # an error of 1e-9 FAPU: all of a FAP's weight on the estimate's level
+        return model.replace(own_estimate=OwnFapEstimate(e.blendshapes, e.mean, e.scale, e.weights, e.bias,
+                                                         np.full_like(e.error_sd, 1e-9), e.doc))
+    return hard
+
+
+VARIANTS = {"own-estimate-alone": _own_estimate_alone, "own-estimate-hard": _own_estimate_hard}
+
+
 def main(argv: list[str] | None = None) -> int:
     from lab.model.heldout import main_all, recipe
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.trials", description=__doc__.splitlines()[0])
-    ap.add_argument("trial", choices=(*RECIPES, "no-opposites"))
+    ap.add_argument("trial", choices=(*RECIPES, *VARIANTS, "no-opposites"))
     ap.add_argument("--only", nargs="*", default=(), help="only the rows whose name contains one of these")
     ap.add_argument("--cache", default="out/model_cache")
     args = ap.parse_args(argv)
     if args.trial in RECIPES:
         fit = recipe(PRIOR_STRENGTH, ITERATIONS, **RECIPES[args.trial])
+        return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
+    if args.trial in VARIANTS:
+        fit = VARIANTS[args.trial](recipe(PRIOR_STRENGTH, ITERATIONS))
         return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
     return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=_without_opposites)
 

@@ -239,9 +239,25 @@ class CompiledModel:
         entries = self.tables[evidence][self._fac_base + lv[:, self._fac_fap] * self._fac_stride]
         return np.multiply.reduceat(entries, self._fac_start, axis=1)
 
+    def soft_config_likelihood(self, q: np.ndarray, evidence: str = "own") -> np.ndarray:
+        """As `config_likelihood` for soft (virtual) evidence: ``q`` (n, n_fap, 3), the weight of each
+        FAP's levels (an unobserved FAP: all ones, since every CPT row sums to 1); each factor is
+        sum_l q_jl P(FAP_j = l | FACS AUs of x).  One-hot q is the hard evidence exactly."""
+        table = self.tables[evidence]
+        q = np.asarray(q, dtype=np.float64)
+        entries = sum(q[:, self._fac_fap, lv] * table[self._fac_base + lv * self._fac_stride] for lv in range(_LEVELS))
+        return np.multiply.reduceat(entries, self._fac_start, axis=1)
+
+    def soft_likelihood_many(self, q: np.ndarray, evidence: str = "own") -> np.ndarray:
+        """P(e | Theta), (n, 6), of soft evidence ``q`` (n, n_fap, 3) (`soft_config_likelihood`)."""
+        branches = self._mixed(self.soft_config_likelihood(q, evidence))
+        return np.add.reduceat(branches * self.branch_probability, self._theta_start, axis=1)
+
     def branch_likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """(n, n_branches) P(e | branch) = prod_C sum_x W_bC(x) L_C(x)."""
-        leaf = self.config_likelihood(levels, evidence)
+        return self._mixed(self.config_likelihood(levels, evidence))
+
+    def _mixed(self, leaf: np.ndarray) -> np.ndarray:
         mixed = np.add.reduceat(leaf[:, self._mix_config] * self._mix_weight, self._bc_start, axis=1)
         return np.multiply.reduceat(mixed, self._b_start, axis=1)
 

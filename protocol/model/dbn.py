@@ -62,33 +62,43 @@ class ExpressionFilter:
         self._posterior = self._initial.copy()
         self._last_time = None
 
-    def update(self, values: Values | None, timestamp_s: float | None = None, evidence: str = "own") -> np.ndarray:
+    def update(self, values: Values | None, timestamp_s: float | None = None, evidence: str = "own",
+               blendshapes: np.ndarray | None = None) -> np.ndarray:
         """One frame. ``values``: FAPU quantities by MEASURES key; absent/None keys are
         unobserved (never imputed as low). ``None`` = no face: prediction only, which
         relaxes toward uniform (neutral). ``timestamp_s``: the frame's time, for the interval
         since the previous frame (None: one nominal frame). ``evidence``: what the values were
         measured against, the person's own calm face ("own") or the generic face ("generic",
-        `protocol.model.structure`). Returns P(Theta_t | e_1..t), (6,)."""
-        levels = None if values is None else self.model.discretize(values, evidence)
-        return self.update_levels(levels, timestamp_s, evidence)
+        `protocol.model.structure`). ``blendshapes``: a generic frame's scores in the order the
+        model's `own_estimate` reads them (`ExpressionModel.likelihood_many`). Returns
+        P(Theta_t | e_1..t), (6,)."""
+        if values is None:
+            return self._step(None, timestamp_s)
+        return self._step(self._likelihood(values, evidence, blendshapes), timestamp_s)
 
     def update_levels(self, levels: np.ndarray | None, timestamp_s: float | None = None,
                       evidence: str = "own") -> np.ndarray:
         """As `update`, with already discretized levels ((n_fap,) ints, -1 unobserved)."""
+        return self._step(None if levels is None else self._compiled.likelihood(levels, evidence), timestamp_s)
+
+    def _likelihood(self, values: Values, evidence: str, blendshapes: np.ndarray | None) -> np.ndarray:
+        x = self.model.values_vector(values)[None]
+        return self.model.likelihood_many(x, evidence, None if blendshapes is None else np.asarray(blendshapes)[None])[0]
+
+    def _step(self, likelihood: np.ndarray | None, timestamp_s: float | None) -> np.ndarray:
         stay = self._stay(timestamp_s)
         prior = stay * self._posterior + (1.0 - stay) * self._uniform
-        if levels is None:
+        if likelihood is None:
             self._posterior = prior
         else:
-            likelihood = _tempered(self._compiled.likelihood(levels, evidence), self._frame_weight)
-            self._posterior = _bayes(likelihood, prior)
+            self._posterior = _bayes(_tempered(likelihood, self._frame_weight), prior)
         return self._posterior.copy()
 
-    def classify(self, values: Values, evidence: str = "own") -> np.ndarray:
+    def classify(self, values: Values, evidence: str = "own", blendshapes: np.ndarray | None = None) -> np.ndarray:
         """A still: one step from the initial prior, without touching the filter's state."""
         s = self._transition.stay_over(self._nominal_dt)
         prior = s * self._initial + (1.0 - s) * self._uniform
-        likelihood = self._compiled.likelihood(self.model.discretize(values, evidence), evidence)
+        likelihood = self._likelihood(values, evidence, blendshapes)
         return _bayes(_tempered(likelihood, self.model.still_weight(evidence)), prior)
 
     def _stay(self, timestamp_s: float | None) -> float:

@@ -36,6 +36,7 @@ import numpy as np
 from protocol.facs import MEASURES
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
+from protocol.model.own_estimate import OwnEstimateError, OwnFapEstimate
 from protocol.model.residual import ResidualBasis, ResidualError
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
 from protocol.model.transition import DEFAULT_FPS, Transition
@@ -64,7 +65,8 @@ class ExpressionModel:
                  synthesis_gain: Mapping[str, float] | None = None,
                  residual: ResidualBasis | None = None,
                  generic_thresholds: Mapping[str, tuple[float, float]] | None = None,
-                 generic_evidence_weight: float | None = None):
+                 generic_evidence_weight: float | None = None,
+                 own_estimate: OwnFapEstimate | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -112,6 +114,10 @@ class ExpressionModel:
         if residual is not None and not isinstance(residual, ResidualBasis):
             raise ModelError("residual must be a protocol.model.residual.ResidualBasis or None")
         self.residual = residual
+        if own_estimate is not None and not isinstance(own_estimate, OwnFapEstimate):
+            raise ModelError("own_estimate must be a protocol.model.own_estimate.OwnFapEstimate or None")
+        # generic-measured stills: their FAPs against the person's calm face, estimated (None: not read so)
+        self.own_estimate = own_estimate
 
     # ---- vocabulary -------------------------------------------------------------------
     measure_keys: tuple[str, ...] = MEASURE_KEYS
@@ -142,7 +148,8 @@ class ExpressionModel:
                        "for a still measured against the generic face (its GFAP nodes; absent: weight).",
             } | ({} if self.generic_evidence_weight is None else {"generic_weight": self.generic_evidence_weight}),
             "provenance": dict(sorted(self.provenance.items())),
-        } | ({} if self.synthesis_gain is None else {"synthesis": {
+        } | ({} if self.own_estimate is None else {"own_estimate": self.own_estimate.json_object()}) | (
+            {} if self.synthesis_gain is None else {"synthesis": {
             "map": "calibrated_linear",
             "gain": {k: float(g) for k, g in zip(MEASURE_KEYS, self.synthesis_gain)},
             "doc": "Eq. 11 with one calibrated ratio per FAP measure: amplitude = gain * (P(X = true | "
@@ -199,7 +206,11 @@ class ExpressionModel:
                        residual=residual,
                        generic_thresholds={k: (v["low_middle"], v["middle_high"])
                                            for k, v in meta.get("generic_thresholds", meta["thresholds"]).items()},
-                       generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"))
+                       generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"),
+                       own_estimate=(OwnFapEstimate.from_json(meta["own_estimate"]) if "own_estimate" in meta
+                                     else None))
+        except OwnEstimateError as exc:
+            raise ModelError(f"{js}: {exc}") from None
         except ValueError as exc:
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
@@ -217,7 +228,7 @@ class ExpressionModel:
                     residual=self.residual,
                     generic_thresholds=(None if self.generic_thresholds is self.thresholds
                                         else dict(zip(MEASURE_KEYS, map(tuple, self.generic_thresholds)))),
-                    generic_evidence_weight=self.generic_evidence_weight)
+                    generic_evidence_weight=self.generic_evidence_weight, own_estimate=self.own_estimate)
         if "cpts" in changes and "synthesis_gain" not in changes:
             # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
             # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
@@ -269,6 +280,22 @@ class ExpressionModel:
     def discretize(self, values: Mapping[str, float | None], evidence: str = "own") -> np.ndarray:
         """Levels (n_fap,) int8 in `measure_keys` order; absent / None / NaN -> -1 (unobserved)."""
         return self.discretize_array(self.values_vector(values), evidence)
+
+    def likelihood_many(self, values: np.ndarray, evidence: str = "own",
+                        blendshapes: np.ndarray | None = None) -> np.ndarray:
+        """(n, 6) P(e | Theta) of (n, n_fap) FAPU values measured against `evidence`.  A generic-measured
+        frame with the blendshape scores `own_estimate` reads ((n, k) in its order) is read twice and the
+        two likelihoods multiplied: by the generic FAP nodes, and by the own nodes on its FAPs as
+        estimated against the person's calm face, soft evidence under the estimate's error
+        (`protocol.model.own_estimate`).  Why both: the
+        generic nodes learned what resting offsets look like (calm faces read calm), the own nodes
+        what motions look like; each alone reads these stills worse (lab/model/README.md)."""
+        compiled = self.compiled
+        lik = compiled.likelihood_many(self.discretize_array(values, evidence), evidence)
+        if evidence == "generic" and self.own_estimate is not None and blendshapes is not None:
+            q = self.own_estimate.level_weights(values, blendshapes, self.thresholds)
+            lik = lik * compiled.soft_likelihood_many(q, "own")
+        return lik
 
     def still_weight(self, evidence: str = "own") -> float:
         """The tempering of a still's likelihood measured against `evidence`."""

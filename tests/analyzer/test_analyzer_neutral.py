@@ -62,7 +62,8 @@ def test_labels_without_neutral_rows_is_a_clear_error(tmp_path):
 
 def test_a_photo_measured_against_the_generic_face_is_read_by_the_models_generic_fap_nodes(collection):
     """Performer 02 has no calm photo: its FAPs are measured against the generic face and the
-    model reads them with its generic FAP nodes; performer 01's with the own ones."""
+    model reads them with its generic FAP nodes and, with the landmarker's blendshapes, with its
+    own nodes on the FAPs estimated against the person's calm face; performer 01's with the own ones."""
     from analyzer.pipeline import FrameMeasurer
     from protocol.model import ExpressionFilter, load_default_model
 
@@ -72,10 +73,12 @@ def test_a_photo_measured_against_the_generic_face_is_read_by_the_models_generic
                                                   neutral_from_labels=collection / "labels.tsv")}
     assert measurer.neutral_report()["model_evidence_frames"] == {"own": 2, "generic": 1}
     posed = results["02_posed.jpg"]
+    shapes = model.own_estimate.scores(posed.detection.named_blendshapes())
+    both = ExpressionFilter(model).classify(posed.faps, "generic", shapes)
     generic = ExpressionFilter(model).classify(posed.faps, "generic")
     own = ExpressionFilter(model).classify(posed.faps, "own")
-    np.testing.assert_allclose(posed.probabilities, generic, atol=1e-12)
-    assert not np.allclose(generic, own, atol=1e-6)
+    np.testing.assert_allclose(posed.probabilities, both, atol=1e-12)
+    assert not np.allclose(both, generic, atol=1e-6) and not np.allclose(generic, own, atol=1e-6)
     np.testing.assert_allclose(results["01_other.jpg"].probabilities,
                                ExpressionFilter(model).classify(results["01_other.jpg"].faps, "own"), atol=1e-12)
 
@@ -90,7 +93,10 @@ def test_a_still_is_classified_with_the_still_weight_not_as_a_video_frame(collec
                                                   neutral_from_labels=collection / "labels.tsv")}
     for name, r in results.items():
         evidence = "own" if name.startswith("01") else "generic"
-        np.testing.assert_allclose(r.probabilities, ExpressionFilter(model).classify(r.faps, evidence), atol=1e-12)
+        shapes = model.own_estimate.scores(r.detection.named_blendshapes()) if evidence == "generic" else None
+        np.testing.assert_allclose(r.probabilities, ExpressionFilter(model).classify(r.faps, evidence, shapes),
+                                   atol=1e-12)
     posed = results["02_posed.jpg"]  # the 01 photos are the neutral's own bytes: uniform either way
-    as_frame = ExpressionFilter(model).update(posed.faps, None, "generic")
+    shapes = model.own_estimate.scores(posed.detection.named_blendshapes())
+    as_frame = ExpressionFilter(model).update(posed.faps, None, "generic", shapes)
     assert not np.allclose(posed.probabilities, as_frame, atol=1e-6)
