@@ -248,8 +248,9 @@ def _tracking(src: Source, tracker: FaceTracker, stop: threading.Event | None, m
 def video_tracker(blendshapes: bool = False, transform: bool = False) -> FaceTracker:
     """The landmarker as `analyze_frames` runs it (VIDEO mode), what the bench measures alone.
 
-    The pipeline reads neither the blendshapes nor the head matrix, and each costs time per
-    frame (`lab.bench.analyzer`); either is one argument away for whoever needs it.
+    A video measured against the person's own calm face reads neither the blendshapes nor the
+    head matrix, and each costs time per frame (`lab.bench.analyzer`); either is one argument away
+    for whoever needs it (`analyze_frames` asks for the blendshapes against the generic face).
     """
     return FaceTracker(video=True, blendshapes=blendshapes, transform=transform)
 
