@@ -108,7 +108,8 @@ def accuracy(ctx: Context) -> Section:
            "conditional likelihood) on other people, and scored on each photo as a still "
            "(chance 1/6 = 0.167); tcce_dev against the observers' majority label.  'own' = measured against the "
            "person's calm photo, 'generic' = against the generic face (the shipped model reads those with its "
-           "generic FAP nodes; the 'own FAP nodes only' row is what shipped before them, the 'generic-measured' "
+           "generic FAP nodes and, from the landmarker's blendshapes, with its own nodes on the FAPs estimated "
+           "against the person's calm face, `lab.model.own_estimate`; the 'own FAP nodes only' row is what shipped before them, the 'generic-measured' "
            "row a model learned wholly on that measurement).  The logistic regression "
            "(`python -m lab.model.baseline`) is the issue's reference on the same rows (fitted on photos "
            "measured as the row's are; none for the two reference rows).")

@@ -7,7 +7,7 @@ neutral modes (their file names carry the photos' bytes and the analyzer's code,
 `lab.model.datasets.analysed_csv`), the sources of `lab/model/` and `protocol/model/` (the
 recipe, inference, the expert prior), and the recipe's strength and EM iterations.  A change to
 any of them recomputes; a killed run keeps the rows it finished.  Beside each shipped row (own
-neutral, and generic neutral read by the generic nodes), the issue's logistic regression on the
+neutral, and generic neutral read by the generic nodes and the own-neutral estimate), the issue's logistic regression on the
 same row (`lab.model.baseline.regression_row`).
 """
 
