@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from analyzer.tracker import BLENDSHAPE_NAMES
 from lab.model.data import FapTable
 from lab.model.datasets import LabelledTable
 from lab.model.evaluate import fit_evidence_weight
@@ -43,7 +44,6 @@ def concat(tables: list[FapTable]) -> FapTable:
     if any(t.soft is not None for t in tables):
         soft = np.concatenate([t.soft if t.soft is not None else _one_hot(t) for t in tables])
     if any(t.blendshapes is not None for t in tables):
-        from analyzer.tracker import BLENDSHAPE_NAMES
         shapes = np.concatenate([t.blendshape_columns(BLENDSHAPE_NAMES) for t in tables])
     return FapTable(np.concatenate([t.values for t in tables]), [x for t in tables for x in t.labels],
                     [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft, shapes)

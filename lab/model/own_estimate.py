@@ -43,8 +43,6 @@ def paired(own: FapTable, generic: FapTable) -> tuple[np.ndarray, np.ndarray, np
 
 def learn_own_estimate(own: FapTable, generic: FapTable, strength: float = STRENGTH) -> OwnFapEstimate | None:
     """The map learned on the photos measured both ways; None when the tables have no blendshapes."""
-    if generic.blendshapes is None:
-        return None
     g, shapes, o = paired(own, generic)
     if len(g) < 2 or np.isnan(shapes).all():
         return None
@@ -54,24 +52,31 @@ def learn_own_estimate(own: FapTable, generic: FapTable, strength: float = STREN
                                 "and blendshape scores; error_sd: its residual spread on them (lab.model.own_estimate)")
 
 
+def ridge(x: np.ndarray, y: np.ndarray, strength: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(mean, scale, weights, bias) of the ridge regression y ~ bias + ((x - mean) / scale) @ weights
+    (penalty `strength` on the weights; an unobserved entry of x or y counts as its column's mean)."""
+    x, y = np.asarray(x, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    mean, bias = _column_mean(x), _column_mean(y)
+    x = np.where(np.isnan(x), mean, x)
+    scale = x.std(axis=0)
+    scale = np.where(scale > 1e-9, scale, 1.0)
+    z = (x - mean) / scale
+    weights = np.linalg.solve(z.T @ z + strength * np.eye(z.shape[1]), z.T @ (np.where(np.isnan(y), bias, y) - bias))
+    return mean, scale, weights, bias
+
+
 def fit_own_estimate(generic: np.ndarray, blendshapes: np.ndarray, own: np.ndarray,
                      names: Sequence[str], strength: float, doc: str = "") -> OwnFapEstimate:
     """Ridge regression (inputs standardised, penalty `strength` on the weights) from the same
     photos' generic FAPs and blendshape scores to their own-neutral FAPs (unobserved: the mean)."""
     x = np.hstack([np.asarray(generic, dtype=np.float64), np.asarray(blendshapes, dtype=np.float64)])
-    mean = _column_mean(x)
-    x = np.where(np.isnan(x), mean, x)
-    scale = x.std(axis=0)
-    scale = np.where(scale > 1e-9, scale, 1.0)
     y = np.asarray(own, dtype=np.float64)
-    bias = _column_mean(y)
-    y = np.where(np.isnan(y), bias, y) - bias
-    z = (x - mean) / scale
-    weights = np.linalg.solve(z.T @ z + strength * np.eye(z.shape[1]), z.T @ y)
+    mean, scale, weights, bias = ridge(x, y, strength)
     # the error the run-time reading assumes: the residual spread on these photos (observed FAPs only;
     # 1 FAPU floor for a FAP never observed, whose estimate is never read)
-    seen = ~np.isnan(np.asarray(own, dtype=np.float64))
-    residual = np.where(seen, y - z @ weights, 0.0)
+    seen = ~np.isnan(y)
+    fitted = bias + ((np.where(np.isnan(x), mean, x) - mean) / scale) @ weights
+    residual = np.where(seen, y - fitted, 0.0)
     error_sd = np.maximum(np.sqrt((residual ** 2).sum(axis=0) / np.maximum(seen.sum(axis=0), 1)), 1.0)
     # 7 significant digits: the model file stays readable, the estimate moves by < 1e-5 FAPU
     r = lambda a: np.array([float(f"{v:.7g}") for v in np.ravel(a)]).reshape(np.shape(a))  # noqa: E731

@@ -155,10 +155,10 @@ def blendshapes(folder: Path) -> None:
 
 
 def _ridge(a: np.ndarray, b: np.ndarray, lam: float):
-    mean, sd, b_mean = a.mean(0), a.std(0) + 1e-9, b.mean(0)
-    az = (a - mean) / sd
-    w = np.linalg.solve(az.T @ az + lam * np.eye(az.shape[1]), az.T @ (b - b_mean))
-    return lambda q: ((q - mean) / sd) @ w + b_mean
+    from lab.model.own_estimate import ridge
+
+    mean, scale, w, bias = ridge(a, b, lam)
+    return lambda q: ((q - mean) / scale) @ w + bias
 
 
 def resting_offsets(folder: Path, strengths: tuple[float, ...] = (10.0, 100.0, 1000.0)) -> None:

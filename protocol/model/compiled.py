@@ -250,8 +250,7 @@ class CompiledModel:
 
     def soft_likelihood_many(self, q: np.ndarray, evidence: str = "own") -> np.ndarray:
         """P(e | Theta), (n, 6), of soft evidence ``q`` (n, n_fap, 3) (`soft_config_likelihood`)."""
-        branches = self._mixed(self.soft_config_likelihood(q, evidence))
-        return np.add.reduceat(branches * self.branch_probability, self._theta_start, axis=1)
+        return self._over_theta(self._mixed(self.soft_config_likelihood(q, evidence)))
 
     def branch_likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """(n, n_branches) P(e | branch) = prod_C sum_x W_bC(x) L_C(x)."""
@@ -263,8 +262,11 @@ class CompiledModel:
 
     def likelihood_many(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """P(e | Theta) for many frames, (n, 6)."""
-        return np.add.reduceat(self.branch_likelihood(levels, evidence) * self.branch_probability,
-                               self._theta_start, axis=1)
+        return self._over_theta(self.branch_likelihood(levels, evidence))
+
+    def _over_theta(self, branches: np.ndarray) -> np.ndarray:
+        """(n, n_branches) P(e | branch) -> (n, 6) P(e | Theta) = sum_b pi_b P(e | b) per Theta."""
+        return np.add.reduceat(branches * self.branch_probability, self._theta_start, axis=1)
 
     def likelihood(self, levels: np.ndarray, evidence: str = "own") -> np.ndarray:
         """P(e | Theta) for one frame, (6,); ``levels`` (n_fap,) ints, -1 = unobserved."""
