@@ -16,8 +16,8 @@
    minimise sum_t KL(q_t || P_t), P_t the filter's output (`protocol.model.dbn`, run exactly as
    the analyzer runs it).  KL is a proper scoring rule: where the evidence cannot tell the
    expression, the best P stays hedged rather than jumping to 0.99 and holding there, and
-   where it can, P rises as fast as the face does.  Nelder-Mead from the model's current
-   numbers, on (logit stay, logit weight).
+   where it can, P rises as fast as the face does.  Nelder-Mead on (logit stay, logit weight)
+   from the best point of a coarse grid (so the fit does not depend on the model's current numbers).
 2. **Synthesis gains** (`protocol.model.synthesis`): with the fitted transition, the filter's
    P(Theta) on every sequence frame and the FAPs measured there give, per signed FAP, the
    non-negative least-squares gains of amplitude(k) = g_k (p_c,k - p_n,k) and of its opposite
@@ -41,6 +41,7 @@ import numpy as np
 from scipy.optimize import minimize, nnls
 from scipy.stats import kendalltau
 
+from analyzer.tracker import BLENDSHAPE_NAMES
 from lab.model.sequences import Sequence
 from protocol.facs import MEASURES
 from protocol.model.dbn import ExpressionFilter
@@ -75,7 +76,18 @@ def targets(seq: Sequence) -> np.ndarray:
 
 def filter_output(model: ExpressionModel, seq: Sequence, transition: Transition | None = None) -> np.ndarray:
     """(n, 6) P(Theta_t | e_1..t) as the analyzer computes it, from a fresh filter."""
-    return ExpressionFilter(model, transition=transition).run(seq.values, seq.timestamps_s)
+    f = ExpressionFilter(model, transition=transition)
+    if seq.evidence == "own":
+        return f.run(seq.values, seq.timestamps_s)
+    estimate = model.own_estimate
+    names = () if estimate is None else estimate.blendshapes
+    columns = [BLENDSHAPE_NAMES.index(n) for n in names]
+    out = np.empty((len(seq.values), len(model.expressions)))
+    for i, row in enumerate(seq.values):
+        shapes = None if seq.blendshapes is None or not columns else seq.blendshapes[i, columns]
+        face = None if np.all(np.isnan(row)) else {k: (None if np.isnan(v) else float(v)) for k, v in zip(MEASURE_KEYS, row)}
+        out[i] = f.update(face, float(seq.timestamps_s[i]), seq.evidence, shapes)
+    return out
 
 
 def kl_loss(model: ExpressionModel, seqs: list[Sequence], transition: Transition) -> float:
@@ -97,19 +109,36 @@ def _sigmoid(u: float) -> float:
     return 1.0 / (1.0 + math.exp(-u))
 
 
+# Where Nelder-Mead starts: the best of this grid.  The loss has more than one basin (a fast
+# filter that forgets every frame, stay ~0 with a large weight, against a slower one), and a
+# local search from the model's current numbers lands in either depending on that start, so
+# the build's transition would follow unrelated changes (e.g. of the still weight).
+START_STAYS = (0.0, 0.3, 0.5, 0.7, 0.8, 0.9, 0.95, 0.98)
+START_WEIGHTS = (0.05, 0.1, 0.15, 0.2, 0.3, 0.5)
+
+
 def fit_transition(model: ExpressionModel, seqs: list[Sequence], fps: float = DEFAULT_FPS) -> tuple[Transition, float]:
     """The (stay, frame evidence weight) minimising `kl_loss`; returns it and its loss."""
     if not seqs:
         raise ValueError("no sequences to learn the transition from")
-    start = model.transition
-    w0 = start.evidence_weight if start.evidence_weight is not None else model.evidence_weight
 
     def make(u) -> Transition:
         return Transition(_sigmoid(u[0]), fps, max(_sigmoid(u[1]), 1e-3))
 
-    result = minimize(lambda u: kl_loss(model, seqs, make(u)), [_logit(start.stay), _logit(w0)],
-                      method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-5, "maxiter": 400})
-    return make(result.x), float(result.fun)
+    def loss(u) -> float:
+        return kl_loss(model, seqs, make(u))
+
+    grid = [(_logit(stay), _logit(w)) for stay in START_STAYS for w in START_WEIGHTS]
+    u, value = grid_then_local(loss, grid)
+    return make(u), value
+
+
+def grid_then_local(loss, grid) -> tuple[np.ndarray, float]:
+    """Nelder-Mead from the best of the `grid` points: (argmin, min) of `loss`."""
+    start = min(grid, key=loss)
+    result = minimize(loss, np.asarray(start, dtype=float), method="Nelder-Mead",
+                      options={"xatol": 1e-3, "fatol": 1e-5, "maxiter": 400})
+    return result.x, float(result.fun)
 
 
 def fit_synthesis_gains(model: ExpressionModel, runs: list[tuple[np.ndarray, np.ndarray]]) -> tuple[dict[str, float], list[str]]:
@@ -209,11 +238,14 @@ def summary(scores: list[SequenceScore]) -> dict[str, float]:
             "mean KL(target || P) per frame": float(np.mean([s.kl for s in scores]))}
 
 
-def load_sequences(labels: Path, cache: Path) -> list[Sequence]:
+def load_sequences(labels: Path, cache: Path, neutral: str = "session") -> list[Sequence]:
+    """The sequences measured against the session's running neutral (what a user's video gets)
+    or against the generic face ("generic")."""
     from lab.evaluation.clips import code_version
     from lab.model.sequences import analyse_sequences, read_sequences
 
-    return read_sequences(analyse_sequences(labels, cache, code_version()), labels)
+    csvs = analyse_sequences(labels, cache, code_version(), neutral=neutral)
+    return read_sequences(csvs, labels, "generic" if neutral == "generic" else "own")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -222,14 +254,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--model", type=Path, default=None, help="model folder to start from (default: the package's)")
     ap.add_argument("--out", type=Path, default=None, help="write the fitted model here (default: report only)")
     ap.add_argument("--cache", type=Path, default=Path("out/sequences"), help="analyzer CSVs of the sequences")
+    ap.add_argument("--neutral", choices=("session", "generic"), default="session",
+                    help="measure the sequences against the session's running neutral (default, what the "
+                         "transition is fitted on) or against the generic face (read by the generic FAP nodes)")
     args = ap.parse_args(argv)
+    if args.out is not None and args.neutral != "session":
+        ap.error("--out needs --neutral session: the model's one transition is fitted on what a session measures")
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     from lab.model.data import DataError
     from protocol.model.model import DEFAULT_DIR, ModelError
 
     try:
         model = ExpressionModel.load(args.model or DEFAULT_DIR)
-        seqs = load_sequences(args.labels, args.cache)
+        seqs = load_sequences(args.labels, args.cache, args.neutral)
     except (DataError, ModelError) as exc:
         print(f"dynamics: error: {exc}", file=sys.stderr)
         return 2

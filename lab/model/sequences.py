@@ -37,6 +37,8 @@ class Sequence:
     label: str  # one of EXPRESSIONS
     values: np.ndarray  # (n, n_fap) FAPU, NaN = not measured (a row of NaN: no face)
     timestamps_s: np.ndarray  # (n,)
+    evidence: str = "own"  # what the FAPs were measured against: the session's calm face, or "generic"
+    blendshapes: np.ndarray | None = None  # (n, 52) scores in BLENDSHAPE_NAMES order (generic sequences)
 
     @property
     def theta(self) -> int:
@@ -86,10 +88,20 @@ def _frames_hash(spec: SequenceSpec) -> str:
     return h.hexdigest()[:12]
 
 
-def analyse_sequences(labels_tsv: Path | str, cache_dir: Path, version: str, timeout_s: float = 600) -> list[Path]:
-    """One analyzer CSV per sequence in `cache_dir` (reused while frames and code are unchanged)."""
+# How the analyzer measures a sequence, by the neutral it is measured against: "session" is
+# what a user's video gets by default; "generic" (no calm face assumed) also writes the
+# blendshape scores the generic reading needs (`ExpressionModel.likelihood_many`).
+NEUTRAL_ARGS = {"session": (), "generic": ("--neutral", "generic", "--blendshapes")}
+
+
+def analyse_sequences(labels_tsv: Path | str, cache_dir: Path, version: str, timeout_s: float = 600,
+                      neutral: str = "session") -> list[Path]:
+    """One analyzer CSV per sequence in `cache_dir` (reused while frames and code are unchanged);
+    generic-neutral sequences in its ``generic`` subfolder."""
     from lab.evaluation.clips import run_analyzer_to_csv  # the one way the lab runs the analyzer
 
+    if neutral != "session":
+        cache_dir = cache_dir / neutral
     cache_dir.mkdir(parents=True, exist_ok=True)
     out = []
     for spec in read_sequence_labels(labels_tsv):
@@ -97,7 +109,7 @@ def analyse_sequences(labels_tsv: Path | str, cache_dir: Path, version: str, tim
             raise DataError(f"{spec.name}: frames in more than one folder")
         path = cache_dir / f"{spec.name}-{_frames_hash(spec)}-{version}.csv"
         if not path.is_file():
-            run_analyzer_to_csv([str(spec.folder), "--no-model"], path, spec.name, timeout_s)
+            run_analyzer_to_csv([str(spec.folder), "--no-model", *NEUTRAL_ARGS[neutral]], path, spec.name, timeout_s)
             for stale in cache_dir.glob(f"{spec.name}-*.csv"):
                 if stale != path:
                     stale.unlink(missing_ok=True)
@@ -113,9 +125,7 @@ def _cell(text: str | None) -> float:
     return v if np.isfinite(v) else np.nan
 
 
-def read_session_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    """(values (n, n_fap) with a NaN row for a frame without a face, timestamps (n,)) of one
-    analyzer session CSV, every row kept so the frames stay in step with time."""
+def _rows(path: Path) -> list[dict]:
     try:
         with open(path, newline="") as f:
             rows = list(csv.DictReader(f))
@@ -123,6 +133,13 @@ def read_session_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
         raise DataError(f"cannot read {path}: {exc.strerror or exc}") from None
     if not rows or MEASURES["3"].column not in rows[0] or "timestamp_s" not in rows[0]:
         raise DataError(f"{path}: not an analyzer CSV with frames (timestamp_s, fap_* columns)")
+    return rows
+
+
+def read_session_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(values (n, n_fap) with a NaN row for a frame without a face, timestamps (n,)) of one
+    analyzer session CSV, every row kept so the frames stay in step with time."""
+    rows = _rows(path)
     values = np.full((len(rows), len(MEASURE_KEYS)), np.nan)
     for i, r in enumerate(rows):
         if r.get("success", "1").strip() in ("1", "true", "True"):
@@ -130,8 +147,20 @@ def read_session_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     return values, np.array([_cell(r["timestamp_s"]) for r in rows])
 
 
-def read_sequences(csvs: list[Path], labels_tsv: Path | str) -> list[Sequence]:
-    """Sequences from analyzer CSVs named ``<sequence>[-...].csv`` and the labels TSV."""
+def read_session_blendshapes(path: Path) -> np.ndarray:
+    """(n, 52) blendshape scores of an analyzer CSV written with ``--blendshapes``, in
+    `BLENDSHAPE_NAMES` order (NaN where a frame has none)."""
+    from analyzer.tracker import BLENDSHAPE_NAMES
+
+    rows = _rows(path)
+    if f"bs_{BLENDSHAPE_NAMES[0]}" not in rows[0]:
+        raise DataError(f"{path}: no blendshape columns (analyse with --blendshapes)")
+    return np.array([[_cell(r.get(f"bs_{n}")) for n in BLENDSHAPE_NAMES] for r in rows])
+
+
+def read_sequences(csvs: list[Path], labels_tsv: Path | str, evidence: str = "own") -> list[Sequence]:
+    """Sequences from analyzer CSVs named ``<sequence>[-...].csv`` and the labels TSV; measured
+    against `evidence` ("generic": with their blendshape scores)."""
     specs = {s.name: s for s in read_sequence_labels(labels_tsv)}
     out = []
     for path in csvs:
@@ -142,5 +171,6 @@ def read_sequences(csvs: list[Path], labels_tsv: Path | str) -> list[Sequence]:
         values, times = read_session_csv(path)
         if len(values) != len(specs[name].frames):
             log.warning("%s: %d rows for %d frames", path.name, len(values), len(specs[name].frames))
-        out.append(Sequence(name, specs[name].subject, specs[name].label, values, times))
+        shapes = read_session_blendshapes(path) if evidence == "generic" else None
+        out.append(Sequence(name, specs[name].subject, specs[name].label, values, times, evidence, shapes))
     return out

@@ -14,7 +14,8 @@ from lab.model.dynamics import (
     progress,
     score_sequence,
 )
-from lab.model.sequences import Sequence, read_sequence_labels, read_sequences
+from lab.model.data import DataError
+from lab.model.sequences import Sequence, read_sequence_labels, read_sequences, read_session_blendshapes
 from protocol.model import FapSynthesizer
 from protocol.model.structure import MEASURE_KEYS
 from protocol.vocabulary import EXPRESSIONS
@@ -49,6 +50,21 @@ def test_fitted_transition_lowers_the_loss_and_lets_p_rise_with_the_face(model):
     for seq in seqs:
         s = score_sequence(m, seq)
         assert s.first_max < 0.2 and s.rise_tau > 0.5  # starts near uniform, rises with the face
+
+
+def test_the_search_finds_the_deeper_of_two_basins_wherever_a_local_search_would_start():
+    from scipy.optimize import minimize
+
+    from lab.model.dynamics import grid_then_local
+
+    def loss(u):  # a wide shallow basin at (2, 2), a narrow deeper one at (-2, -1)
+        u = np.asarray(u)
+        return -0.5 * np.exp(-np.sum((u - 2.0) ** 2) / 4.0) - np.exp(-np.sum((u - [-2.0, -1.0]) ** 2) / 0.5)
+
+    assert np.allclose(minimize(loss, [1.5, 1.5], method="Nelder-Mead").x, 2.0, atol=0.05)  # the trap
+    grid = [(a, b) for a in np.linspace(-3, 3, 7) for b in np.linspace(-3, 3, 7)]
+    u, value = grid_then_local(loss, grid)
+    assert np.allclose(u, [-2.0, -1.0], atol=0.01) and value == pytest.approx(loss([-2.0, -1.0]), abs=1e-6)
 
 
 def test_gains_are_recovered_from_pairs_made_with_them(model, rng):
@@ -108,3 +124,50 @@ def test_sequences_read_back_in_step_with_time(tmp_path):
     assert seq.label == "happiness" and seq.values.shape == (3, len(MEASURE_KEYS))
     assert np.isnan(seq.values[1]).all() and seq.values[2, MEASURE_KEYS.index("59")] == 120.5
     np.testing.assert_allclose(seq.timestamps_s, [0, 1 / 30, 2 / 30], atol=1e-4)
+
+
+def test_a_generic_sequence_is_read_with_its_blendshapes_and_filtered_by_the_double_reading(tmp_path, model):
+    from analyzer.outputs import csv_columns
+    from analyzer.tracker import BLENDSHAPE_NAMES
+    from protocol.model.dbn import ExpressionFilter
+
+    (tmp_path / "img" / "S1" / "001").mkdir(parents=True)
+    with open(tmp_path / "labels.tsv", "w", newline="") as f:
+        w = csv.writer(f, delimiter="\t")
+        w.writerow(["path", "subject", "label", "sequence", "frame_index", "n_frames"])
+        for i in (1, 2, 3):
+            w.writerow([f"img/S1/001/f{i}.png", "S1", "happiness", "S1_001", i, 3])
+    cols = csv_columns(blendshapes=True)
+    smile = {f"bs_{n}": "0.9" for n in ("mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight")}
+    with open(tmp_path / "S1_001-abc.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=cols)
+        w.writeheader()
+        for t, ok in enumerate((1, 0, 1)):
+            row = {c: "" for c in cols} | {"frame": t, "timestamp_s": f"{t / 30:.4f}", "success": ok}
+            if ok:
+                row |= {"fap_59": "80", "fap_60": "80"} | {f"bs_{n}": "0.05" for n in BLENDSHAPE_NAMES} | smile
+            w.writerow(row)
+    (seq,) = read_sequences([tmp_path / "S1_001-abc.csv"], tmp_path / "labels.tsv", evidence="generic")
+    assert seq.evidence == "generic" and seq.blendshapes.shape == (3, len(BLENDSHAPE_NAMES))
+    assert np.isnan(seq.blendshapes[1]).all() and seq.blendshapes[0, BLENDSHAPE_NAMES.index("mouthSmileLeft")] == 0.9
+    p = filter_output(model, seq)
+    by_hand = ExpressionFilter(model)
+    columns = [BLENDSHAPE_NAMES.index(n) for n in model.own_estimate.blendshapes]
+    for i, row in enumerate(seq.values):
+        face = None if np.isnan(row).all() else {k: None if np.isnan(v) else v for k, v in zip(MEASURE_KEYS, row)}
+        np.testing.assert_allclose(p[i], by_hand.update(face, seq.timestamps_s[i], "generic", seq.blendshapes[i, columns]))
+    without = filter_output(model, Sequence(seq.name, seq.subject, seq.label, seq.values, seq.timestamps_s, "generic"))
+    assert not np.allclose(p[0], without[0])  # the blendshapes are read
+    with pytest.raises(DataError, match="blendshape"):
+        read_session_blendshapes(_without_blendshapes(tmp_path))
+
+
+def _without_blendshapes(tmp_path):
+    from analyzer.outputs import csv_columns
+
+    path = tmp_path / "plain.csv"
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=csv_columns())
+        w.writeheader()
+        w.writerow({c: "" for c in csv_columns()} | {"frame": 0, "timestamp_s": "0", "success": 1})
+    return path
