@@ -10,7 +10,8 @@
    the observers' shares as label, calm photos on the FAP tables' no-AU rows), then the
    generic FAP nodes under that hidden layer (`lab.model.learn.learn_generic`).
 3. The two still-photo evidence weights: temperature scaling (`lab.model.evaluate.fit_evidence_weight`)
-   of held-out probabilities, FOLDS folds of whole people over all sets, each mode on its own nodes.
+   of held-out probabilities of expression and calm photos, FOLDS folds of whole people over all
+   sets, each mode on its own nodes.
 4. The DBN transition and the synthesis gains from the CK+ sequences (`lab.model.dynamics`).
 
 Without the data (``--prior``): the expert prior alone.
@@ -71,29 +72,32 @@ def person_folds(own: list[str], generic: list[str], folds: int) -> dict[str, in
 
 def held_out_weights(own: FapTable, generic: FapTable, fit, folds: int = FOLDS) -> tuple[tuple[float, str], ...]:
     """(weight, provenance) of the own and the generic still weight, each fitted on held-out
-    probabilities (read by its own FAP nodes) of `folds` person-disjoint folds."""
+    probabilities (read by its own FAP nodes) of `folds` person-disjoint folds: expression and
+    calm photos (`fit_evidence_weight`)."""
     from lab.model.evaluate import fit_evidence_weight
     from lab.model.heldout import still_posteriors
 
     fold_of = person_folds(own.performers, generic.performers, folds)
     tables = {"own": own, "generic": generic}
-    ys = {"own": [], "generic": []}
-    ps = {"own": [], "generic": []}
+    held = {m: {"y": [], "p": [], "calm": []} for m in tables}
     for k in range(folds):
         split = {m: np.array([fold_of[p] == k for p in t.performers]) for m, t in tables.items()}
         model = fit(own.subset(~split["own"]), generic.subset(~split["generic"]))
         model = model.replace(evidence_weight=1.0, generic_evidence_weight=None)
         for mode, table in tables.items():
-            test = table.subset(split[mode] & (table.theta_index() >= 0))
-            ys[mode].append(test.theta_index())
-            ps[mode].append(still_posteriors(model, test, mode))
+            test = table.subset(split[mode])
+            theta, p = test.theta_index(), still_posteriors(model, test, mode)
+            held[mode]["y"].append(theta[theta >= 0])
+            held[mode]["p"].append(p[theta >= 0])
+            held[mode]["calm"].append(p[np.array([lb == "neutral" for lb in test.labels], dtype=bool)])
     out = []
     for mode in ("own", "generic"):
-        w, at_w, at_1 = fit_evidence_weight(np.concatenate(ys[mode]), np.concatenate(ps[mode]))
+        y, p, calm = (np.concatenate(held[mode][k]) for k in ("y", "p", "calm"))
+        w, at_w, at_1 = fit_evidence_weight(y, p, calm)
         against = "the person's calm photo" if mode == "own" else "the generic face"
-        out.append((w, f"temperature scaling (max mean log P(label)) of held-out stills measured against {against}, "
-                       f"{folds} person-disjoint folds over {', '.join(SETS)} (mean log P(label) {at_w:.3f}; "
-                       f"{at_1:.3f} at weight 1)"))
+        out.append((w, f"temperature scaling (max mean log score: P(label) of {len(y)} expression photos, the uniform "
+                       f"on {len(calm)} calm ones) of held-out stills measured against {against}, {folds} "
+                       f"person-disjoint folds over {', '.join(SETS)} ({at_w:.3f}; {at_1:.3f} at weight 1)"))
     return tuple(out)
 
 

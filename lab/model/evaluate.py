@@ -69,16 +69,28 @@ def leave_one_performer_out(data: FapTable, start: ExpressionModel, *, iteration
 WEIGHTS = np.round(np.arange(0.05, 1.001, 0.05), 2)
 
 
-def fit_evidence_weight(y: np.ndarray, post: np.ndarray) -> tuple[float, float, float]:
+def log_tempered(post: np.ndarray, w: float) -> np.ndarray:
+    """log of the (n, 6) posteriors `post` tempered by the evidence weight w (uniform prior)."""
+    z = w * np.log(np.clip(post, 1e-300, None))
+    z -= z.max(axis=1, keepdims=True)
+    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+
+
+def fit_evidence_weight(y: np.ndarray, post: np.ndarray,
+                        calm: np.ndarray | None = None) -> tuple[float, float, float]:
     """Temperature scaling (Guo et al. 2017) of held-out stills: the evidence weight w in
-    WEIGHTS maximizing the mean log P_w(label | e), P_w proportional to P(e | Theta) ** w
-    (a uniform prior, so P(e | Theta) is proportional to the posterior). Arg max, hence top-1
-    accuracy, does not depend on w. Returns (w, mean log-likelihood at w, at w = 1)."""
-    logp = np.log(np.clip(post, 1e-300, None))
+    WEIGHTS maximizing the mean log score over every photo, P_w proportional to P(e | Theta) ** w
+    (a uniform prior, so P(e | Theta) is proportional to the posterior): log P_w(label | e) on
+    the expression photos `post` (labels `y`) and, on the calm photos `calm`, the score against
+    the uniform, mean over Theta of log P_w(Theta | e).  Why the calm photos: a calm face means
+    neutral, and neutral is uniform Theta on the wire, so they are labelled data like any other
+    (a proper score; without them the weight is set by the expression photos alone, and the
+    calm ones read as sure as a posed face).  Arg max, hence top-1 accuracy, does not depend on
+    w.  Returns (w, mean log score at w, at w = 1)."""
+    calm = np.zeros((0, 6)) if calm is None else calm
     def score(w):
-        z = w * logp
-        z -= z.max(axis=1, keepdims=True)
-        return float(np.mean(z[np.arange(len(y)), y] - np.log(np.exp(z).sum(axis=1))))
+        total = log_tempered(post, w)[np.arange(len(y)), y].sum() + log_tempered(calm, w).mean(axis=1).sum()
+        return float(total / (len(y) + len(calm)))
     scores = [score(w) for w in WEIGHTS]
     best = int(np.argmax(scores))
     return float(WEIGHTS[best]), scores[best], score(1.0)

@@ -30,7 +30,7 @@ import numpy as np
 from analyzer.tracker import BLENDSHAPE_NAMES
 from lab.model.data import FapTable
 from lab.model.datasets import LabelledTable
-from lab.model.evaluate import fit_evidence_weight
+from lab.model.evaluate import fit_evidence_weight, log_tempered
 from protocol.model.model import ExpressionModel
 from protocol.vocabulary import EXPRESSIONS
 
@@ -155,21 +155,17 @@ def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
 
 
 def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray) -> Scores:
+    """Each person's probabilities tempered by the weight the *untempered* probabilities of the
+    others give (so the order of the people does not matter)."""
+    p, calm = s.p.copy(), s.calm.copy()
     weights = []
     for person in subjects:
-        w = fit_evidence_weight(s.y[who != person], s.p[who != person])[0]
-        s.p[who == person] = _temper(s.p[who == person], w)
-        s.calm[calm_who == person] = _temper(s.calm[calm_who == person], w)
+        w = fit_evidence_weight(s.y[who != person], s.p[who != person], s.calm[calm_who != person])[0]
+        p[who == person] = np.exp(log_tempered(s.p[who == person], w))
+        calm[calm_who == person] = np.exp(log_tempered(s.calm[calm_who == person], w))
         weights.append(w)
-    s.notes.append(f"still weight per person (fitted on the others): {min(weights):g}..{max(weights):g}")
-    return s
-
-
-def _temper(p: np.ndarray, w: float) -> np.ndarray:
-    z = w * np.log(np.clip(p, 1e-300, None))
-    z -= z.max(axis=1, keepdims=True)
-    e = np.exp(z)
-    return e / e.sum(axis=1, keepdims=True)
+    return Scores(s.name, s.y, p, calm, s.notes + [f"still weight per person (fitted on the others): "
+                                                   f"{min(weights):g}..{max(weights):g}"])
 
 
 def format_confusion(m: np.ndarray) -> str:

@@ -96,3 +96,22 @@ def test_the_wild_set_is_scored_with_the_generic_neutral_by_a_model_of_the_three
     assert [(p.label, p.subject, p.neutrals) for p in photos] == [("anger", "Colin_Powell", ()), ("neutral", "Colin_Powell", ())]
     rows = [r for r in plan() if r[3] == "wild"]
     assert rows == [("cross", "generic", "own+generic", "wild", SETS)]
+
+
+def test_each_person_is_tempered_by_the_others_untempered_probabilities_in_any_order():
+    from lab.model.evaluate import fit_evidence_weight, log_tempered
+    from lab.model.heldout import Scores, _tempered
+    rng = np.random.default_rng(3)
+    people = np.repeat(["a", "b", "c", "d"], 50)
+    p = rng.dirichlet(np.ones(6) * 0.4, size=len(people))
+    y = p.argmax(axis=1)
+    y[::3] = rng.integers(0, 6, len(y[::3]))  # overconfident: a third of the labels disagree
+    calm = rng.dirichlet(np.ones(6) * 0.4, size=8)
+    calm_who = np.repeat(["a", "b", "c", "d"], 2)
+    forward = _tempered(Scores("x", y, p.copy(), calm.copy()), ["a", "b", "c", "d"], people, calm_who)
+    backward = _tempered(Scores("x", y, p.copy(), calm.copy()), ["d", "c", "b", "a"], people, calm_who)
+    assert np.allclose(forward.p, backward.p) and np.allclose(forward.calm, backward.calm)
+    w = fit_evidence_weight(y[people != "a"], p[people != "a"], calm[calm_who != "a"])[0]
+    assert w < 1.0
+    assert np.allclose(forward.p[people == "a"], np.exp(log_tempered(p[people == "a"], w)))
+    assert np.allclose(forward.calm[calm_who == "a"], np.exp(log_tempered(calm[calm_who == "a"], w)))

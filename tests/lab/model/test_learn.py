@@ -88,6 +88,22 @@ def test_evidence_weight_undoes_overconfidence(rng):
     assert abs(w - 1 / 3) <= 0.08 and at_w > at_1
 
 
+def test_confident_calm_photos_lower_the_evidence_weight(rng):
+    """Calm photos are scored against the uniform: where they read sure of an expression, the
+    weight that serves every photo is lower than the expression photos alone would set."""
+    from lab.model.evaluate import fit_evidence_weight, log_tempered
+    p = rng.dirichlet(np.ones(6) * 0.7, size=2000)
+    y = np.array([rng.choice(6, p=row) for row in p])
+    alone, _, _ = fit_evidence_weight(y, p)
+    assert fit_evidence_weight(y, p, np.zeros((0, 6)))[0] == alone
+    calm = rng.dirichlet(np.ones(6) * 0.3, size=1000)  # peaked: calm faces read as expressions
+    w, at_w, at_1 = fit_evidence_weight(y, p, calm)
+    assert w < alone and at_w > at_1
+    tempered = np.exp(log_tempered(calm, w))
+    assert tempered.max(axis=1).mean() < calm.max(axis=1).mean()
+    assert np.allclose(tempered.sum(axis=1), 1.0)
+
+
 def test_thresholds_separate_the_expression_that_moves_the_fap(model, rng):
     from lab.model.data import FapTable
     from lab.model.learn import MIN_CUT
