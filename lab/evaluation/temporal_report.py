@@ -20,14 +20,15 @@ from lab.model.dynamics import filter_output, leave_one_subject_out, score_seque
 from lab.shared_data import shared_data_root
 
 
-def _sequences(ctx: Context):
+def _sequences(ctx: Context, neutral: str = "session"):
     from lab.model.sequences import analyse_sequences, read_sequences
 
     root = shared_data_root()
     labels = None if root is None else root / "ckplus_dev" / "sequences" / "labels.tsv"
     if labels is None or not labels.is_file():
         raise Unavailable("ckplus_dev/sequences is not in ../shared/data")
-    return read_sequences(analyse_sequences(labels, ctx.cache / "sequences", ctx.version), labels)
+    csvs = analyse_sequences(labels, ctx.cache / "sequences", ctx.version, neutral=neutral)
+    return read_sequences(csvs, labels, "generic" if neutral == "generic" else "own")
 
 
 def _ck_part(s: Section, ctx: Context) -> None:
@@ -47,9 +48,12 @@ def _ck_part(s: Section, ctx: Context) -> None:
            "these sequences' apex frames included (`lab.model.datasets`), so it is held out in its dynamics only.")
     s.table(["sequence", "label", "frame 1: largest P", "apex: arg max", "apex: P(label)", "Kendall tau"],
             [[x.name, x.label, x.first_max, x.apex, x.apex_p, x.rise_tau] for x in scores])
+    generic = [score_sequence(model, q) for q in _sequences(ctx, "generic")]
     rows = []
     for label, ss in (("committed model (in-sample)", scores),
-                      ("dynamics refitted leave-one-subject-out (evidence tables still in-sample)", held)):
+                      ("dynamics refitted leave-one-subject-out (evidence tables still in-sample)", held),
+                      ("measured against the generic face (`--neutral generic`: the generic reading), committed model",
+                       generic)):
         rows.append([label, *summary(ss).values()])
     s.table(["", *summary(scores).keys()], rows)
     s.text("Held-out transitions (stay per frame at 30 fps, video-frame evidence weight): "

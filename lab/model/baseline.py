@@ -22,7 +22,7 @@ from lab.model.data import DataError, FapTable
 from lab.model.heldout import concat, plan, row_name
 
 
-def _softmax_regression(x: np.ndarray, y: np.ndarray, c: float) -> np.ndarray:
+def softmax_regression(x: np.ndarray, y: np.ndarray, c: float) -> np.ndarray:
     """(d + 1, 6) weights minimising sum -log softmax + |W|^2 / (2c) (the bias unpenalised),
     scikit-learn's multinomial LogisticRegression(C=c), by L-BFGS (scipy, a runtime dependency)."""
     from scipy.optimize import minimize
@@ -53,7 +53,7 @@ def fit_predict(train: FapTable, test: FapTable, c: float = 0.1) -> tuple[np.nda
     sd = np.where(sd > 0, sd, 1.0)
     z = (np.where(np.isnan(x), mean, x) - mean) / sd
     zt = (np.where(np.isnan(xt), mean, xt) - mean) / sd
-    w = _softmax_regression(z, tr[tr >= 0], c)
+    w = softmax_regression(z, tr[tr >= 0], c)
     return te[te >= 0], (np.hstack([zt, np.ones((len(zt), 1))]) @ w).argmax(axis=1)
 
 

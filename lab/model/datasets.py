@@ -159,7 +159,7 @@ def fap_code_version() -> str:
     return h.hexdigest()[:12]
 
 
-def _stage(photo_set: PhotoSet, folder: Path) -> tuple[Path, Path, str]:
+def stage_photos(photo_set: PhotoSet, folder: Path) -> tuple[Path, Path, str]:
     """A flat folder of links to every photo and neutral, the own-neutral map (TSV, names
     relative to it), and a hash of all their bytes."""
     photos_dir = folder / "photos"
@@ -193,7 +193,7 @@ def analysed_csv(photo_set: PhotoSet, mode: str, cache: Path, version: str | Non
     if mode not in MODES:
         raise ValueError(f"neutral mode must be one of {MODES}")
     folder = cache / photo_set.name
-    photos_dir, map_path, data_hash = _stage(photo_set, folder)
+    photos_dir, map_path, data_hash = stage_photos(photo_set, folder)
     path = folder / f"{mode}-{data_hash}-{version or fap_code_version()}.csv"
     if not path.is_file():
         neutral = ["--neutral-map", str(map_path)] if mode == "own" else ["--neutral", "generic"]

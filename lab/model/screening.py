@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.model.baseline import _softmax_regression
+from lab.model.baseline import softmax_regression
 from protocol.facs import MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.vocabulary import AXIS_INDEX, EXPRESSIONS
@@ -53,7 +53,7 @@ SETS = ("tcce", "ckplus", "yale")
 def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
     from analyzer.pipeline import FrameMeasurer, analyze_stills
     from analyzer.pose import face_frame_points
-    from lab.model.datasets import PHOTO_SETS, _stage
+    from lab.model.datasets import PHOTO_SETS, stage_photos
 
     class Keeping(FrameMeasurer):
         rows: list = []
@@ -67,7 +67,7 @@ def dump(root: Path, cache: Path, out: Path, mode: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     for name in SETS:
         photo_set = PHOTO_SETS[name](root)
-        photos_dir, map_path, _ = _stage(photo_set, cache / name)
+        photos_dir, map_path, _ = stage_photos(photo_set, cache / name)
         m = Keeping(None)
         m.rows = []
         kw = {"neutral_map": str(map_path)} if mode == "own" else {"neutral": "generic"}
@@ -109,7 +109,7 @@ def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray, c: float = 0.1) -> fl
 def _predict(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, c: float = 0.1) -> np.ndarray:
     """The regression's labels for x_test, fitted on standardised x_train."""
     mean, sd = x_train.mean(0), x_train.std(0) + 1e-9
-    w = _softmax_regression((x_train - mean) / sd, y_train, c)
+    w = softmax_regression((x_train - mean) / sd, y_train, c)
     return (np.hstack([(x_test - mean) / sd, np.ones((len(x_test), 1))]) @ w).argmax(1)
 
 
