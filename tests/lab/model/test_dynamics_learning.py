@@ -101,14 +101,19 @@ def test_fit_dynamics_writes_both_and_says_how(model):
     assert p.shape == (len(seqs[0].values), 6)
 
 
-def test_sequences_read_back_in_step_with_time(tmp_path):
+def _labels_tsv(tmp_path, frame_order=(1, 2, 3), extra=()):
+    """A labels TSV of one happiness sequence S1_001 of three frames (listed in `frame_order`)."""
     (tmp_path / "img" / "S1" / "001").mkdir(parents=True)
     with open(tmp_path / "labels.tsv", "w", newline="") as f:
         w = csv.writer(f, delimiter="\t")
         w.writerow(["path", "subject", "label", "sequence", "frame_index", "n_frames"])
-        for i in (2, 1, 3):
+        for i in frame_order:
             w.writerow([f"img/S1/001/f{i}.png", "S1", "happiness", "S1_001", i, 3])
-        w.writerow(["img/S1/002/f1.png", "S1", "contempt", "S1_002", 1, 1])  # not one of the six
+        w.writerows(extra)
+
+
+def test_sequences_read_back_in_step_with_time(tmp_path):
+    _labels_tsv(tmp_path, (2, 1, 3), [["img/S1/002/f1.png", "S1", "contempt", "S1_002", 1, 1]])  # not one of the six
     specs = read_sequence_labels(tmp_path / "labels.tsv")
     assert [s.name for s in specs] == ["S1_001"] and [p.name for p in specs[0].frames] == ["f1.png", "f2.png", "f3.png"]
     from analyzer.outputs import csv_columns
@@ -131,12 +136,7 @@ def test_a_generic_sequence_is_read_with_its_blendshapes_and_filtered_by_the_dou
     from analyzer.tracker import BLENDSHAPE_NAMES
     from protocol.model.dbn import ExpressionFilter
 
-    (tmp_path / "img" / "S1" / "001").mkdir(parents=True)
-    with open(tmp_path / "labels.tsv", "w", newline="") as f:
-        w = csv.writer(f, delimiter="\t")
-        w.writerow(["path", "subject", "label", "sequence", "frame_index", "n_frames"])
-        for i in (1, 2, 3):
-            w.writerow([f"img/S1/001/f{i}.png", "S1", "happiness", "S1_001", i, 3])
+    _labels_tsv(tmp_path)
     cols = csv_columns(blendshapes=True)
     smile = {f"bs_{n}": "0.9" for n in ("mouthSmileLeft", "mouthSmileRight", "cheekSquintLeft", "cheekSquintRight")}
     with open(tmp_path / "S1_001-abc.csv", "w", newline="") as f:
