@@ -21,13 +21,14 @@ from lab.shared_data import shared_data_root
 
 
 def _sequences(ctx: Context, neutral: str = "session"):
+    from lab.model.datasets import fap_code_version
     from lab.model.sequences import analyse_sequences, read_sequences
 
     root = shared_data_root()
     labels = None if root is None else root / "ckplus_dev" / "sequences" / "labels.tsv"
     if labels is None or not labels.is_file():
         raise Unavailable("ckplus_dev/sequences is not in ../shared/data")
-    csvs = analyse_sequences(labels, ctx.cache / "sequences", ctx.version, neutral=neutral)
+    csvs = analyse_sequences(labels, ctx.cache / "sequences", fap_code_version(), neutral=neutral)
     return read_sequences(csvs, labels, "generic" if neutral == "generic" else "own")
 
 

@@ -241,10 +241,10 @@ def summary(scores: list[SequenceScore]) -> dict[str, float]:
 def load_sequences(labels: Path, cache: Path, neutral: str = "session") -> list[Sequence]:
     """The sequences measured against the session's running neutral (what a user's video gets)
     or against the generic face ("generic")."""
-    from lab.evaluation.clips import code_version
+    from lab.model.datasets import fap_code_version
     from lab.model.sequences import analyse_sequences, read_sequences
 
-    csvs = analyse_sequences(labels, cache, code_version(), neutral=neutral)
+    csvs = analyse_sequences(labels, cache, fap_code_version(), neutral=neutral)
     return read_sequences(csvs, labels, "generic" if neutral == "generic" else "own")
 
 

@@ -1,8 +1,10 @@
 """Labelled expression sequences (CK+: neutral onset -> apex) as FAP arrays, for the dynamics.
 
 A sequence is a folder of frames, analysed by the shipped analyzer as one video session
-(``python -m analyzer FOLDER --csv SEQ.csv --no-model``: the neutral face and the FAPs exactly
-as a user's session gets them).  ``labels.tsv`` (ckplus_dev/sequences) has one row per frame:
+(``python -m analyzer FOLDER --csv SEQ.csv --no-model``: the neutral face and the FAPs as a
+user's session gets them, except that without the model every frame counts as calm for the
+running neutral, `analyzer.running_neutral`; so the CSVs depend on the measuring code alone and
+are keyed by `lab.model.datasets.fap_code_version`, not re-made when the model is rebuilt).  ``labels.tsv`` (ckplus_dev/sequences) has one row per frame:
 ``path``, ``subject``, ``label``, ``sequence``, ``frame_index``, ``n_frames``; every frame carries
 the sequence's label, the first frame is the neutral onset and the last one the apex.
 
