@@ -1,0 +1,41 @@
+"""The build's still weights: temperature scaling of held-out stills, calm photos included."""
+
+import numpy as np
+
+from lab.model.build import held_out_weights
+from lab.model.data import FapTable
+from lab.model.evaluate import WEIGHTS
+from protocol.vocabulary import EXPRESSIONS
+from tests.model.test_dynamics import apex_values
+
+
+def _photos(model, rng, calm_face: str | None, people=10):
+    """Per person: each expression's apex with noise, and (if `calm_face`) a photo labelled
+    neutral that shows that expression's apex - a calm face the model reads as sure."""
+    rows, labels, who = [], [], []
+    for p in range(people):
+        for e in EXPRESSIONS:
+            rows.append(apex_values(model, e) * rng.uniform(0.6, 1.2))
+            labels.append(e)
+            who.append(f"s:{p}")
+        if calm_face:
+            rows.append(apex_values(model, calm_face))
+            labels.append("neutral")
+            who.append(f"s:{p}")
+    return FapTable(np.array(rows), labels, who, [f"x{i}" for i in range(len(rows))])
+
+
+def test_calm_photos_that_read_sure_lower_the_still_weight(model):
+    def fit(own, generic):  # the recipe's stand-in: the committed model, whatever the folds hold
+        return model
+
+    rng = np.random.default_rng(5)
+    plain = _photos(model, rng, None)
+    (w_own, why_own), (w_gen, _) = held_out_weights(plain, plain, fit)
+    rng = np.random.default_rng(5)
+    with_calm = _photos(model, rng, "disgust")  # its apex reads sure by both readings
+    (w_own_calm, why_calm), (w_gen_calm, _) = held_out_weights(with_calm, with_calm, fit)
+    assert {w_own, w_gen, w_own_calm, w_gen_calm} <= set(WEIGHTS.tolist())
+    assert w_own_calm < w_own and w_gen_calm < w_gen
+    assert "60 expression photos, the uniform on 0 calm" in why_own
+    assert "60 expression photos, the uniform on 10 calm" in why_calm
