@@ -36,7 +36,7 @@ import numpy as np
 from protocol.facs import MEASURES
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
-from protocol.model.own_estimate import OwnEstimateError, OwnFapEstimate
+from protocol.model.own_estimate import OwnFapEstimate
 from protocol.model.residual import ResidualBasis, ResidualError
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
 from protocol.model.transition import DEFAULT_FPS, Transition
@@ -209,9 +209,7 @@ class ExpressionModel:
                        generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"),
                        own_estimate=(OwnFapEstimate.from_json(meta["own_estimate"]) if "own_estimate" in meta
                                      else None))
-        except OwnEstimateError as exc:
-            raise ModelError(f"{js}: {exc}") from None
-        except ValueError as exc:
+        except ValueError as exc:  # OwnEstimateError among them
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
             raise ModelError(f"{js}: missing field {exc}") from None
