@@ -29,6 +29,11 @@ class DataError(ValueError):
     """The input table cannot be used (one-line message)."""
 
 
+def blendshape_columns(scores: np.ndarray, names) -> np.ndarray:
+    """(n, len(names)) the named columns of (n, 52) scores in `BLENDSHAPE_NAMES` order."""
+    return np.asarray(scores)[:, [BLENDSHAPE_NAMES.index(n) for n in names]]
+
+
 @dataclass
 class FapTable:
     values: np.ndarray  # (n, n_fap) FAPU, NaN = not measured
@@ -54,7 +59,7 @@ class FapTable:
         """(n, len(names)) the scores of the named blendshapes (all NaN without any in the table)."""
         if self.blendshapes is None:
             return np.full((len(self), len(names)), np.nan)
-        return self.blendshapes[:, [BLENDSHAPE_NAMES.index(n) for n in names]]
+        return blendshape_columns(self.blendshapes, names)
 
     def theta_index(self) -> np.ndarray:
         """(n,) expression index, -1 for neutral / unlabelled."""

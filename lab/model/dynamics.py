@@ -41,7 +41,7 @@ import numpy as np
 from scipy.optimize import minimize, nnls
 from scipy.stats import kendalltau
 
-from analyzer.tracker import BLENDSHAPE_NAMES
+from lab.model.data import blendshape_columns
 from lab.model.sequences import Sequence
 from protocol.facs import MEASURES
 from protocol.model.dbn import ExpressionFilter
@@ -76,18 +76,10 @@ def targets(seq: Sequence) -> np.ndarray:
 
 def filter_output(model: ExpressionModel, seq: Sequence, transition: Transition | None = None) -> np.ndarray:
     """(n, 6) P(Theta_t | e_1..t) as the analyzer computes it, from a fresh filter."""
-    f = ExpressionFilter(model, transition=transition)
-    if seq.evidence == "own":
-        return f.run(seq.values, seq.timestamps_s)
     estimate = model.own_estimate
-    names = () if estimate is None else estimate.blendshapes
-    columns = [BLENDSHAPE_NAMES.index(n) for n in names]
-    out = np.empty((len(seq.values), len(model.expressions)))
-    for i, row in enumerate(seq.values):
-        shapes = None if seq.blendshapes is None or not columns else seq.blendshapes[i, columns]
-        face = None if np.all(np.isnan(row)) else {k: (None if np.isnan(v) else float(v)) for k, v in zip(MEASURE_KEYS, row)}
-        out[i] = f.update(face, float(seq.timestamps_s[i]), seq.evidence, shapes)
-    return out
+    shapes = (None if seq.blendshapes is None or estimate is None
+              else blendshape_columns(seq.blendshapes, estimate.blendshapes))
+    return ExpressionFilter(model, transition=transition).run(seq.values, seq.timestamps_s, seq.evidence, shapes)
 
 
 def kl_loss(model: ExpressionModel, seqs: list[Sequence], transition: Transition) -> float:

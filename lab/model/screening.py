@@ -134,12 +134,11 @@ def measures(folder: Path, mode: str) -> None:
 def blendshapes(folder: Path) -> None:
     """The regression on the committed measures, then with the blendshapes `lab.model.own_estimate`
     reads, then with all 52: leave-one-subject-out within each set and across sets."""
-    from analyzer.tracker import BLENDSHAPE_NAMES
+    from lab.model.data import blendshape_columns
     from lab.model.own_estimate import BLENDSHAPES
 
-    used = [BLENDSHAPE_NAMES.index(b) for b in BLENDSHAPES]
     columns = {"measures": lambda z: committed(z),
-               "+ the model's 30": lambda z: np.hstack([committed(z), z["blendshapes"][:, used]]),
+               "+ the model's 30": lambda z: np.hstack([committed(z), blendshape_columns(z["blendshapes"], BLENDSHAPES)]),
                "+ all 52": lambda z: np.hstack([committed(z), z["blendshapes"]])}
     for mode in ("generic", "own"):
         zs = {name: dict(np.load(folder / f"{name}-{mode}.npz")) for name in SETS}

@@ -112,16 +112,20 @@ class ExpressionFilter:
             self._stay_cache = (dt, self._transition.stay_over(dt))
         return self._stay_cache[1]
 
-    def run(self, values: np.ndarray, timestamps_s: np.ndarray | None = None) -> np.ndarray:
+    def run(self, values: np.ndarray, timestamps_s: np.ndarray | None = None, evidence: str = "own",
+            blendshapes: np.ndarray | None = None) -> np.ndarray:
         """Filter a whole sequence: ``values`` (n, n_fap) FAPU in `measure_keys` order, NaN =
-        unobserved (an all-NaN row = no face); ``timestamps_s`` (n,) or None (nominal frames).
+        unobserved (an all-NaN row = no face), measured against `evidence`; ``timestamps_s`` (n,)
+        or None (nominal frames); ``blendshapes`` (n, k) as `update` takes them. Every frame's
+        likelihood in one batch (`ExpressionModel.likelihood_many`), as `update` computes it.
         Returns (n, 6). Starts from the current state."""
+        values = np.asarray(values, dtype=np.float64)
         out = np.empty((len(values), len(self.model.expressions)))
-        levels = self.model.discretize_array(values)
-        no_face = np.all(np.isnan(np.asarray(values, dtype=np.float64)), axis=1)
-        for i, lv in enumerate(levels):
+        likelihood = self.model.likelihood_many(values, evidence, blendshapes)
+        no_face = np.all(np.isnan(values), axis=1)
+        for i, lik in enumerate(likelihood):
             t = None if timestamps_s is None else float(timestamps_s[i])
-            out[i] = self.update_levels(None if no_face[i] else lv, t)
+            out[i] = self._step(None if no_face[i] else lik, t)
         return out
 
 
