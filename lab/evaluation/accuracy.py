@@ -86,7 +86,7 @@ def _in_sample(s: Section, ctx: Context, root: Path) -> None:
     for name in SETS:
         table = load_set(name, "own", MODEL_CACHE, root).table
         p, theta = still_posteriors(model, table), table.theta_index()
-        calm = p[np.array([lb == "neutral" for lb in table.labels])]
+        calm = p[table.calm_mask()]
         seen = name in notes
         rows.append([f"{SET_NAMES[name]} (own neutral)",
                      "IN-SAMPLE: the shipped model was learned on these photos" if seen else "not in its training data",

@@ -89,7 +89,7 @@ def held_out_weights(own: FapTable, generic: FapTable, fit, folds: int = FOLDS) 
             theta, p = test.theta_index(), still_posteriors(model, test, mode)
             held[mode]["y"].append(theta[theta >= 0])
             held[mode]["p"].append(p[theta >= 0])
-            held[mode]["calm"].append(p[np.array([lb == "neutral" for lb in test.labels], dtype=bool)])
+            held[mode]["calm"].append(p[test.calm_mask()])
     out = []
     for mode in ("own", "generic"):
         y, p, calm = (np.concatenate(held[mode][k]) for k in ("y", "p", "calm"))

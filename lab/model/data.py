@@ -61,6 +61,10 @@ class FapTable:
             return np.full((len(self), len(names)), np.nan)
         return blendshape_columns(self.blendshapes, names)
 
+    def calm_mask(self) -> np.ndarray:
+        """(n,) bool: the calm photos (label neutral)."""
+        return np.array([lb == NEUTRAL for lb in self.labels], dtype=bool)
+
     def theta_index(self) -> np.ndarray:
         """(n,) expression index, -1 for neutral / unlabelled."""
         return np.array([EXPRESSIONS.index(lb) if lb in EXPRESSIONS else -1 for lb in self.labels], dtype=np.int64)

@@ -94,7 +94,7 @@ def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "o
 def _score(model: ExpressionModel, table: FapTable, evidence: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     p = still_posteriors(model, table, evidence)
     theta = table.theta_index()
-    calm = np.array([lb == "neutral" for lb in table.labels])
+    calm = table.calm_mask()
     return theta[theta >= 0], p[theta >= 0], p[calm]
 
 
