@@ -201,8 +201,8 @@ def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, strea
 
     ``stream_offset`` (default: ``offset``) is where that frame starts in the whole
     stream; errors name it.  Raises `RemoteProtocolError` if fewer than 9 (9 + k) bytes are
-    there, if bytes 0-5 do not sum to 255, or if an angle byte is 0x80 (any residual byte
-    is a valid code).
+    there, if bytes 0-5 do not sum to 255, if an angle byte is 0x80, or if k is not the size
+    of a layout this code knows (any residual byte is a valid code).
     """
     where = offset if stream_offset is None else stream_offset
     size = FRAME_SIZE + (residual[1] if residual else 0)
@@ -216,13 +216,19 @@ def decode_frame(data: bytes | bytearray | memoryview, offset: int = 0, *, strea
     for i, (steps, name) in enumerate(zip(angles, _ANGLE_NAMES)):
         if steps == -128:
             raise RemoteProtocolError(where + _N + i, f"{name} byte is 0x80 (-128), outside the encoder's ±127")
+    extra = None
+    if residual:
+        try:
+            extra = Residual(residual[0], chunk[FRAME_SIZE:])
+        except LocalProtocolError as exc:  # the header's k disagrees with its known layout's size
+            raise RemoteProtocolError(where + FRAME_SIZE, f"residual: {exc}") from None
     # Multiply before dividing so ±127 decodes to exactly ±90.0.
     return Frame(
         probabilities=tuple(b / PROBABILITY_TOTAL for b in chunk[:_N]),
         yaw=angles[0] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
         pitch=angles[1] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
         roll=angles[2] * MAX_ANGLE_DEG / _MAX_ANGLE_UNITS,
-        residual=Residual(residual[0], chunk[FRAME_SIZE:]) if residual else None,
+        residual=extra,
     )
 
 

@@ -182,6 +182,18 @@ def test_a_bad_nine_byte_part_is_named_at_its_frame():
     assert error.offset == frame5 and len(events) == 1 + 5
 
 
+def test_a_header_whose_size_disagrees_with_its_known_layout_fails_on_the_first_frame_as_remote():
+    """Found by the fuzzer below (header byte 46, the field's k, set to 1): the header parses (the
+    synthesizer rejects it in the negotiation, `check_header`), but a bare decoder then met its
+    first frame with a LocalProtocolError."""
+    header = SessionHeader.with_residual(1, 1, fps=30.0, model_fingerprint=FP)
+    frame = Frame((1, 0, 0, 0, 0, 0), 0.0, 0.0, 0.0).encode() + b"\x32"
+    with pytest.raises(RemoteProtocolError, match="layout 1 has 7 bytes, got 1") as err:
+        decode_frame(frame, stream_offset=100, residual=header.residual)
+    assert err.value.offset == 100 + FRAME_SIZE
+    assert_only_protocol_outcomes(header.encode() + frame, 1)
+
+
 @settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.integers(0, len(STREAM) - 1), st.integers(0, 255)), min_size=1, max_size=6),
        st.integers(0, len(STREAM)), st.integers(1, 64))
