@@ -21,6 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from analyzer.landmarker_output import CResultReader, LandmarkerOutput, from_result
+
 log = logging.getLogger(__name__)
 
 # Frames over this many pixels are downscaled before the landmarker (which needs nothing near
@@ -160,6 +162,7 @@ class FaceTracker:
         self._silence = not logging.getLogger("analyzer").isEnabledFor(logging.DEBUG)
         with _native_stderr_silenced(self._silence):
             self.landmarker = vision.FaceLandmarker.create_from_options(options)
+        self._reader = CResultReader.of(self.landmarker, video)
         self._last_ms = -1
         self._first = True
         self._closed = False
@@ -178,34 +181,32 @@ class FaceTracker:
         """Landmarks of the face in a prepared frame, or None when there is no face."""
         return self.detection(self.landmark(prepared, timestamp_s), prepared.size)
 
-    def landmark(self, prepared: TrackerInput, timestamp_s: float = 0.0):
-        """The landmarker's own result for a prepared frame (`detection` turns it into arrays)."""
+    def landmark(self, prepared: TrackerInput, timestamp_s: float = 0.0) -> LandmarkerOutput | None:
+        """The landmarker's output for a prepared frame as arrays (`detection` makes the
+        `Detection`), None when it found no face."""
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
+            ms = 0
             if self.video:
                 ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
                 self._last_ms = ms
-                result = self.landmarker.detect_for_video(prepared.image, ms)
+            if self._reader is not None:
+                output = self._reader(prepared.image, ms)
+            elif self.video:
+                output = from_result(self.landmarker.detect_for_video(prepared.image, ms))
             else:
-                result = self.landmarker.detect(prepared.image)
+                output = from_result(self.landmarker.detect(prepared.image))
         self._first = False
-        return result
+        return output
 
     @staticmethod
-    def detection(result, size: tuple[int, int]) -> Detection | None:
-        """A `Detection` from the landmarker's result for a (W, H) frame, or None when it found no face."""
-        if not result.face_landmarks:
+    def detection(output: LandmarkerOutput | None, size: tuple[int, int]) -> Detection | None:
+        """A `Detection` from the landmarker's output for a (W, H) frame, or None when it found no face."""
+        if output is None:
             return None
         w, h = size
-        norm = np.array([(p.x, p.y, p.z) for p in result.face_landmarks[0]], dtype=np.float64)
-        px = norm * np.array([w, h, w], dtype=np.float64)
-        shapes = None
-        if result.face_blendshapes:
-            shapes = np.array([c.score for c in result.face_blendshapes[0]], dtype=np.float32)
-        matrix = None
-        if result.facial_transformation_matrixes:
-            matrix = np.asarray(result.facial_transformation_matrixes[0], dtype=np.float64).reshape(4, 4)
-        return Detection(norm, px, (w, h), shapes, matrix)
+        px = output.normalized * np.array([w, h, w], dtype=np.float64)
+        return Detection(output.normalized, px, (w, h), output.blendshapes, output.transform)
 
     def close(self) -> None:
         if not self._closed:

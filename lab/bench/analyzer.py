@@ -1,8 +1,9 @@
 """Speed of the analyzer end to end, next to its floor: ``python -m lab.bench.analyzer`` (``make bench``).
 
 The floor is the landmarker alone: MediaPipe's FaceLandmarker as the pipeline runs it (the same
-`analyzer.pipeline.video_tracker`: VIDEO mode, same outputs, same threads), fed the same frames,
-already decoded and converted, one after the other.  The analyzer is the whole daemon on the
+`analyzer.pipeline.video_tracker`: VIDEO mode, same outputs, same threads, its result read into
+arrays the same way, `FaceTracker.landmark`), fed the same frames, already decoded and
+converted, one after the other.  The analyzer is the whole daemon on the
 file: decode -> track -> pose -> FAPs -> DBN -> 9-byte frames sent over TCP to a local sink that
 accepts the session (protocol.reply.check_header) and drains it.  Floor and analyzer are
 measured in the same run, interleaved (``--rounds`` pairs, the order alternating), and each
@@ -105,13 +106,13 @@ def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) ->
     """The landmarker alone on `frames` (BGR): frames per second over the loop, median ms per call,
     CPU ms per frame (every thread: MediaPipe's graph runs on its own)."""
     with video_tracker(blendshapes) as tracker:
-        images = [tracker.prepare(f).image for f in frames]  # conversion is not the landmarker's
+        images = [tracker.prepare(f) for f in frames]  # conversion is not the landmarker's
         calls = []
         with ThreadCpu() as cpu:
             start = time.perf_counter()
             for i, image in enumerate(images):
                 t0 = time.perf_counter()
-                tracker.landmarker.detect_for_video(image, int(round(i * 1000.0 / fps)))
+                tracker.landmark(image, i / fps)  # the call the analyzer's thread makes
                 calls.append((time.perf_counter() - t0) * 1000.0)
             wall = time.perf_counter() - start
     return {"fps": len(images) / wall, "median_ms": statistics.median(calls),

@@ -52,14 +52,10 @@ def time_calls(images: list, options: dict, fps: float) -> dict:
     """Wall and CPU milliseconds of each landmarker call, and CPU/wall over the whole loop."""
     wall, cpu = [], []
     with FaceTracker(**options) as tracker:
-        lm = tracker.landmarker
         w_start, c_start = time.perf_counter(), time.process_time()
         for i, image in enumerate(images):
             w0, c0 = time.perf_counter(), time.process_time()
-            if options["video"]:
-                lm.detect_for_video(image, int(round(i * 1000.0 / fps)))
-            else:
-                lm.detect(image)
+            tracker.landmark(image, i / fps)
             wall.append((time.perf_counter() - w0) * 1000.0)
             cpu.append((time.process_time() - c0) * 1000.0)
         busy = (time.process_time() - c_start) / (time.perf_counter() - w_start)
@@ -72,7 +68,7 @@ def time_prepare(frames: list[np.ndarray]) -> tuple[float, list]:
         images, cpu = [], []
         for f in frames:
             c0 = time.process_time()
-            images.append(tracker.prepare(f).image)
+            images.append(tracker.prepare(f))
             cpu.append((time.process_time() - c0) * 1000.0)
     return statistics.median(cpu), images
 

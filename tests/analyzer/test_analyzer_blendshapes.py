@@ -13,7 +13,7 @@ from analyzer_helpers import asset
 
 def test_the_names_are_the_landmarkers_own_in_its_order():
     with FaceTracker(video=False, blendshapes=True, transform=False) as tracker:
-        result = tracker.landmark(tracker.prepare(cv2.imread(str(asset("single_face.jpg")))))
+        result = tracker.landmarker.detect(tracker.prepare(cv2.imread(str(asset("single_face.jpg")))).image)
     assert tuple(c.category_name for c in result.face_blendshapes[0]) == BLENDSHAPE_NAMES
 
 

@@ -1,0 +1,59 @@
+"""The landmarker's result read from its C struct is the public result, exactly, and the public
+path still works where mediapipe's ctypes layer is not the expected one."""
+
+import cv2
+import numpy as np
+import pytest
+
+from analyzer.landmarker_output import CResultReader, from_result
+from analyzer.tracker import FaceTracker
+from analyzer_helpers import asset
+
+
+@pytest.fixture(scope="module")
+def photo():
+    return cv2.imread(str(asset("single_face.jpg")))
+
+
+@pytest.mark.parametrize("blendshapes, transform", [(False, False), (True, True)])
+def test_the_c_struct_gives_the_public_results_numbers(photo, blendshapes, transform):
+    # IMAGE mode: each call is independent of the previous one, so the two reads are of one result.
+    with FaceTracker(video=False, blendshapes=blendshapes, transform=transform) as tracker:
+        reader = CResultReader.of(tracker.landmarker, video=False)
+        assert reader is not None  # the pinned mediapipe has the layer this reads
+        prepared = tracker.prepare(photo)
+        direct = reader(prepared.image)
+        public = from_result(tracker.landmarker.detect(prepared.image))
+    assert direct.normalized.shape == (478, 3) and direct.normalized.dtype == np.float64
+    np.testing.assert_array_equal(direct.normalized, public.normalized)
+    for got, want in ((direct.blendshapes, public.blendshapes), (direct.transform, public.transform)):
+        if blendshapes:
+            np.testing.assert_array_equal(got, want)
+        else:
+            assert got is None and want is None
+
+
+def test_no_face_is_none_on_both_paths():
+    blank = np.full((240, 320, 3), 128, np.uint8)
+    with FaceTracker(video=False, blendshapes=False, transform=False) as tracker:
+        prepared = tracker.prepare(blank)
+        assert CResultReader.of(tracker.landmarker, video=False)(prepared.image) is None
+        assert from_result(tracker.landmarker.detect(prepared.image)) is None
+
+
+def test_a_video_tracker_reads_the_same_face_without_the_c_reader(photo):
+    # The fallback: a tracker whose mediapipe lacks the layer reads the public result instead.
+    with FaceTracker(video=True, blendshapes=True, transform=False) as fast, \
+            FaceTracker(video=True, blendshapes=True, transform=False) as public:
+        public._reader = None
+        a = fast.detect(fast.prepare(photo), 0.0)
+        b = public.detect(public.prepare(photo), 0.0)
+    np.testing.assert_array_equal(a.pixels, b.pixels)
+    np.testing.assert_array_equal(a.blendshapes, b.blendshapes)
+
+
+def test_a_landmarker_without_the_ctypes_layer_gets_no_reader():
+    class Public:  # what another mediapipe's landmarker might look like: no _lib, no _handle
+        pass
+
+    assert CResultReader.of(Public(), video=True) is None
