@@ -1,0 +1,160 @@
+"""What bounds the FAPs a 9-byte session rebuilds: the same clips, other maps from P(Theta) to FAPs.
+
+    python -m lab.evaluation.fidelity_limits CLIP.csv [CLIP.csv ...] [--sets tcce ckplus] [--transitions]
+
+Each CSV is the analyzer's ``--csv`` of one clip (e.g. ``out/experiments/cache/*.csv`` after
+``python -m lab.evaluation --only 7.``).  The figure is issue 10's: the median Pearson r over the
+moving brow and lip-corner FAPs (`fap_fidelity.GROUPS`, the same "moving" rule) between the
+measured FAP and one rebuilt from the probabilities the CSV holds.  Eq. 11 as committed rebuilds
+FAP f as P @ d_f, a fixed direction d_f over the six expressions from the synthesis BN; r is blind
+to d_f's scale, so only that direction, and P itself, can matter.  The rows change one of them:
+
+* **per clip, least squares on P**: d_f fitted to each clip's own measured FAP (in-sample, 7
+  numbers per clip and FAP): a ceiling no fixed map reaches, how much the six numbers carry;
+* **P k frames later**: the committed map on P shifted in time, i.e. how much the filter's lag costs;
+* **P ** gamma, renormalised**: a monotone sharpening (gamma > 1) or flattening (< 1) of P;
+* **class means of SETS**: d_f[e] = the mean measured FAP of set photos labelled e (own neutral),
+  a direction learned from the data instead of the BN's levels (``--sets``; needs ../shared/data
+  and the photo sets' CSVs that `lab.model.build` caches, ``--cache``);
+* ``--transitions``: P recomputed from the CSV's FAPs with other temporal links (stay, frame
+  weight), the committed Eq. 11 map: a sensitivity on the clips themselves, *not* held out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from lab.evaluation.fap_fidelity import GROUPS, format_table, read_fap_table, score_fap
+from lab.evaluation.system import nine_byte_round_trip
+from lab.evaluation.temporal import probabilities_from_csv
+from lab.model.sequences import read_session_csv
+from protocol.model import ExpressionFilter, ExpressionModel, FapSynthesizer
+from protocol.model.transition import Transition
+from protocol.vocabulary import EXPRESSIONS
+
+GROUP = "brows + lip corners"
+LEADS = (-2, 2, 4)
+GAMMAS = (0.5, 2.0, 4.0)
+STAYS = (0.0, 0.5, 0.72, 0.95)
+WEIGHTS = (0.05, 0.168, 0.5)
+
+Rebuild = Callable[[np.ndarray, int, np.ndarray], np.ndarray]  # (P, FAP, measured) -> rebuilt (n,)
+
+
+class Clip:
+    def __init__(self, path: Path, synth: FapSynthesizer):
+        self.name = path.stem.split("-")[0]
+        # What the far end holds: the CSV's P through the 9-byte frame (quantised as sent).
+        sent = probabilities_from_csv(path)
+        self.p, _ = nine_byte_round_trip(sent, np.zeros((len(sent), 3)))
+        self.measured = read_fap_table(path)
+        self.values, self.times = read_session_csv(path)
+        self.faps = [f for f in GROUPS[GROUP] if f in self.measured and f in synth.fap_numbers]
+
+
+def median_r(clips: list[Clip], rebuild: Rebuild, p_of: Callable[[Clip], np.ndarray] = lambda c: c.p) -> tuple[float, int]:
+    """(median r, moving pairs) over every clip's moving group FAPs."""
+    rs = []
+    for clip in clips:
+        p = p_of(clip)
+        for f in clip.faps:
+            s = score_fap(f, clip.measured[f], rebuild(p, f, clip.measured[f]))
+            if s.moves:
+                rs.append(s.r)
+    return (float(np.median(rs)) if rs else float("nan")), len(rs)
+
+
+def committed(synth: FapSynthesizer) -> Rebuild:
+    return lambda p, f, _: synth.fap_values_many(p)[:, synth.fap_numbers.index(f)]
+
+
+def per_clip_least_squares(p: np.ndarray, f: int, measured: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(measured)
+    x = np.c_[p, np.ones(len(p))]
+    beta, *_ = np.linalg.lstsq(x[ok], measured[ok], rcond=None)
+    return x @ beta
+
+
+def shifted(p: np.ndarray, k: int) -> np.ndarray:
+    """P from k frames later (k > 0), the ends held."""
+    idx = np.clip(np.arange(len(p)) + k, 0, len(p) - 1)
+    return p[idx]
+
+
+def powered(p: np.ndarray, gamma: float) -> np.ndarray:
+    q = np.clip(p, 1e-9, 1.0) ** gamma
+    return q / q.sum(axis=1, keepdims=True)
+
+
+def class_mean_directions(sets: list[str], model: ExpressionModel, cache: Path) -> dict[int, np.ndarray]:
+    """FAP number -> (6,) mean signed FAP (the base measure's value) of each expression's photos
+    in `sets`, measured against each person's calm photo."""
+    from lab.model.datasets import load_set
+    from lab.shared_data import shared_data_root
+
+    root = shared_data_root()
+    if root is None:
+        raise ValueError("--sets needs ../shared/data (the photo sets)")
+    tables = [load_set(s, "own", cache, root).table for s in sets]
+    out = {}
+    for f in GROUPS[GROUP]:
+        if str(f) not in model.measure_keys:
+            continue
+        j = model.measure_keys.index(str(f))
+        cols = [(t.values[:, j], np.array(t.labels, dtype=object)) for t in tables]
+        out[f] = np.array([np.nanmean(np.concatenate([x[lb == e] for x, lb in cols])) for e in EXPRESSIONS])
+    return out
+
+
+def rows(clips: list[Clip], model: ExpressionModel, sets: list[str], cache: Path) -> list[list[object]]:
+    synth = FapSynthesizer(model)
+    base = committed(synth)
+    out = [["Eq. 11 as committed (the BN's direction)", *median_r(clips, base)],
+           ["per clip, least squares on P (in-sample ceiling)", *median_r(clips, per_clip_least_squares)]]
+    for k in LEADS:
+        out.append([f"committed map, P {k:+d} frames later", *median_r(clips, base, lambda c, k=k: shifted(c.p, k))])
+    for g in GAMMAS:
+        out.append([f"committed map, P ** {g:g} renormalised", *median_r(clips, base, lambda c, g=g: powered(c.p, g))])
+    if sets:
+        d = class_mean_directions(sets, model, cache)
+        out.append([f"class means of {' + '.join(sets)} (own neutral)", *median_r(clips, lambda p, f, _: p @ d[f])])
+    return out
+
+
+def transition_rows(clips: list[Clip], model: ExpressionModel) -> list[list[object]]:
+    base = committed(FapSynthesizer(model))
+    out = []
+    for stay, weight in itertools.product(STAYS, WEIGHTS):
+        link = Transition(stay, model.transition.fps, weight)
+        refiltered = {c.name: ExpressionFilter(model, transition=link).run(c.values, c.times) for c in clips}
+        out.append([f"stay {stay:g}, frame weight {weight:g}", *median_r(clips, base, lambda c: refiltered[c.name])])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lab.evaluation.fidelity_limits", description=__doc__.splitlines()[0])
+    ap.add_argument("csvs", nargs="+", type=Path, help="analyzer --csv of each clip")
+    ap.add_argument("--sets", nargs="*", default=[], help="photo sets for the class-mean directions (tcce ckplus yale)")
+    ap.add_argument("--cache", type=Path, default=Path("out/model_cache"), help="the photo sets' analyzer CSVs (lab.model.build's)")
+    ap.add_argument("--transitions", action="store_true", help="also refilter with other temporal links (not held out)")
+    args = ap.parse_args(argv)
+    try:
+        model = ExpressionModel.load()
+        synth = FapSynthesizer(model)
+        clips = [Clip(p, synth) for p in args.csvs]
+        table = rows(clips, model, args.sets, args.cache) + (transition_rows(clips, model) if args.transitions else [])
+    except (OSError, ValueError) as exc:
+        print(f"fidelity_limits: error: {exc}", file=sys.stderr)
+        return 2
+    print(format_table([f"P -> FAP map ({GROUP}, {len(clips)} clips)", "median r", "moving pairs"], table))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

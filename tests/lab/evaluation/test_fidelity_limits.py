@@ -1,0 +1,33 @@
+"""lab.evaluation.fidelity_limits' maps from P to FAPs, on tracks whose answer is known."""
+
+import numpy as np
+import pytest
+
+from lab.evaluation.fidelity_limits import per_clip_least_squares, powered, shifted
+
+
+def test_the_per_clip_fit_recovers_a_linear_map_exactly():
+    rng = np.random.default_rng(0)
+    p = rng.dirichlet(np.ones(6), size=50)
+    measured = p @ np.array([90.0, -20, 5, 0, 30, -10]) + 7.0
+    measured[3] = np.nan  # not measured on one frame: ignored by the fit, still rebuilt
+    rebuilt = per_clip_least_squares(p, 31, measured)
+    ok = np.isfinite(measured)
+    np.testing.assert_allclose(rebuilt[ok], measured[ok], atol=1e-9)
+    assert np.isfinite(rebuilt[3])
+
+
+def test_shifted_takes_later_frames_and_holds_the_ends():
+    p = np.arange(5)[:, None] * np.ones((1, 6))
+    assert shifted(p, 2)[:, 0].tolist() == [2, 3, 4, 4, 4]
+    assert shifted(p, -1)[:, 0].tolist() == [0, 0, 1, 2, 3]
+
+
+def test_powered_keeps_distributions_and_the_order():
+    p = np.array([[0.5, 0.3, 0.1, 0.05, 0.03, 0.02], [1 / 6] * 6])
+    for gamma in (0.5, 2.0):
+        q = powered(p, gamma)
+        np.testing.assert_allclose(q.sum(axis=1), 1.0)
+        assert (np.argsort(q[0]) == np.argsort(p[0])).all()
+        np.testing.assert_allclose(q[1], 1 / 6)  # uniform (neutral) stays uniform
+    assert powered(p, 2.0)[0, 0] > p[0, 0] > powered(p, 0.5)[0, 0]
