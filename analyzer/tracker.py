@@ -129,7 +129,8 @@ class FaceTracker:
     ``track(bgr)`` is ``detect(prepare(bgr))``, and ``detect`` is ``detection(landmark(...))``:
     `prepare` (colour conversion, downscaling of huge frames) and `detection` (the result as
     arrays) need no landmarker, so they may run in other threads than the landmarker's.
-    ``landmarker`` is MediaPipe's own object, for measuring it alone (`lab.bench.analyzer`).
+    ``landmarker`` is MediaPipe's own object; `landmark` reads its result through
+    `analyzer.landmarker_output` (the public result is the fallback and the tests' reference).
     """
 
     def __init__(self, *, video: bool = True, model_path: str | Path | None = None,
