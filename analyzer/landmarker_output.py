@@ -69,7 +69,7 @@ class CResultReader:
     def __init__(self, landmarker, video: bool, result_type: type, landmark_dtype: np.dtype,
                  category_dtype: np.dtype):
         lib = landmarker._lib
-        self._handle = landmarker._handle
+        self._landmarker = landmarker  # its handle is read at each call: close() frees and clears it
         self._detect = lib.MpFaceLandmarkerDetectForVideo if video else lib.MpFaceLandmarkerDetectImage
         self._close = lib.MpFaceLandmarkerCloseResult
         self._video = video
@@ -85,6 +85,7 @@ class CResultReader:
             from mediapipe.tasks.python.vision import face_landmarker
 
             result_type = face_landmarker.MpFaceLandmarkerResultC
+            landmarker._handle  # noqa: B018 - read at each call; absent in another wrapper
             fields = {name for name, _ in result_type._fields_}
             if not {"face_landmarks", "face_landmarks_count", "face_blendshapes", "face_blendshapes_count",
                     "facial_transformation_matrixes", "facial_transformation_matrixes_count"} <= fields:
@@ -98,11 +99,14 @@ class CResultReader:
 
     def __call__(self, image, timestamp_ms: int = 0) -> LandmarkerOutput | None:
         """Landmark a mediapipe.Image (`timestamp_ms` in VIDEO mode); None when there is no face."""
+        handle = self._landmarker._handle
+        if not handle:
+            raise RuntimeError("the landmarker is closed")
         result = self._result_type()
         if self._video:
-            self._detect(self._handle, image._image_ptr, None, timestamp_ms, ctypes.byref(result))
+            self._detect(handle, image._image_ptr, None, timestamp_ms, ctypes.byref(result))
         else:
-            self._detect(self._handle, image._image_ptr, None, ctypes.byref(result))
+            self._detect(handle, image._image_ptr, None, ctypes.byref(result))
         try:
             return self._read(result)
         finally:

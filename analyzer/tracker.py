@@ -185,6 +185,8 @@ class FaceTracker:
     def landmark(self, prepared: TrackerInput, timestamp_s: float = 0.0) -> LandmarkerOutput | None:
         """The landmarker's output for a prepared frame as arrays (`detection` makes the
         `Detection`), None when it found no face."""
+        if self._closed:
+            raise RuntimeError("the face tracker is closed")
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
             ms = 0

@@ -57,3 +57,15 @@ def test_a_landmarker_without_the_ctypes_layer_gets_no_reader():
         pass
 
     assert CResultReader.of(Public(), video=True) is None
+
+
+def test_a_closed_landmarker_is_refused_not_called(photo):
+    # close() frees the native landmarker: a call after it must raise, never use the freed handle.
+    tracker = FaceTracker(video=False, blendshapes=False, transform=False)
+    prepared = tracker.prepare(photo)
+    reader = CResultReader.of(tracker.landmarker, video=False)
+    tracker.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        tracker.landmark(prepared)
+    with pytest.raises(RuntimeError, match="closed"):
+        reader(prepared.image)
