@@ -36,10 +36,7 @@ def aligned(own: FapTable, generic: FapTable) -> tuple[FapTable, FapTable]:
     where = {Path(s).name: i for i, s in enumerate(generic.sources)}
     own = own.subset(np.array([Path(s).name in where for s in own.sources])
                      & ((own.theta_index() >= 0) | own.calm_mask()))
-    ix = np.array([where[Path(s).name] for s in own.sources], dtype=int)
-    pick = lambda a: None if a is None else a[ix]  # noqa: E731
-    return own, FapTable(generic.values[ix], [generic.labels[i] for i in ix], [generic.performers[i] for i in ix],
-                         [generic.sources[i] for i in ix], pick(generic.soft), pick(generic.blendshapes))
+    return own, generic.take([where[Path(s).name] for s in own.sources])
 
 
 def held_out_readings(test: str, load, fit) -> dict[str, np.ndarray]:

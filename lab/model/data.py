@@ -49,7 +49,12 @@ class FapTable:
         return len(self.labels)
 
     def subset(self, mask) -> FapTable:
-        idx = np.flatnonzero(np.asarray(mask))
+        """The rows where the boolean `mask` is true, in order."""
+        return self.take(np.flatnonzero(np.asarray(mask)))
+
+    def take(self, idx) -> FapTable:
+        """The rows at the integer positions `idx`, in that order."""
+        idx = np.asarray(idx, dtype=int)
         return FapTable(self.values[idx], [self.labels[i] for i in idx],
                         [self.performers[i] for i in idx], [self.sources[i] for i in idx],
                         None if self.soft is None else self.soft[idx],

@@ -44,3 +44,20 @@ def test_calm_photos_score_against_the_uniform():
     r["y"] = np.full(len(r["y"]), -1)  # all calm: the best weights are the ones that flatten P most
     sel = np.ones(len(r["y"]), bool)
     assert log_score(r, 0.05, 0.0, sel) > log_score(r, 1.0, 0.0, sel)
+
+
+def test_aligned_pairs_each_photo_with_its_generic_row():
+    from lab.model.both_readings import aligned
+    from lab.model.data import FapTable
+
+    def table(sources, labels, offset):
+        n = len(sources)
+        return FapTable(np.arange(n, dtype=float)[:, None] + offset, labels, ["p"] * n, sources)
+
+    own = table(["d/a.jpg", "d/b.jpg", "d/c.jpg", "d/x.jpg"], ["happiness", "neutral", None, "anger"], 0.0)
+    generic = table(["g/x.jpg", "g/b.jpg", "g/a.jpg"], ["anger", "neutral", "happiness"], 100.0)
+    o, g = aligned(own, generic)
+    # c has no label (dropped), every kept photo has its generic row in the same position
+    assert [s.split("/")[1] for s in o.sources] == ["a.jpg", "b.jpg", "x.jpg"]
+    assert [s.split("/")[1] for s in g.sources] == ["a.jpg", "b.jpg", "x.jpg"]
+    assert g.values[:, 0].tolist() == [102.0, 101.0, 100.0] and g.labels == o.labels
