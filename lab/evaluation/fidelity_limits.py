@@ -30,9 +30,9 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.evaluation.fap_fidelity import GROUPS, format_table, read_fap_table, score_fap
+from lab.evaluation.fap_fidelity import GROUPS, format_table, score_fap
 from lab.evaluation.system import nine_byte_round_trip
-from lab.evaluation.temporal import probabilities_from_csv
+from lab.evaluation.temporal import measured_faps, probabilities_from_csv
 from lab.model.sequences import read_session_csv
 from protocol.model import ExpressionFilter, ExpressionModel, FapSynthesizer
 from protocol.model.transition import Transition
@@ -53,8 +53,8 @@ class Clip:
         # What the far end holds: the CSV's P through the 9-byte frame (quantised as sent).
         sent = probabilities_from_csv(path)
         self.p, _ = nine_byte_round_trip(sent, np.zeros((len(sent), 3)))
-        self.measured = read_fap_table(path)
         self.values, self.times = read_session_csv(path)
+        self.measured = measured_faps(self.values)  # the temporal tool's reading of the same columns
         self.faps = [f for f in GROUPS[GROUP] if f in self.measured and f in synth.fap_numbers]
 
 
