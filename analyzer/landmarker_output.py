@@ -9,6 +9,14 @@ landmarker's thread may also wait for (issue 13).  `CResultReader` makes the sam
 `FaceLandmarker.detect_for_video` / `detect` through the same ctypes functions (so errors are
 raised as MediaPipe raises them) and copies the floats straight out of the struct with numpy.
 
+It also makes the call from the caller's thread.  MediaPipe's wrapper hands every landmarker call
+to a one-thread executor (its `SerialDispatcher`, which serialises calls into the C library) and
+waits for it: two thread hand-overs a frame, each one waiting for the interpreter lock and for a
+core on a busy machine - 0.4 ms a call on two cores, and more inside the analyzer, where decoding
+and measuring threads hold both (`python -m lab.bench.analyzer`).  The reader calls the same
+ctypes function directly, serialised by a lock of its own (`lock`, which closing takes too), as
+MediaPipe's own `Image` calls the library directly from any thread.
+
 It uses the wrapper's ctypes layer, which is not MediaPipe's public API: `CResultReader.of`
 returns None when that layer is not as this module expects (another mediapipe than the pinned
 one), and the tracker then reads the public result with `from_result` - the same arrays (tested).
@@ -18,6 +26,7 @@ from __future__ import annotations
 
 import ctypes
 import logging
+import threading
 from typing import NamedTuple
 
 import numpy as np
@@ -67,12 +76,16 @@ class CResultReader:
     """Calls one landmarker and reads its result struct into a `LandmarkerOutput`."""
 
     def __init__(self, landmarker, video: bool, result_type: type, landmark_dtype: np.dtype,
-                 category_dtype: np.dtype):
-        lib = landmarker._lib
+                 category_dtype: np.dtype, check_status):
+        lib = landmarker._lib._lib  # the ctypes library behind MediaPipe's SerialDispatcher
         self._landmarker = landmarker  # its handle is read at each call: close() frees and clears it
         self._detect = lib.MpFaceLandmarkerDetectForVideo if video else lib.MpFaceLandmarkerDetectImage
         self._close = lib.MpFaceLandmarkerCloseResult
+        self._error_free = lib.MpErrorFree
+        self._check_status = check_status
         self._video = video
+        # One call at a time into this landmarker, and none while it is being closed.
+        self.lock = threading.Lock()
         self._result_type = result_type
         self._landmark = landmark_dtype
         self._category = category_dtype
@@ -82,35 +95,46 @@ class CResultReader:
         """A reader for `landmarker`, or None when mediapipe's ctypes layer is not the expected one."""
         try:
             from mediapipe.tasks.python.components.containers import category_c, landmark_c
+            from mediapipe.tasks.python.core.mediapipe_c_utils import handle_status
             from mediapipe.tasks.python.vision import face_landmarker
 
             result_type = face_landmarker.MpFaceLandmarkerResultC
             landmarker._handle  # noqa: B018 - read at each call; absent in another wrapper
+            lib = landmarker._lib._lib
+            for name in ("MpFaceLandmarkerDetectForVideo", "MpFaceLandmarkerDetectImage"):
+                if getattr(lib, name).argtypes is None:  # typed by the wrapper when it was made
+                    raise AttributeError(f"{name} has no signature")
             fields = {name for name, _ in result_type._fields_}
             if not {"face_landmarks", "face_landmarks_count", "face_blendshapes", "face_blendshapes_count",
                     "facial_transformation_matrixes", "facial_transformation_matrixes_count"} <= fields:
                 raise AttributeError("MpFaceLandmarkerResultC has other fields")
             return cls(landmarker, video, result_type,
                        _float_fields(landmark_c.MpNormalizedLandmarkC, ("x", "y", "z")),
-                       _float_fields(category_c.MpCategoryC, ("score",)))
+                       _float_fields(category_c.MpCategoryC, ("score",)), handle_status)
         except (ImportError, AttributeError) as exc:
             log.debug("reading the landmarker's public result (%s)", exc)
             return None
 
     def __call__(self, image, timestamp_ms: int = 0) -> LandmarkerOutput | None:
         """Landmark a mediapipe.Image (`timestamp_ms` in VIDEO mode); None when there is no face."""
-        handle = self._landmarker._handle
-        if not handle:
-            raise RuntimeError("the landmarker is closed")
-        result = self._result_type()
-        if self._video:
-            self._detect(handle, image._image_ptr, None, timestamp_ms, ctypes.byref(result))
-        else:
-            self._detect(handle, image._image_ptr, None, ctypes.byref(result))
-        try:
-            return self._read(result)
-        finally:
-            self._close(ctypes.byref(result))
+        with self.lock:
+            handle = self._landmarker._handle
+            if not handle:
+                raise RuntimeError("the landmarker is closed")
+            result = self._result_type()
+            time_args = (timestamp_ms,) if self._video else ()
+            error = ctypes.c_char_p()
+            status = self._detect(handle, image._image_ptr, None, *time_args, ctypes.byref(result),
+                                  ctypes.byref(error))
+            try:
+                self._check_status(status, error)  # raises as MediaPipe's wrapper does
+            finally:
+                if error.value is not None:
+                    self._error_free(error)
+            try:
+                return self._read(result)
+            finally:
+                self._close(ctypes.byref(result))
 
     def _read(self, result) -> LandmarkerOutput | None:
         if not result.face_landmarks_count:

@@ -214,7 +214,11 @@ class FaceTracker:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            self.landmarker.close()
+            if self._reader is not None:
+                with self._reader.lock:  # no call is in the freed landmarker
+                    self.landmarker.close()
+            else:
+                self.landmarker.close()
 
     def __enter__(self) -> "FaceTracker":
         return self

@@ -69,3 +69,50 @@ def test_a_closed_landmarker_is_refused_not_called(photo):
         tracker.landmark(prepared)
     with pytest.raises(RuntimeError, match="closed"):
         reader(prepared.image)
+
+
+def test_the_reader_calls_the_landmarker_from_the_callers_thread(photo):
+    # MediaPipe's wrapper hands each call to its one-thread executor; the reader makes the call
+    # itself (two thread hand-overs less a frame): with that executor kept busy, a frame still reads.
+    import threading
+
+    with FaceTracker(video=True, blendshapes=False, transform=False) as tracker:
+        prepared = tracker.prepare(photo)
+        want = tracker.landmark(prepared, 0.0)
+        gate, got = threading.Event(), []
+        busy = tracker.landmarker._lib._executor.submit(gate.wait, 30.0)
+        caller = threading.Thread(target=lambda: got.append(tracker.landmark(prepared, 1 / 30)))
+        try:
+            caller.start()
+            caller.join(timeout=10.0)
+            assert got, "the call waited for MediaPipe's executor"
+        finally:
+            gate.set()
+            busy.result()
+            caller.join()
+    np.testing.assert_allclose(got[0].normalized, want.normalized, atol=0.02)  # the next frame of a still
+
+
+def test_calls_from_several_threads_are_serialised(photo):
+    # IMAGE mode: every call is independent, so each thread must get the single-thread answer.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with FaceTracker(video=False, blendshapes=True, transform=False) as tracker:
+        prepared = tracker.prepare(photo)
+        want = tracker.landmark(prepared)
+        with ThreadPoolExecutor(4) as pool:
+            outputs = list(pool.map(lambda _: tracker.landmark(prepared), range(24)))
+    for got in outputs:
+        np.testing.assert_array_equal(got.normalized, want.normalized)
+        np.testing.assert_array_equal(got.blendshapes, want.blendshapes)
+
+
+def test_a_failing_call_raises_as_mediapipe_raises(photo):
+    # VIDEO mode refuses a timestamp that does not increase: the C status becomes MediaPipe's exception.
+    with FaceTracker(video=True, blendshapes=False, transform=False) as tracker:
+        reader = CResultReader.of(tracker.landmarker, video=True)
+        prepared = tracker.prepare(photo)
+        reader(prepared.image, 5)
+        with pytest.raises(ValueError, match="timestamp"):
+            reader(prepared.image, 5)
+        assert reader(prepared.image, 6) is not None  # and the landmarker goes on
