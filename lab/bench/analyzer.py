@@ -104,7 +104,8 @@ def generated_clip(path: Path, frames: int) -> Path:
 
 def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) -> dict:
     """The landmarker alone on `frames` (BGR): frames per second over the loop, median ms per call,
-    CPU ms per frame (every thread: MediaPipe's graph runs on its own)."""
+    CPU ms per frame (every thread: MediaPipe's graph runs on its own), and ms per frame its graph's
+    threads waited for a core."""
     with video_tracker(blendshapes) as tracker:
         images = [tracker.prepare(f) for f in frames]  # conversion is not the landmarker's
         calls = []
@@ -116,7 +117,8 @@ def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) ->
                 calls.append((time.perf_counter() - t0) * 1000.0)
             wall = time.perf_counter() - start
     return {"fps": len(images) / wall, "median_ms": statistics.median(calls),
-            "cpu_ms": 1000.0 * sum(cpu.by_role.values()) / len(images)}
+            "cpu_ms": 1000.0 * sum(cpu.by_role.values()) / len(images),
+            "graph_wait_ms": 1000.0 * cpu.waited_by_role.get("drishti", 0.0) / len(images)}
 
 
 def analyzer_run(clip: Path, sink: SinkServer, realtime: bool, max_frames: int | None) -> dict:
@@ -169,7 +171,8 @@ def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_fram
     print(f"  => {label}: analyzer {median:.3f} x the landmarker's floor (median of {rounds} rounds); "
           f"best rounds: analyzer {best:.1f} fps / floor {best_floor:.1f} fps = {best / best_floor:.3f}; "
           f"by median call / median interval: {paced:.3f}")
-    cpu_accounting(label, clip, sink, statistics.median(f["cpu_ms"] for f in floors), len(frames))
+    cpu_accounting(label, clip, sink, statistics.median(f["cpu_ms"] for f in floors), len(frames),
+                   statistics.median(f["graph_wait_ms"] for f in floors))
     return {"median_ratio": median, "best_fps": best, "best_floor_fps": best_floor, "paced_ratio": paced}
 
 
@@ -180,28 +183,33 @@ def live_latency(label: str, clip: Path, sink: SinkServer, max_frames: int | Non
           f"median {net['latency_ms']:.1f} ms, capture drops {live['dropped_capture']}, fps {live['fps']:.1f}")
 
 
-def cpu_accounting(label: str, clip: Path, sink: SinkServer, floor_cpu_ms: float, n: int) -> None:
+def cpu_accounting(label: str, clip: Path, sink: SinkServer, floor_cpu_ms: float, n: int,
+                   floor_wait_ms: float) -> None:
     """Where the analyzer's CPU time goes per frame, by thread, in the steady state (a run of all
-    `n` frames less a run of the first 10: start-up cancels), against the floor's; and the pace
-    that leaves on two otherwise idle cores: the landmarker's thread cannot go faster than its own
-    work, the process not faster than its total work over two cores."""
+    `n` frames less a run of the first 10: start-up cancels), against the floor's; the pace that
+    leaves on two otherwise idle cores (the landmarker's thread cannot go faster than its own work,
+    the process not faster than its total work over two cores); and how long MediaPipe's graph
+    threads waited for a core, inside the analyzer and alone."""
     if n <= 20 or not ThreadCpu().available:
         return
-    runs = []
+    runs, waits = [], []
     for frames in (10, n):
         with ThreadCpu() as cpu:
             analyzer_run(clip, sink, False, frames)
         runs.append({k: v for k, v in cpu.by_role.items() if not k.startswith("Thread-")})  # the sink's
+        waits.append(cpu.waited_by_role.get("drishti", 0.0))
     roles = sorted(set(runs[0]) | set(runs[1]))
     per = {r: 1000.0 * (runs[1].get(r, 0.0) - runs[0].get(r, 0.0)) / (n - 10) for r in roles}
+    graph_wait = 1000.0 * (waits[1] - waits[0]) / (n - 10)
     # the landmarker's side: the thread that calls it, MediaPipe's graph threads, and the
-    # one-thread executor through which MediaPipe's Python API makes every C call
+    # one-thread executor through which MediaPipe's Python API makes its other C calls
     landmarker = sum(v for r, v in per.items() if r in ("track", "drishti") or r.startswith("ThreadPoolExecutor"))
     total = sum(per.values())
     pace = max(landmarker, total / 2.0)
     shown = ", ".join(f"{r} {v:.2f}" for r, v in sorted(per.items(), key=lambda kv: -kv[1]) if abs(v) >= 0.05)
     print(f"  {label} CPU ms per frame: floor {floor_cpu_ms:.2f} | analyzer {total:.2f} ({shown}); "
-          f"on two idle cores: {pace:.2f} ms a frame = {floor_cpu_ms / pace:.3f} x floor (estimate)")
+          f"on two idle cores: {pace:.2f} ms a frame = {floor_cpu_ms / pace:.3f} x floor (estimate); "
+          f"the landmarker's graph threads waited for a core {graph_wait:.2f} ms a frame (alone {floor_wait_ms:.2f})")
 
 
 def clips_to_measure(args, tmp: Path) -> list[tuple[str, Path]]:

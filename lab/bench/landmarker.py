@@ -9,6 +9,8 @@ with other processes' load, wall time does.  It answers, per clip:
 * detection rerun every frame?  VIDEO mode (tracking from the last landmarks) against IMAGE
   mode (face detection on every call), and how many VIDEO calls cost as much as IMAGE ones;
 * blendshapes and the facial transformation matrix: their cost, each on and off;
+* the call's thread: made from the caller's thread (as `analyzer.landmarker_output` does) against
+  on MediaPipe's one-thread executor (as its wrapper does, and the analyzer did before);
 * threads: CPU time over wall time of the loop (1.0: the graph runs one call at a time on
   one core whatever its thread count; this build offers no thread-count option);
 * image size and colour conversion: the BGR->RGB conversion and the mediapipe.Image copy
@@ -39,8 +41,10 @@ from analyzer.tracker import FaceTracker
 from lab.bench.analyzer import clips_to_measure, landmarker_floor, load
 
 # (label, FaceTracker options); the first is the pipeline's (`analyzer.pipeline.video_tracker`).
+# "on the executor" is the first made through MediaPipe's own dispatch (`through_executor`).
 CONFIGS = (
     ("video", dict(video=True, blendshapes=False, transform=False)),
+    ("video, on the executor", dict(video=True, blendshapes=False, transform=False)),
     ("video+blendshapes", dict(video=True, blendshapes=True, transform=False)),
     ("video+matrix", dict(video=True, blendshapes=False, transform=True)),
     ("video+both (before)", dict(video=True, blendshapes=True, transform=True)),
@@ -48,10 +52,19 @@ CONFIGS = (
 )
 
 
-def time_calls(images: list, options: dict, fps: float) -> dict:
+def through_executor(tracker: FaceTracker) -> None:
+    """Make the tracker's C call on MediaPipe's one-thread executor, as its wrapper does (the
+    dispatcher adds and checks the error argument itself), everything else unchanged."""
+    on_executor = tracker.landmarker._lib.MpFaceLandmarkerDetectForVideo
+    tracker._reader._detect = lambda *args: on_executor(*args[:-1]) or 0  # status 0: it raised otherwise
+
+
+def time_calls(images: list, options: dict, fps: float, executor: bool = False) -> dict:
     """Wall and CPU milliseconds of each landmarker call, and CPU/wall over the whole loop."""
     wall, cpu = [], []
     with FaceTracker(**options) as tracker:
+        if executor:
+            through_executor(tracker)
         w_start, c_start = time.perf_counter(), time.process_time()
         for i, image in enumerate(images):
             w0, c0 = time.perf_counter(), time.process_time()
@@ -107,7 +120,7 @@ def measure_clip(label: str, clip: Path, rounds: int, max_frames: int | None) ->
     for r in range(rounds):
         order = CONFIGS if r % 2 == 0 else CONFIGS[::-1]
         for name, options in order:
-            runs[name].append(time_calls(images, options, fps))
+            runs[name].append(time_calls(images, options, fps, executor=name.endswith("on the executor")))
     image_cpu = statistics.median(c for run in runs["image mode"] for c in run["cpu"][1:])
     for name, _ in CONFIGS:
         wall = [x for run in runs[name] for x in run["wall"][1:]]  # the first call starts the graph

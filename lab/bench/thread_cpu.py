@@ -6,6 +6,11 @@ samples every thread's user+system time from ``/proc/self/task`` while the block
 thread's count is lost when it ends, so it is read every `period_s` and at the end) and sums
 it by role: the Python thread's name (``MainThread``, ``decode``, ``track``, ...), else the
 OS thread's name (MediaPipe's graph threads are ``drishti``).
+
+It also reads how long each thread waited, runnable, for a core (``/proc/self/task/*/schedstat``,
+where the kernel keeps it): on two cores shared by the landmarker's threads and the decoding and
+measuring ones, that wait - not the interpreter lock - is where the analyzer's landmarker call
+loses time against the landmarker alone (issue 13).
 """
 
 from __future__ import annotations
@@ -19,8 +24,16 @@ _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
 _TASKS = Path("/proc/self/task")
 
 
-def _thread_cpu_s() -> dict[int, tuple[str, float]]:
-    """tid -> (OS thread name, user+system seconds) for every live thread of this process."""
+def _runqueue_wait_s(task: Path) -> float:
+    """Seconds the thread spent runnable but waiting for a core; 0.0 where the kernel does not say."""
+    try:
+        return int((task / "schedstat").read_text().split()[1]) / 1e9
+    except (OSError, IndexError, ValueError):
+        return 0.0
+
+
+def _thread_cpu_s() -> dict[int, tuple[str, float, float]]:
+    """tid -> (OS thread name, user+system seconds, runqueue-wait seconds) for every live thread."""
     out = {}
     for task in _TASKS.iterdir() if _TASKS.is_dir() else ():
         try:
@@ -29,33 +42,35 @@ def _thread_cpu_s() -> dict[int, tuple[str, float]]:
         except OSError:  # the thread ended meanwhile
             continue
         fields = stat.rsplit(")", 1)[1].split()  # after "pid (comm)": state is fields[0]
-        out[int(task.name)] = (comm, (int(fields[11]) + int(fields[12])) * _TICK_S)
+        out[int(task.name)] = (comm, (int(fields[11]) + int(fields[12])) * _TICK_S, _runqueue_wait_s(task))
     return out
 
 
 class ThreadCpu:
-    """``with ThreadCpu() as cpu: ...``; then ``cpu.by_role`` maps a role to the CPU seconds spent in the block."""
+    """``with ThreadCpu() as cpu: ...``; then ``cpu.by_role`` maps a role to the CPU seconds spent in
+    the block, and ``cpu.waited_by_role`` to the seconds its threads waited for a core."""
 
     def __init__(self, period_s: float = 0.05):
         self.period_s = period_s
         self.by_role: dict[str, float] = {}
-        self._start: dict[int, float] = {}
-        self._last: dict[int, tuple[str, float]] = {}
+        self.waited_by_role: dict[str, float] = {}
+        self._start: dict[int, tuple[float, float]] = {}
+        self._last: dict[int, tuple[str, float, float]] = {}
         self._done = threading.Event()
         self._sampler = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
 
     def _sample(self) -> None:
         names = {t.native_id: t.name for t in threading.enumerate()}
-        for tid, (comm, cpu) in _thread_cpu_s().items():
+        for tid, (comm, cpu, waited) in _thread_cpu_s().items():
             if names.get(tid) != "cpu-sampler":
-                self._last[tid] = (names.get(tid, comm), cpu)
+                self._last[tid] = (names.get(tid, comm), cpu, waited)
 
     def _run(self) -> None:
         while not self._done.wait(self.period_s):
             self._sample()
 
     def __enter__(self) -> "ThreadCpu":
-        self._start = {tid: cpu for tid, (_, cpu) in _thread_cpu_s().items()}
+        self._start = {tid: (cpu, waited) for tid, (_, cpu, waited) in _thread_cpu_s().items()}
         self._sampler.start()
         return self
 
@@ -64,9 +79,13 @@ class ThreadCpu:
         self._sampler.join()
         self._sample()
         totals: dict[str, float] = defaultdict(float)
-        for tid, (role, cpu) in self._last.items():
-            totals[role] += cpu - self._start.get(tid, 0.0)
+        waits: dict[str, float] = defaultdict(float)
+        for tid, (role, cpu, waited) in self._last.items():
+            cpu0, waited0 = self._start.get(tid, (0.0, 0.0))
+            totals[role] += cpu - cpu0
+            waits[role] += waited - waited0
         self.by_role = dict(totals)
+        self.waited_by_role = dict(waits)
 
     @property
     def available(self) -> bool:
