@@ -12,8 +12,8 @@ raised as MediaPipe raises them) and copies the floats straight out of the struc
 It also makes the call from the caller's thread.  MediaPipe's wrapper hands every landmarker call
 to a one-thread executor (its `SerialDispatcher`, which serialises calls into the C library) and
 waits for it: two thread hand-overs a frame, each one waiting for the interpreter lock and for a
-core on a busy machine - 0.4 ms a call on two cores, and more inside the analyzer, where decoding
-and measuring threads hold both (`python -m lab.bench.analyzer`).  The reader calls the same
+core - 0.01-0.16 ms a call with the landmarker alone (`python -m lab.bench.landmarker`), more
+inside the analyzer, where decoding and measuring threads hold both (`python -m lab.bench.analyzer`).  The reader calls the same
 ctypes function directly, serialised by a lock of its own (`lock`, which closing takes too), as
 MediaPipe's own `Image` calls the library directly from any thread.
 

@@ -214,10 +214,8 @@ class FaceTracker:
     def close(self) -> None:
         if not self._closed:
             self._closed = True
-            if self._reader is not None:
-                with self._reader.lock:  # no call is in the freed landmarker
-                    self.landmarker.close()
-            else:
+            # With the reader, no call may be inside the landmarker while it is freed.
+            with self._reader.lock if self._reader is not None else contextlib.nullcontext():
                 self.landmarker.close()
 
     def __enter__(self) -> "FaceTracker":

@@ -44,6 +44,9 @@ from analyzer.sources import read_video_frames
 from lab.bench.thread_cpu import ThreadCpu
 from lab.shared_data import SHARED_DATA
 
+# The OS name of MediaPipe's graph threads, their role in `ThreadCpu`'s accounting.
+GRAPH_THREADS = "drishti"
+
 
 class SinkServer:
     """Accepts sessions on 127.0.0.1:0, replies with check_header's verdict, counts frames."""
@@ -118,7 +121,7 @@ def landmarker_floor(frames: list[np.ndarray], fps: float, blendshapes: bool) ->
             wall = time.perf_counter() - start
     return {"fps": len(images) / wall, "median_ms": statistics.median(calls),
             "cpu_ms": 1000.0 * sum(cpu.by_role.values()) / len(images),
-            "graph_wait_ms": 1000.0 * cpu.waited_by_role.get("drishti", 0.0) / len(images)}
+            "graph_wait_ms": 1000.0 * cpu.waited_by_role.get(GRAPH_THREADS, 0.0) / len(images)}
 
 
 def analyzer_run(clip: Path, sink: SinkServer, realtime: bool, max_frames: int | None) -> dict:
@@ -197,13 +200,13 @@ def cpu_accounting(label: str, clip: Path, sink: SinkServer, floor_cpu_ms: float
         with ThreadCpu() as cpu:
             analyzer_run(clip, sink, False, frames)
         runs.append({k: v for k, v in cpu.by_role.items() if not k.startswith("Thread-")})  # the sink's
-        waits.append(cpu.waited_by_role.get("drishti", 0.0))
+        waits.append(cpu.waited_by_role.get(GRAPH_THREADS, 0.0))
     roles = sorted(set(runs[0]) | set(runs[1]))
     per = {r: 1000.0 * (runs[1].get(r, 0.0) - runs[0].get(r, 0.0)) / (n - 10) for r in roles}
     graph_wait = 1000.0 * (waits[1] - waits[0]) / (n - 10)
     # the landmarker's side: the thread that calls it, MediaPipe's graph threads, and the
     # one-thread executor through which MediaPipe's Python API makes its other C calls
-    landmarker = sum(v for r, v in per.items() if r in ("track", "drishti") or r.startswith("ThreadPoolExecutor"))
+    landmarker = sum(v for r, v in per.items() if r in ("track", GRAPH_THREADS) or r.startswith("ThreadPoolExecutor"))
     total = sum(per.values())
     pace = max(landmarker, total / 2.0)
     shown = ", ".join(f"{r} {v:.2f}" for r, v in sorted(per.items(), key=lambda kv: -kv[1]) if abs(v) >= 0.05)
