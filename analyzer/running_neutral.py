@@ -40,6 +40,8 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+# At import, not in `estimate`: imported there it stalled a live session's first measured frame ~0.1 s.
+from scipy.ndimage import correlate1d
 
 from protocol.facs import MEASURED_KEYS, MEASURES
 
@@ -115,8 +117,6 @@ class CalmZeroPoints:
     # ---- the estimate -----------------------------------------------------------------------
     def estimate(self) -> np.ndarray:
         """(n_keys,) the M-estimate of every zero point from the histogram (current zero where empty)."""
-        from scipy.ndimage import correlate1d
-
         score = correlate1d(self._hist, self._kernel, axis=1, mode="constant")
         best = score.argmax(axis=1)
         out = self._centres[best].copy()

@@ -24,37 +24,48 @@ from lab.model.heldout import concat, plan, row_name
 
 def softmax_regression(x: np.ndarray, y: np.ndarray, c: float) -> np.ndarray:
     """(d + 1, 6) weights minimising sum -log softmax + |W|^2 / (2c) (the bias unpenalised),
-    scikit-learn's multinomial LogisticRegression(C=c), by L-BFGS (scipy, a runtime dependency)."""
+    scikit-learn's multinomial LogisticRegression(C=c), by L-BFGS (scipy, a runtime dependency).
+    ``y``: (n,) label indices, or (n, 6) target distributions (soft labels: the cross-entropy to them)."""
     from scipy.optimize import minimize
     from scipy.special import log_softmax
 
     xb = np.hstack([x, np.ones((len(x), 1))])
-    onehot = np.eye(6)[y]
+    target = np.eye(6)[y] if np.ndim(y) == 1 else np.asarray(y, dtype=np.float64)
 
     def loss(w_flat):
         w = w_flat.reshape(xb.shape[1], 6)
         logp = log_softmax(xb @ w, axis=1)
         reg = np.sum(w[:-1] ** 2) / (2 * c)
-        grad = xb.T @ (np.exp(logp) - onehot)
+        grad = xb.T @ (np.exp(logp) - target)
         grad[:-1] += w[:-1] / c
-        return -np.sum(onehot * logp) + reg, grad.ravel()
+        return -np.sum(target * logp) + reg, grad.ravel()
 
     return minimize(loss, np.zeros(xb.shape[1] * 6), jac=True, method="L-BFGS-B").x.reshape(xb.shape[1], 6)
+
+
+def standardisation(x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(kept columns mask, mean, sd of the kept ones) of training rows `x`: the columns `x` ever
+    measured, their NaN-free mean and spread (a constant column's sd is 1)."""
+    keep = ~np.all(np.isnan(x), axis=0)
+    mean, sd = np.nanmean(x[:, keep], axis=0), np.nanstd(x[:, keep], axis=0)
+    return keep, mean, np.where(sd > 0, sd, 1.0)
+
+
+def standardised(x: np.ndarray, xt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Training rows `x` and test rows `xt`, each column standardised on `x` (`standardisation`;
+    NaN -> the training mean, i.e. 0), the test rows with a bias column."""
+    keep, mean, sd = standardisation(x)
+    z, zt = ((np.where(np.isnan(v[:, keep]), mean, v[:, keep]) - mean) / sd for v in (x, xt))
+    return z, np.hstack([zt, np.ones((len(zt), 1))])
 
 
 def fit_predict(train: FapTable, test: FapTable, c: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
     """(labels, predictions) of `test`'s expression photos from a regression fitted on `train`'s
     (columns standardised on `train`; NaN = the training mean; never-measured columns dropped)."""
     tr, te = train.theta_index(), test.theta_index()
-    x, xt = train.values[tr >= 0], test.values[te >= 0]
-    keep = ~np.all(np.isnan(x), axis=0)
-    x, xt = x[:, keep], xt[:, keep]
-    mean, sd = np.nanmean(x, axis=0), np.nanstd(x, axis=0)
-    sd = np.where(sd > 0, sd, 1.0)
-    z = (np.where(np.isnan(x), mean, x) - mean) / sd
-    zt = (np.where(np.isnan(xt), mean, xt) - mean) / sd
+    z, zt = standardised(train.values[tr >= 0], test.values[te >= 0])
     w = softmax_regression(z, tr[tr >= 0], c)
-    return te[te >= 0], (np.hstack([zt, np.ones((len(zt), 1))]) @ w).argmax(axis=1)
+    return te[te >= 0], (zt @ w).argmax(axis=1)
 
 
 def score_row(kind: str, test: FapTable, others: list[FapTable]) -> float:

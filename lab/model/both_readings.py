@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.data import FapTable
-from lab.model.heldout import SETS, recipe, still_posteriors, training_tables
+from lab.model.heldout import SETS, recipe, still_posteriors, training_tables, untempered
 from protocol.vocabulary import EXPRESSIONS
 
 WEIGHTS = np.round(np.arange(0.0, 1.0001, 0.05), 2)
@@ -39,25 +39,35 @@ def aligned(own: FapTable, generic: FapTable) -> tuple[FapTable, FapTable]:
     return own, generic.take([where[Path(s).name] for s in own.sources])
 
 
-def held_out_readings(test: str, load, fit) -> dict[str, np.ndarray]:
-    """Per photo of `test`: label index (-1 calm), person, and both readings' untempered posteriors
-    from a model that never saw the person."""
-    own, generic = aligned(load(test, "own").table, load(test, "generic").table)
-    people = np.array(own.performers)
-    p_own, p_gen = np.zeros((len(own), 6)), np.zeros((len(own), 6))
+def held_out(rows: FapTable, fit_for, readers: dict) -> dict[str, np.ndarray]:
+    """Per row of `rows` (expression and calm photos): label index (-1 calm), person, and the log
+    posterior of each reading (``readers``: name -> read(learned, sel) -> P of the rows `sel`), each
+    person's rows read by what ``fit_for(person)`` learned without them."""
+    people = np.array(rows.performers)
+    out = {name: np.zeros((len(rows), 6)) for name in readers}
     for person in sorted(set(people)):
+        learned, sel = fit_for(person), people == person
+        for name, read in readers.items():
+            out[name][sel] = np.log(np.clip(read(learned, sel), 1e-300, 1.0))
+    return {"y": rows.theta_index(), "who": people, **out}
+
+
+def held_out_readings(test: str, load, fit) -> dict[str, np.ndarray]:
+    """Per photo of `test`: both readings' untempered log posteriors ("first": own, "second":
+    generic) from a model that never saw the person."""
+    own, generic = aligned(load(test, "own").table, load(test, "generic").table)
+
+    def fit_for(person):
         model = fit(*training_tables(load, "own+generic", test, SETS, person))
-        model = model.replace(evidence_weight=1.0, generic_evidence_weight=None)
-        sel = people == person
-        p_own[sel] = still_posteriors(model, own.subset(sel), "own")
-        p_gen[sel] = still_posteriors(model, generic.subset(sel), "generic")
-    return {"y": own.theta_index(), "who": people, "own": np.log(np.clip(p_own, 1e-300, 1)),
-            "generic": np.log(np.clip(p_gen, 1e-300, 1))}
+        return untempered(model)
+
+    return held_out(own, fit_for, {"first": lambda m, sel: still_posteriors(m, own.subset(sel), "own"),
+                                   "second": lambda m, sel: still_posteriors(m, generic.subset(sel), "generic")})
 
 
 def combined(r: dict[str, np.ndarray], a: float, b: float, sel: np.ndarray) -> np.ndarray:
-    """log P of the rows `sel`, proportional to P_own ** a * P_generic ** b."""
-    z = a * r["own"][sel] + b * r["generic"][sel]
+    """log P of the rows `sel`, proportional to P_first ** a * P_second ** b."""
+    z = a * r["first"][sel] + b * r["second"][sel]
     z -= z.max(axis=1, keepdims=True)
     return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
 
@@ -70,7 +80,7 @@ def log_score(r: dict[str, np.ndarray], a: float, b: float, sel: np.ndarray) -> 
 
 def held_out_combination(r: dict[str, np.ndarray], grid) -> tuple[np.ndarray, set]:
     """(n, 6) log P with each person's (a, b) fitted on the others, and the weights chosen."""
-    out, chosen = np.zeros_like(r["own"]), set()
+    out, chosen = np.zeros_like(r["first"]), set()
     for person in sorted(set(r["who"])):
         a, b = max(grid, key=lambda ab: log_score(r, *ab, r["who"] != person))
         out[r["who"] == person] = combined(r, a, b, r["who"] == person)

@@ -11,7 +11,8 @@
    generic FAP nodes under that hidden layer (`lab.model.learn.learn_generic`).
 3. The two still-photo evidence weights: temperature scaling (`lab.model.evaluate.fit_evidence_weight`)
    of held-out probabilities of expression and calm photos, FOLDS folds of whole people over all
-   sets, each mode on its own nodes.
+   sets, each mode on its own nodes; for the own stills together with the exponent of their
+   direct reading (`lab.model.direct_reading`, `lab.model.evaluate.fit_product_weights`).
 4. The DBN transition and the synthesis gains from the CK+ sequences (`lab.model.dynamics`).
 
 Without the data (``--prior``): the expert prior alone.
@@ -28,6 +29,7 @@ import numpy as np
 
 from lab.model.data import DataError, FapTable
 from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
+from lab.model.direct_reading import learn_direct_reading
 from lab.model.discriminative import refine_on
 from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
 from lab.model.own_estimate import learn_own_estimate
@@ -45,12 +47,13 @@ NOTE = "the photo sets " + ", ".join(SETS) + " (lab.model.datasets, {} neutral)"
 def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *,
               strength: float = PRIOR_STRENGTH, iterations: int = ITERATIONS,
               own_alpha: float | None = None, generic_alpha: float | None = DISCRIMINATIVE_ALPHA,
-              own_estimate: bool = True) -> ExpressionModel:
+              own_estimate: bool = True, direct: bool = True) -> ExpressionModel:
     """The learning recipe: everything but the evidence weights and the dynamics.  ``own_alpha``
     / ``generic_alpha``: the discriminative refinement of the own nodes and hidden layer (None: off,
     measured and not adopted, `lab.model.trials`) / of the generic nodes (None: EM alone);
     ``own_estimate``: learn the generic stills' second reading (`lab.model.own_estimate`; False: the
-    generic FAP nodes alone read them)."""
+    generic FAP nodes alone read them); ``direct``: learn the own stills' direct reading
+    (`lab.model.direct_reading`; its exponent is fitted with the still weights, `held_out_weights`)."""
     model = learn(own, start, iterations=iterations, strength=strength, source_note=NOTE.format("own"))[0]
     if own_alpha is not None:
         model = refine_on(model, own, alpha=own_alpha)
@@ -59,6 +62,8 @@ def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *
                               source_note=NOTE.format("generic"), discriminative_alpha=generic_alpha)
         if own_estimate:
             model = model.replace(own_estimate=learn_own_estimate(own, generic))
+    if direct:
+        model = model.replace(direct_reading=learn_direct_reading(own))
     return model
 
 
@@ -70,35 +75,62 @@ def person_folds(own: list[str], generic: list[str], folds: int) -> dict[str, in
     return {p: i % folds for i, p in enumerate(people)}
 
 
-def held_out_weights(own: FapTable, generic: FapTable, fit, folds: int = FOLDS) -> tuple[tuple[float, str], ...]:
-    """(weight, provenance) of the own and the generic still weight, each fitted on held-out
-    probabilities (read by its own FAP nodes) of `folds` person-disjoint folds: expression and
-    calm photos (`fit_evidence_weight`)."""
-    from lab.model.evaluate import fit_evidence_weight
-    from lab.model.heldout import still_posteriors
+def held_out_weights(own: FapTable, generic: FapTable | None, fit, folds: int = FOLDS, over: str = ", ".join(SETS)):
+    """The still weights, fitted on held-out probabilities of `folds` person-disjoint folds
+    (expression and calm photos, `lab.model.evaluate`): ((a, b, provenance) of the own stills:
+    the still weight and the direct reading's exponent, b None where the model has no direct
+    reading; (weight, provenance) of the generic stills, None without `generic`).  ``over``: the sets
+    the photos are of, for the provenance."""
+    from lab.model.heldout import direct_posteriors, still_posteriors, untempered
 
-    fold_of = person_folds(own.performers, generic.performers, folds)
-    tables = {"own": own, "generic": generic}
-    held = {m: {"y": [], "p": [], "calm": []} for m in tables}
+    fold_of = person_folds(own.performers, [] if generic is None else generic.performers, folds)
+    tables = {"own": own} if generic is None else {"own": own, "generic": generic}
+    held = {m: {"y": [], "p": [], "calm": [], "q": [], "q_calm": []} for m in tables}
     for k in range(folds):
         split = {m: np.array([fold_of[p] == k for p in t.performers]) for m, t in tables.items()}
-        model = fit(own.subset(~split["own"]), generic.subset(~split["generic"]))
-        model = model.replace(evidence_weight=1.0, generic_evidence_weight=None)
+        model = fit(own.subset(~split["own"]), None if generic is None else generic.subset(~split["generic"]))
         for mode, table in tables.items():
             test = table.subset(split[mode])
-            theta, p = test.theta_index(), still_posteriors(model, test, mode)
-            held[mode]["y"].append(theta[theta >= 0])
-            held[mode]["p"].append(p[theta >= 0])
-            held[mode]["calm"].append(p[test.calm_mask()])
-    out = []
-    for mode in ("own", "generic"):
-        y, p, calm = (np.concatenate(held[mode][k]) for k in ("y", "p", "calm"))
-        w, at_w, at_1 = fit_evidence_weight(y, p, calm)
-        against = "the person's calm photo" if mode == "own" else "the generic face"
-        out.append((w, f"temperature scaling (max mean log score: P(label) of {len(y)} expression photos, the uniform "
-                       f"on {len(calm)} calm ones) of held-out stills measured against {against}, {folds} "
-                       f"person-disjoint folds over {', '.join(SETS)} ({at_w:.3f}; {at_1:.3f} at weight 1)"))
-    return tuple(out)
+            theta, p = test.theta_index(), still_posteriors(untempered(model), test, mode)
+            for key, rows in (("y", theta[theta >= 0]), ("p", p[theta >= 0]), ("calm", p[test.calm_mask()])):
+                held[mode][key].append(rows)
+            q = direct_posteriors(model, test, mode)
+            if q is not None:
+                held[mode]["q"].append(q[theta >= 0])
+                held[mode]["q_calm"].append(q[test.calm_mask()])
+    if generic is None:
+        return _fitted_weights(held["own"], "own", folds, over), None
+    w, _, why = _fitted_weights(held["generic"], "generic", folds, over)
+    return _fitted_weights(held["own"], "own", folds, over), (w, why)
+
+
+def _fitted_weights(held: dict, mode: str, folds: int, over: str) -> tuple[float, float | None, str]:
+    """(a, b, provenance) from one mode's held-out probabilities (b None: no direct reading)."""
+    from lab.model.evaluate import fit_evidence_weight, fit_product_weights
+
+    y, p, calm = (np.concatenate(held[k]) for k in ("y", "p", "calm"))
+    against = "the person's calm photo" if mode == "own" else "the generic face"
+    how = (f"(max mean log score: P(label) of {len(y)} expression photos, the uniform on {len(calm)} calm ones) "
+           f"of held-out stills measured against {against}, {folds} person-disjoint folds over {over}")
+    if held["q"]:
+        a, b, at = fit_product_weights(y, p, calm, np.concatenate(held["q"]), np.concatenate(held["q_calm"]))
+        return a, b, f"the still weight and the direct reading's exponent together, {how} ({at:.3f})"
+    w, at_w, at_1 = fit_evidence_weight(y, p, calm)
+    return w, None, f"temperature scaling {how} ({at_w:.3f}; {at_1:.3f} at weight 1)"
+
+
+def with_still_weights(model: ExpressionModel, own_weights: tuple, generic_weights: tuple | None) -> ExpressionModel:
+    """`model` with the weights `held_out_weights` fitted, and their provenance."""
+    (a, b, why), prov = own_weights, dict(model.provenance)
+    changes = {"evidence_weight": a}
+    prov["evidence_weight"] = f"{a:g}: {why}"
+    if b is not None:
+        changes["direct_reading"] = model.direct_reading.replace(exponent=b)
+        prov["direct_reading"] = f"exponent {b:g}: {why}"
+    if generic_weights is not None:
+        changes["generic_evidence_weight"] = generic_weights[0]
+        prov["generic_evidence_weight"] = f"{generic_weights[0]:g}: {generic_weights[1]}"
+    return model.replace(provenance=prov, **changes)
 
 
 def _tables(root: Path, cache: Path, mode: str) -> FapTable:
@@ -120,11 +152,9 @@ def learn_all(root: Path, cache: Path, strength: float = PRIOR_STRENGTH) -> Expr
     def fit(o: FapTable, g: FapTable) -> ExpressionModel:
         return fit_model(o, g, start, strength=strength)
 
-    (w_own, why_own), (w_gen, why_gen) = held_out_weights(own, generic, fit)
-    log.info("still evidence weights: own %s; generic %s", why_own, why_gen)
-    model = fit(own, generic)
-    prov = dict(model.provenance, evidence_weight=f"{w_own:g}: {why_own}", generic_evidence_weight=f"{w_gen:g}: {why_gen}")
-    return model.replace(evidence_weight=w_own, generic_evidence_weight=w_gen, provenance=prov)
+    own_weights, generic_weights = held_out_weights(own, generic, fit)
+    log.info("still evidence weights: own %s; generic %s", own_weights, generic_weights)
+    return with_still_weights(fit(own, generic), own_weights, generic_weights)
 
 
 def main(argv: list[str] | None = None) -> int:

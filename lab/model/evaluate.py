@@ -96,6 +96,32 @@ def fit_evidence_weight(y: np.ndarray, post: np.ndarray,
     return float(WEIGHTS[best]), scores[best], score(1.0)
 
 
+DIRECT_WEIGHTS = np.round(np.arange(0.0, 2.001, 0.1), 2)  # the direct reading's exponent b
+
+
+def log_product(post: np.ndarray, direct: np.ndarray, a: float, b: float) -> np.ndarray:
+    """log of P proportional to post ** a * direct ** b, row by row (a still read by the BN and by
+    its direct reading, `protocol.model.direct_reading`)."""
+    z = a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None))
+    z -= z.max(axis=1, keepdims=True)
+    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+
+
+def fit_product_weights(y: np.ndarray, post: np.ndarray, calm: np.ndarray, direct: np.ndarray,
+                        direct_calm: np.ndarray) -> tuple[float, float, float]:
+    """`fit_evidence_weight` for stills read twice: the still weight a in WEIGHTS and the direct
+    reading's exponent b in DIRECT_WEIGHTS maximising the same mean log score (P(label) of the
+    expression photos, the uniform's score on the calm ones).  Unlike a alone, the pair sets the
+    arg max (how much each reading decides).  Returns (a, b, mean log score at (a, b))."""
+    n = len(y) + len(calm)
+
+    def score(a, b):
+        lp, lc = log_product(post, direct, a, b), log_product(calm, direct_calm, a, b)
+        return float((lp[np.arange(len(y)), y].sum() + lc.mean(axis=1).sum()) / n)
+    best = max(((score(a, b), a, b) for a in WEIGHTS for b in DIRECT_WEIGHTS))
+    return float(best[1]), float(best[2]), best[0]
+
+
 def confusion(y: np.ndarray, yhat: np.ndarray) -> np.ndarray:
     m = np.zeros((6, 6), dtype=int)
     np.add.at(m, (y, yhat), 1)

@@ -30,7 +30,7 @@ import numpy as np
 from analyzer.tracker import BLENDSHAPE_NAMES
 from lab.model.data import FapTable
 from lab.model.datasets import LabelledTable
-from lab.model.evaluate import fit_evidence_weight, log_tempered
+from lab.model.evaluate import fit_evidence_weight, fit_product_weights, log_product, log_tempered
 from protocol.model.model import ExpressionModel
 from protocol.vocabulary import EXPRESSIONS
 
@@ -81,21 +81,34 @@ class Scores:
 
 
 def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray:
-    """(n, 6) P(Theta | e) of each row as a still read by the `evidence` FAP nodes: uniform
-    prior, the model's still weight for that evidence."""
+    """(n, 6) P(Theta | e) of each row as a still read by the `evidence` FAP nodes, as the analyzer
+    reads one (`ExpressionModel.still_likelihood_many`, uniform prior)."""
     estimate = model.own_estimate
     shapes = None if estimate is None else table.blendshape_columns(estimate.blendshapes)
-    lik = model.likelihood_many(table.values, evidence, shapes)
-    top = lik.max(axis=1, keepdims=True)
-    lik = (lik / np.where(top > 0, top, 1.0)) ** model.still_weight(evidence)
+    lik = model.still_likelihood_many(table.values, evidence, shapes)
     return lik / lik.sum(axis=1, keepdims=True)
 
 
-def _score(model: ExpressionModel, table: FapTable, evidence: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    p = still_posteriors(model, table, evidence)
+def direct_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray | None:
+    """(n, 6) the direct reading's evidence of each row, normalised, where the model reads stills so (None: it does not)."""
+    if evidence != "own" or model.direct_reading is None:
+        return None
+    q = np.exp(model.direct_reading.log_evidence(table.values))
+    return q / q.sum(axis=1, keepdims=True)
+
+
+def untempered(model: ExpressionModel) -> ExpressionModel:
+    """The model's readings at weight 1 and without its direct reading, whose weights are fitted beside the still weight."""
+    return model.replace(evidence_weight=1.0, generic_evidence_weight=None, direct_reading=None)
+
+
+def _score(model: ExpressionModel, table: FapTable, evidence: str):
+    """(labels, P of the expression photos, P of the calm photos, the direct reading's P of both or None)."""
+    p = still_posteriors(untempered(model), table, evidence)
+    q = direct_posteriors(model, table, evidence)
     theta = table.theta_index()
     calm = table.calm_mask()
-    return theta[theta >= 0], p[theta >= 0], p[calm]
+    return theta[theta >= 0], p[theta >= 0], p[calm], None if q is None else (q[theta >= 0], q[calm])
 
 
 # train mode -> (what the own FAP nodes learn on, what the generic FAP nodes learn on: None = the expert prior)
@@ -121,51 +134,72 @@ def training_tables(load, train_mode: str, test: str, train: tuple[str, ...],
 
 
 def cross_set(name: str, fit, load, row: tuple) -> Scores:
-    """Learn on whole sets, score another set."""
+    """Learn on whole sets, score another set (a model with a direct reading: its weights fitted
+    on person-disjoint folds of the training photos, as the build fits them)."""
     kind, test_mode, train_mode, test, train = row
-    model = fit(*training_tables(load, train_mode, test, train))
-    y, p, _ = _score(model, load(test, test_mode).table, reading_nodes(test_mode, train_mode))
-    return Scores(name, y, p, np.zeros((0, 6)), ["calm photos: see the LOSO rows (the still weight is fitted held out there)"])
+    own, generic = training_tables(load, train_mode, test, train)
+    model = fit(own, generic)
+    y, p, _, q = _score(model, load(test, test_mode).table, reading_nodes(test_mode, train_mode))
+    notes = ["calm photos: see the LOSO rows (the still weight is fitted held out there)"]
+    if q is not None:
+        from lab.model.build import held_out_weights
+
+        (a, b, why), _ = held_out_weights(concat(own), None, lambda o, g: fit([o], []), over="+".join(train))
+        p = np.exp(log_product(p, q[0], a, b))
+        notes.append(f"still weight {a:g}, direct reading ** {b:g}: {why}")
+    return Scores(name, y, p, np.zeros((0, 6)), notes)
 
 
 def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
     """For each person of the test set: learn on the set's other people and on the other
     training sets (whole), each measured as the row's train mode says, and score that person's
-    photos of the test mode.  The still weight of each person's probabilities is fitted on
-    every *other* person's held-out probabilities (cross-validated temperature scaling), so no
-    person's own labels set it."""
+    photos of the test mode.  The still weight of each person's probabilities (and the direct
+    reading's exponent, where the model reads stills so) is fitted on every *other* person's
+    held-out probabilities (cross-validated temperature scaling), so no person's own labels set it."""
     kind, test_mode, train_mode, test, train = row
     table = load(test, test_mode).table
     subjects = sorted({s for s in table.performers if s is not None})
     people = np.array(table.performers)
     evidence = reading_nodes(test_mode, train_mode)
-    y, p, calm, who, calm_who = [], [], [], [], []
+    parts: dict[str, list] = {k: [] for k in ("y", "p", "calm", "q", "q_calm", "who", "calm_who")}
     for s in subjects:
         model = fit(*training_tables(load, train_mode, test, train, s))
-        ys, ps, cs = _score(model.replace(evidence_weight=1.0, generic_evidence_weight=None),
-                            table.subset(people == s), evidence)
-        y.append(ys)
-        p.append(ps)
-        calm.append(cs)
-        who += [s] * len(ys)
-        calm_who += [s] * len(cs)
+        ys, ps, cs, qs = _score(model, table.subset(people == s), evidence)
+        for k, v in zip(("y", "p", "calm"), (ys, ps, cs)):
+            parts[k].append(v)
+        if qs is not None:
+            parts["q"].append(qs[0])
+            parts["q_calm"].append(qs[1])
+        parts["who"] += [s] * len(ys)
+        parts["calm_who"] += [s] * len(cs)
         log.info("%s: subject %s done", name, s)
-    y, p, calm = np.concatenate(y), np.concatenate(p), np.concatenate(calm)
-    return _tempered(Scores(name, y, p, calm), subjects, np.array(who), np.array(calm_who))
+    y, p, calm = (np.concatenate(parts[k]) for k in ("y", "p", "calm"))
+    direct = (np.concatenate(parts["q"]), np.concatenate(parts["q_calm"])) if parts["q"] else None
+    return _tempered(Scores(name, y, p, calm), subjects, np.array(parts["who"]), np.array(parts["calm_who"]), direct)
 
 
-def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray) -> Scores:
+def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray,
+              direct: tuple[np.ndarray, np.ndarray] | None = None) -> Scores:
     """Each person's probabilities tempered by the weight the *untempered* probabilities of the
-    others give (so the order of the people does not matter)."""
+    others give (so the order of the people does not matter); with the direct reading's
+    probabilities ``direct`` (expression, calm photos), the pair (still weight, exponent)."""
     p, calm = s.p.copy(), s.calm.copy()
-    weights = []
+    chosen = []
     for person in subjects:
-        w = fit_evidence_weight(s.y[who != person], s.p[who != person], s.calm[calm_who != person])[0]
-        p[who == person] = np.exp(log_tempered(s.p[who == person], w))
-        calm[calm_who == person] = np.exp(log_tempered(s.calm[calm_who == person], w))
-        weights.append(w)
-    return Scores(s.name, s.y, p, calm, s.notes + [f"still weight per person (fitted on the others): "
-                                                   f"{min(weights):g}..{max(weights):g}"])
+        mine, others, calm_mine, calm_others = who == person, who != person, calm_who == person, calm_who != person
+        if direct is None:
+            w = fit_evidence_weight(s.y[others], s.p[others], s.calm[calm_others])[0]
+            p[mine], calm[calm_mine] = np.exp(log_tempered(s.p[mine], w)), np.exp(log_tempered(s.calm[calm_mine], w))
+            chosen.append((w,))
+        else:
+            q, q_calm = direct
+            a, b, _ = fit_product_weights(s.y[others], s.p[others], s.calm[calm_others], q[others], q_calm[calm_others])
+            p[mine] = np.exp(log_product(s.p[mine], q[mine], a, b))
+            calm[calm_mine] = np.exp(log_product(s.calm[calm_mine], q_calm[calm_mine], a, b))
+            chosen.append((a, b))
+    what = "still weight" if direct is None else "(still weight, direct reading's exponent)"
+    spread = ", ".join(f"{min(c):g}..{max(c):g}" for c in zip(*chosen))
+    return Scores(s.name, s.y, p, calm, s.notes + [f"{what} per person (fitted on the others): {spread}"])
 
 
 def format_confusion(m: np.ndarray) -> str:

@@ -10,7 +10,9 @@ Two weights w, both in the model file: a video frame uses the transition's
 ``evidence_weight`` (consecutive frames measure the same face again, so each counts for
 little; learned from the CK+ sequences, `lab.model.dynamics`), a still (`classify`) the
 model's ``evidence_weight`` (a tempered likelihood, because the conditionally independent
-FAP nodes double-count correlated measurements - see `lab.model.evaluate`).  Where the
+FAP nodes double-count correlated measurements - see `lab.model.evaluate`), and a still measured
+against the person's calm face its direct reading too (`ExpressionModel.still_likelihood_many`,
+`protocol.model.direct_reading`; video frames are read by the BN alone).  Where the
 transition has none, a video frame uses the still weight.
 
 Time: `update` takes the frame's timestamp (seconds); the transition decays by the real
@@ -98,8 +100,9 @@ class ExpressionFilter:
         """A still: one step from the initial prior, without touching the filter's state."""
         s = self._transition.stay_over(self._nominal_dt)
         prior = s * self._initial + (1.0 - s) * self._uniform
-        likelihood = self._likelihood(values, evidence, blendshapes)
-        return _bayes(_tempered(likelihood, self.model.still_weight(evidence)), prior)
+        x = self.model.values_vector(values)[None]
+        shapes = None if blendshapes is None else np.asarray(blendshapes)[None]
+        return _bayes(self.model.still_likelihood_many(x, evidence, shapes)[0], prior)
 
     def _stay(self, timestamp_s: float | None) -> float:
         if timestamp_s is None or self._last_time is None:

@@ -36,6 +36,7 @@ import numpy as np
 from protocol.facs import MEASURES
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
+from protocol.model.direct_reading import DirectReading
 from protocol.model.own_estimate import OwnFapEstimate
 from protocol.model.residual import ResidualBasis, ResidualError
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
@@ -66,7 +67,7 @@ class ExpressionModel:
                  residual: ResidualBasis | None = None,
                  generic_thresholds: Mapping[str, tuple[float, float]] | None = None,
                  generic_evidence_weight: float | None = None,
-                 own_estimate: OwnFapEstimate | None = None):
+                 own_estimate: OwnFapEstimate | None = None, direct_reading: DirectReading | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -111,13 +112,11 @@ class ExpressionModel:
             self.synthesis_gain = g  # (n_fap,) FAPU per unit of P(X = true) above neutral
             self.synthesis_gain.setflags(write=False)
         self.provenance = dict(provenance)
-        if residual is not None and not isinstance(residual, ResidualBasis):
-            raise ModelError("residual must be a protocol.model.residual.ResidualBasis or None")
-        self.residual = residual
-        if own_estimate is not None and not isinstance(own_estimate, OwnFapEstimate):
-            raise ModelError("own_estimate must be a protocol.model.own_estimate.OwnFapEstimate or None")
+        self.residual = _optional(residual, ResidualBasis, "residual")
         # generic-measured stills: their FAPs against the person's calm face, estimated (None: not read so)
-        self.own_estimate = own_estimate
+        self.own_estimate = _optional(own_estimate, OwnFapEstimate, "own_estimate")
+        # own-measured stills: their second reading, straight from the FAPs (None: the BN alone)
+        self.direct_reading = _optional(direct_reading, DirectReading, "direct_reading")
 
     # ---- vocabulary -------------------------------------------------------------------
     measure_keys: tuple[str, ...] = MEASURE_KEYS
@@ -149,6 +148,7 @@ class ExpressionModel:
             } | ({} if self.generic_evidence_weight is None else {"generic_weight": self.generic_evidence_weight}),
             "provenance": dict(sorted(self.provenance.items())),
         } | ({} if self.own_estimate is None else {"own_estimate": self.own_estimate.json_object()}) | (
+            {} if self.direct_reading is None else {"direct_reading": self.direct_reading.json_object()}) | (
             {} if self.synthesis_gain is None else {"synthesis": {
             "map": "calibrated_linear",
             "gain": {k: float(g) for k, g in zip(MEASURE_KEYS, self.synthesis_gain)},
@@ -208,8 +208,10 @@ class ExpressionModel:
                                            for k, v in meta.get("generic_thresholds", meta["thresholds"]).items()},
                        generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"),
                        own_estimate=(OwnFapEstimate.from_json(meta["own_estimate"]) if "own_estimate" in meta
-                                     else None))
-        except ValueError as exc:  # OwnEstimateError among them
+                                     else None),
+                       direct_reading=(DirectReading.from_json(meta["direct_reading"]) if "direct_reading" in meta
+                                       else None))
+        except ValueError as exc:  # OwnEstimateError and DirectReadingError among them
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
             raise ModelError(f"{js}: missing field {exc}") from None
@@ -226,7 +228,8 @@ class ExpressionModel:
                     residual=self.residual,
                     generic_thresholds=(None if self.generic_thresholds is self.thresholds
                                         else dict(zip(MEASURE_KEYS, map(tuple, self.generic_thresholds)))),
-                    generic_evidence_weight=self.generic_evidence_weight, own_estimate=self.own_estimate)
+                    generic_evidence_weight=self.generic_evidence_weight, own_estimate=self.own_estimate,
+                    direct_reading=self.direct_reading)
         if "cpts" in changes and "synthesis_gain" not in changes:
             # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
             # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
@@ -295,11 +298,30 @@ class ExpressionModel:
             lik = lik * compiled.soft_likelihood_many(q, "own")
         return lik
 
+    def still_likelihood_many(self, values: np.ndarray, evidence: str = "own",
+                              blendshapes: np.ndarray | None = None) -> np.ndarray:
+        """(n, 6) what each still says of Theta, up to a factor per row: the BN's likelihood
+        (`likelihood_many`) tempered by the still weight, times, for a still measured against the
+        person's calm face, its direct reading ** its exponent (`protocol.model.direct_reading`)."""
+        lik = self.likelihood_many(values, evidence, blendshapes)
+        top = lik.max(axis=1, keepdims=True)
+        lik = (lik / np.where(top > 0, top, 1.0)) ** self.still_weight(evidence)
+        if evidence == "own" and self.direct_reading is not None:
+            lp = self.direct_reading.exponent * self.direct_reading.log_evidence(values)
+            lik = lik * np.exp(lp - lp.max(axis=1, keepdims=True))
+        return lik
+
     def still_weight(self, evidence: str = "own") -> float:
         """The tempering of a still's likelihood measured against `evidence`."""
         if evidence == "generic" and self.generic_evidence_weight is not None:
             return self.generic_evidence_weight
         return self.evidence_weight
+
+
+def _optional(part, cls: type, name: str):
+    if part is not None and not isinstance(part, cls):
+        raise ModelError(f"{name} must be a {cls.__module__}.{cls.__name__} or None")
+    return part
 
 
 def _cut_points(thresholds: Mapping[str, tuple[float, float]]) -> np.ndarray:

@@ -25,6 +25,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy.special import ndtr
 
+from protocol.model.arrays import finite_array
 from protocol.model.structure import MEASURE_KEYS
 
 
@@ -86,8 +87,4 @@ class OwnFapEstimate:
 
 
 def _array(a, shape: tuple[int, ...], name: str) -> np.ndarray:
-    a = np.asarray(a, dtype=np.float64)
-    if a.shape != shape or not np.all(np.isfinite(a)):
-        raise OwnEstimateError(f"own estimate: {name} must be {shape} finite numbers, got shape {a.shape}")
-    a.setflags(write=False)
-    return a
+    return finite_array(a, shape, f"own estimate: {name}", OwnEstimateError)

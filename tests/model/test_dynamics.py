@@ -118,8 +118,8 @@ def test_video_frames_and_stills_use_their_own_evidence_weight(model):
     P(e | Theta) ** w_still; a model without a frame weight uses the still weight for both."""
     apex = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
     lik = model.compiled.likelihood(model.discretize(apex))
-    for w_frame in (None, 0.05):
-        m = model.replace(frame_evidence_weight=w_frame, stay=0.0)
+    for w_frame in (None, 0.05):  # the BN alone (a still's direct reading: tests/model/test_direct_reading.py)
+        m = model.replace(frame_evidence_weight=w_frame, stay=0.0, direct_reading=None)
         w = m.evidence_weight if w_frame is None else w_frame
         want = (lik / lik.max()) ** w
         np.testing.assert_allclose(ExpressionFilter(m).update(apex), want / want.sum(), rtol=1e-12)

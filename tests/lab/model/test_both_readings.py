@@ -16,31 +16,31 @@ def readings(informative: str, n_people=4, per_person=30, seed=0):
     good[np.arange(n), y] = np.log(0.9)
     noise = np.log(rng.dirichlet(np.ones(6), n))
     r = {"y": y, "who": np.repeat([f"p{i}" for i in range(n_people)], per_person)}
-    r["own"], r["generic"] = (good, noise) if informative == "own" else (noise, good)
+    r["first"], r["second"] = (good, noise) if informative == "first" else (noise, good)
     return r
 
 
 def test_combined_is_a_normalised_weighted_product():
-    r = readings("own")
+    r = readings("first")
     sel = np.ones(len(r["y"]), bool)
     lp = combined(r, 0.5, 0.25, sel)
     np.testing.assert_allclose(np.exp(lp).sum(axis=1), 1.0)
-    want = np.exp(0.5 * r["own"] + 0.25 * r["generic"])
+    want = np.exp(0.5 * r["first"] + 0.25 * r["second"])
     np.testing.assert_allclose(np.exp(lp), want / want.sum(axis=1, keepdims=True))
 
 
 def test_the_held_out_weights_follow_the_reading_that_knows():
     grid = [ab for ab in itertools.product(WEIGHTS, WEIGHTS) if ab != (0.0, 0.0)]
-    for informative in ("own", "generic"):
+    for informative in ("first", "second"):
         r = readings(informative)
         logp, chosen = held_out_combination(r, grid)
         assert (logp.argmax(axis=1) == r["y"]).mean() == 1.0
         a, b = zip(*chosen)
-        assert (min(a) > max(b)) if informative == "own" else (min(b) > max(a))
+        assert (min(a) > max(b)) if informative == "first" else (min(b) > max(a))
 
 
 def test_calm_photos_score_against_the_uniform():
-    r = readings("own")
+    r = readings("first")
     r["y"] = np.full(len(r["y"]), -1)  # all calm: the best weights are the ones that flatten P most
     sel = np.ones(len(r["y"]), bool)
     assert log_score(r, 0.05, 0.0, sel) > log_score(r, 1.0, 0.0, sel)

@@ -27,15 +27,34 @@ def _photos(model, rng, calm_face: str | None, people=10):
 
 def test_calm_photos_that_read_sure_lower_the_still_weight(model):
     def fit(own, generic):  # the recipe's stand-in: the committed model, whatever the folds hold
-        return model
+        return model.replace(direct_reading=None)  # the still weight alone (the pair: test_direct_reading)
 
     rng = np.random.default_rng(5)
     plain = _photos(model, rng, None)
-    (w_own, why_own), (w_gen, _) = held_out_weights(plain, plain, fit)
+    (w_own, _, why_own), (w_gen, _) = held_out_weights(plain, plain, fit)
     rng = np.random.default_rng(5)
     with_calm = _photos(model, rng, "disgust")  # its apex reads sure by both readings
-    (w_own_calm, why_calm), (w_gen_calm, _) = held_out_weights(with_calm, with_calm, fit)
+    (w_own_calm, _, why_calm), (w_gen_calm, _) = held_out_weights(with_calm, with_calm, fit)
     assert {w_own, w_gen, w_own_calm, w_gen_calm} <= set(WEIGHTS.tolist())
     assert w_own_calm < w_own and w_gen_calm < w_gen
     assert "60 expression photos, the uniform on 0 calm" in why_own
     assert "60 expression photos, the uniform on 10 calm" in why_calm
+
+
+def test_a_model_with_a_direct_reading_gets_its_exponent_with_the_still_weight(model):
+    from lab.model.build import with_still_weights
+    from lab.model.direct_reading import learn_direct_reading
+
+    rng = np.random.default_rng(6)
+    photos = _photos(model, rng, "disgust")
+    reading = learn_direct_reading(photos)
+
+    def fit(own, generic):
+        return model.replace(direct_reading=reading)
+
+    own_weights, generic_weights = held_out_weights(photos, None, fit)
+    a, b, why = own_weights
+    assert generic_weights is None and a in WEIGHTS.tolist() and b is not None and "exponent" in why
+    shipped = with_still_weights(fit(photos, None), own_weights, None)
+    assert shipped.evidence_weight == a and shipped.direct_reading.exponent == b
+    assert shipped.generic_evidence_weight == model.generic_evidence_weight

@@ -1,0 +1,64 @@
+"""lab.model.direct_reading and the weights fitted with it: learned on labelled photos, calm ones read near uniform."""
+
+import numpy as np
+
+from lab.model.data import FapTable
+from lab.model.direct_reading import learn_direct_reading, targets
+from lab.model.evaluate import DIRECT_WEIGHTS, WEIGHTS, fit_product_weights
+from protocol.model.structure import MEASURE_KEYS
+from protocol.vocabulary import EXPRESSIONS
+
+
+def _photos(rng, people=("a", "b", "c"), per_person=12, calm=4):
+    """Each expression a bump on one measured FAP of its own; calm photos at rest; FAP 41 never measured."""
+    n_fap = len(MEASURE_KEYS)
+    rows, labels, who = [], [], []
+    for p in people:
+        for i in range(per_person + calm):
+            v = rng.normal(0, 3.0, n_fap)
+            v[MEASURE_KEYS.index("41")] = np.nan
+            if i < per_person:
+                v[i % 6] += 40.0
+            rows.append(v)
+            labels.append(EXPRESSIONS[i % 6] if i < per_person else "neutral")
+            who.append(p)
+    return FapTable(np.array(rows), labels, who, [f"x{i}" for i in range(len(rows))])
+
+
+def test_targets_are_the_soft_labels_normalised_and_the_uniform_for_calm_photos(rng):
+    t = _photos(rng, people=("a",), per_person=6, calm=2)
+    soft = np.zeros((len(t), 6))
+    soft[:6] = 2 * np.eye(6) + 1.0  # unnormalised shares
+    t = FapTable(t.values, t.labels[:-1] + [None], t.performers, t.sources, soft)  # the last row unlabelled
+    rows, target = targets(t)
+    assert rows.tolist() == [True] * 7 + [False]
+    np.testing.assert_allclose(target.sum(axis=1), 1.0)
+    np.testing.assert_allclose(target[0], (2 * np.eye(6)[0] + 1.0) / 8.0)
+    np.testing.assert_allclose(target[6], np.full(6, 1 / 6))
+
+
+def test_the_learned_reading_names_expressions_and_reads_calm_faces_near_uniform(rng):
+    train, test = _photos(rng), _photos(rng, people=("d",))
+    r = learn_direct_reading(train)
+    assert "41" not in r.keys and len(r.keys) == len(MEASURE_KEYS) - 1
+    p = np.exp(r.log_posteriors(test.values))
+    theta = test.theta_index()
+    assert np.mean(p[theta >= 0].argmax(axis=1) == theta[theta >= 0]) >= 11 / 12
+    assert p[test.calm_mask()].max(axis=1).mean() < 0.5 < p[theta >= 0].max(axis=1).mean()
+
+
+def _posteriors(rng, y, sure):
+    p = rng.dirichlet(np.ones(6), len(y))
+    if sure:
+        p = 0.2 * p
+        p[np.arange(len(y)), y] += 0.8
+    return p
+
+
+def test_the_exponent_follows_the_reading_that_knows(rng):
+    y = rng.integers(0, 6, 200)
+    calm = np.full((0, 6), 1 / 6)
+    for bn_knows in (True, False):
+        a, b, _ = fit_product_weights(y, _posteriors(rng, y, bn_knows), calm, _posteriors(rng, y, not bn_knows), calm)
+        assert a in WEIGHTS and b in DIRECT_WEIGHTS
+        assert (b == 0.0) if bn_knows else (b > 0.5 and a <= 0.1)

@@ -1,0 +1,110 @@
+"""protocol.model.direct_reading and how a still is read with it: the BN's likelihood ** a times the reading ** b,
+own-measured stills only; video frames and generic stills as before."""
+
+import numpy as np
+import pytest
+
+from protocol.model import ExpressionFilter
+from protocol.model.direct_reading import DirectReading, DirectReadingError
+from protocol.model.model import ExpressionModel, ModelError
+from protocol.model.structure import MEASURE_KEYS
+from tests.model.test_dynamics import apex_values
+
+KEYS = ("3", "53", "59", "31")
+
+
+def _reading(exponent=1.0, favour=0):
+    """A reading whose P rises with FAP 3 toward expression `favour`."""
+    weights = np.zeros((len(KEYS) + 1, 6))
+    weights[0, favour] = 2.0
+    return DirectReading(KEYS, np.zeros(len(KEYS)), np.full(len(KEYS), 10.0), weights, exponent, "test")
+
+
+def _values(**faps):
+    x = np.full(len(MEASURE_KEYS), np.nan)
+    for k, v in faps.items():
+        x[MEASURE_KEYS.index(k.lstrip("f"))] = v
+    return x
+
+
+def test_the_reading_is_a_softmax_of_the_standardised_faps_and_an_unobserved_fap_adds_nothing():
+    r = _reading()
+    lp = r.log_posteriors(_values(f3=20.0))[0]
+    want = np.zeros(6)
+    want[0] = 2.0 * 20.0 / 10.0
+    np.testing.assert_allclose(lp, want - np.log(np.exp(want).sum()))
+    np.testing.assert_allclose(r.log_posteriors(_values())[0], np.log(np.full(6, 1 / 6)))  # all unobserved: uniform
+
+
+def test_the_intercept_is_no_evidence_a_still_with_nothing_observed_reads_as_the_bn_alone(model):
+    weights = _reading().weights.copy()
+    weights[-1] = [3.0, 0, 0, 0, 0, -1.0]  # a training set's class balance
+    r = DirectReading(KEYS, np.zeros(len(KEYS)), np.full(len(KEYS), 10.0), weights, 1.0)
+    assert np.ptp(r.log_posteriors(_values())[0]) > 1.0
+    np.testing.assert_allclose(np.ptp(r.log_evidence(_values())[0]), 0.0, atol=1e-12)
+    ev = r.log_evidence(_values(f3=20.0))[0]
+    np.testing.assert_allclose(ev - ev[1], [2.0 * 20.0 / 10.0, 0, 0, 0, 0, 0], atol=1e-12)  # the slope's, not the bias's
+    m = model.replace(direct_reading=r)
+    np.testing.assert_allclose(ExpressionFilter(m).classify({}), np.full(6, 1 / 6), atol=1e-12)
+
+
+def test_json_round_trip_and_malformed_readings_are_refused():
+    r = _reading(0.7)
+    back = DirectReading.from_json(r.json_object())
+    assert back.keys == r.keys and back.exponent == 0.7
+    np.testing.assert_array_equal(back.weights, r.weights)
+    bad = r.json_object()
+    bad["weights"] = bad["weights"][:-1]
+    with pytest.raises(DirectReadingError, match="weights"):
+        DirectReading.from_json(bad)
+    with pytest.raises(DirectReadingError, match="keys"):
+        DirectReading(("99",), [0.0], [1.0], np.zeros((2, 6)), 1.0)
+    with pytest.raises(DirectReadingError, match="exponent"):
+        r.replace(exponent=-1.0)
+    with pytest.raises(DirectReadingError, match="malformed"):
+        DirectReading.from_json({"keys": KEYS})
+
+
+def test_a_model_file_keeps_its_reading_and_the_fingerprint_covers_it(model, tmp_path):
+    with_reading = model.replace(direct_reading=_reading(0.5))
+    with_reading.save(tmp_path)
+    loaded = ExpressionModel.load(tmp_path)
+    assert loaded.direct_reading.exponent == 0.5 and loaded.fingerprint == with_reading.fingerprint
+    assert model.replace(direct_reading=_reading(0.6)).fingerprint != with_reading.fingerprint
+    assert model.replace(direct_reading=None).fingerprint != with_reading.fingerprint
+    (tmp_path / "expression_model.json").write_text(
+        (tmp_path / "expression_model.json").read_text().replace('"exponent": 0.5', '"exponent": -0.5'))
+    with pytest.raises(ModelError, match="exponent"):
+        ExpressionModel.load(tmp_path)
+
+
+def test_an_own_still_is_the_bn_tempered_times_the_reading_to_its_exponent(model):
+    bn = model.replace(direct_reading=None)
+    with_reading = model.replace(direct_reading=_reading(0.8, favour=5))
+    values = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
+    values["3"] = 30.0
+    p_bn = ExpressionFilter(bn).classify(values)
+    q = np.exp(with_reading.direct_reading.log_evidence(bn.values_vector(values)))[0]
+    want = p_bn * q ** 0.8
+    np.testing.assert_allclose(ExpressionFilter(with_reading).classify(values), want / want.sum(), rtol=1e-9)
+
+
+def test_video_frames_and_generic_stills_are_read_by_the_bn_alone(model):
+    bn = model.replace(direct_reading=None)
+    with_reading = model.replace(direct_reading=_reading(2.0, favour=5))
+    values = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
+    values["3"] = 30.0  # what the reading reads as surprise
+    a, b = ExpressionFilter(bn), ExpressionFilter(with_reading)
+    for t in range(5):
+        np.testing.assert_array_equal(a.update(values, t / 30), b.update(values, t / 30))
+    np.testing.assert_array_equal(ExpressionFilter(bn).classify(values, "generic"),
+                                  ExpressionFilter(with_reading).classify(values, "generic"))
+    assert ExpressionFilter(with_reading).classify(values)[5] > ExpressionFilter(bn).classify(values)[5]
+
+
+def test_the_committed_model_reads_own_stills_both_ways(model):
+    """What the build fitted is what ships: a reading with a positive exponent over the measured FAPs."""
+    r = model.direct_reading
+    assert r is not None and r.exponent > 0 and set(r.keys) <= set(MEASURE_KEYS)
+    assert "41" not in r.keys  # the cheeks are never measured: no column for them
+    assert "direct_reading" in model.provenance
