@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.data import DataError, FapTable
-from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
 from lab.model.direct_reading import learn_direct_reading
+from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
 from lab.model.discriminative import refine_on
 from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
 from lab.model.own_estimate import learn_own_estimate

@@ -7,8 +7,9 @@ A model is two files side by side (three with a residual basis):
 * ``expression_model.json`` - what BIF cannot hold: the low/middle/high cut points per FAP
   (in FAPU), f_max per FAP per expression (Eq. 11, FAPU), the DBN transition
   P(Theta_t | Theta_t-1) (`protocol.model.transition`), the synthesis gain per FAP measure
-  (Eq. 11's calibration, `protocol.model.synthesis`; absent: derived from f_max), and a
-  provenance note per group of numbers;
+  (Eq. 11's calibration, `protocol.model.synthesis`; absent: derived from f_max), the generic
+  stills' own-neutral estimate and the own stills' direct reading (`protocol.model.own_estimate`,
+  `protocol.model.direct_reading`; absent: not read so), and a provenance note per group of numbers;
 * ``residual_basis.json`` (optional) - the learned part of the residual layer
   (`protocol.model.residual`); a model without it still serves 9-byte and layered sessions
   (the layer's components are then never sent).
