@@ -74,12 +74,14 @@ class Fit:
             n += len(q)
         return total / max(n, 1)
 
-    def fit(self, idx, direct: bool) -> tuple[tuple[float, float, float], float]:
+    def fit(self, idx, direct: bool, held: tuple[float, float] | None = None) -> tuple[tuple[float, float, float], float]:
+        """(stay, frame weight, exponent) minimising the KL on `idx`; ``held``: (stay, weight) fixed, the exponent alone free."""
         def make(u):
-            return _sigmoid(u[0]), max(_sigmoid(u[1]), 1e-3), math.exp(u[2]) if direct else 0.0
+            stay, weight = held if held is not None else (_sigmoid(u[0]), max(_sigmoid(u[1]), 1e-3))
+            return stay, weight, math.exp(u[2]) if direct else 0.0
         loss = lambda u: self.kl(make(u), idx)  # noqa: E731
-        grid = [(_logit(s), _logit(w), math.log(b)) for s in START_STAYS for w in START_WEIGHTS
-                for b in (START_EXPONENTS if direct else (1.0,))]
+        grid = [(_logit(s), _logit(w), math.log(b)) for s in (START_STAYS if held is None else (0.5,))
+                for w in (START_WEIGHTS if held is None else (0.5,)) for b in (START_EXPONENTS if direct else (1.0,))]
         res = minimize(loss, np.asarray(min(grid, key=loss)), method="Nelder-Mead",
                        options={"xatol": 1e-3, "fatol": 1e-5, "maxiter": 300})
         return make(res.x), float(res.fun)
@@ -96,15 +98,17 @@ def report(f: Fit, clips: list[Path]) -> list[str]:
     synth = FapSynthesizer(f.model)
     read = [Clip(c, synth) for c in clips]
     every, out = list(range(len(f.seqs))), []
-    for direct in (False, True):
-        params, loss = f.fit(every, direct)
+    held = (f.model.transition.stay, f.model.transition.evidence_weight)
+    for name, direct, hold in (("BN alone", False, None), ("BN and direct reading", True, None),
+                               ("the BN's stay and weight held, the exponent fitted", True, held)):
+        params, loss = f.fit(every, direct, hold)
         hits, kl_n = 0, []
         for subject in sorted({s.subject for s in f.seqs}):
             test = [i for i in every if f.seqs[i].subject == subject]
-            p, _ = f.fit([i for i in every if i not in test], direct)
+            p, _ = f.fit([i for i in every if i not in test], direct, hold)
             hits += f.apex_hits(p, test)
             kl_n.append((f.kl(p, test), sum(len(f.targets[i]) for i in test)))
-        line = (f"{'BN and direct reading' if direct else 'BN alone'}: (stay, frame weight, exponent) "
+        line = (f"{name}: (stay, frame weight, exponent) "
                 f"{tuple(round(x, 4) for x in params)}; in-sample KL {loss:.3f}, apex {f.apex_hits(params, every)}/"
                 f"{len(every)}; LOSO KL {sum(k * n for k, n in kl_n) / sum(n for _, n in kl_n):.3f}, apex {hits}/{len(every)}")
         if read:
