@@ -55,8 +55,13 @@ def standardised(x: np.ndarray, xt: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     """Training rows `x` and test rows `xt`, each column standardised on `x` (`standardisation`;
     NaN -> the training mean, i.e. 0), the test rows with a bias column."""
     keep, mean, sd = standardisation(x)
-    z, zt = ((np.where(np.isnan(v[:, keep]), mean, v[:, keep]) - mean) / sd for v in (x, xt))
-    return z, np.hstack([zt, np.ones((len(zt), 1))])
+    zt = standardise(xt, keep, mean, sd)
+    return standardise(x, keep, mean, sd), np.hstack([zt, np.ones((len(zt), 1))])
+
+
+def standardise(v: np.ndarray, keep: np.ndarray, mean: np.ndarray, sd: np.ndarray) -> np.ndarray:
+    """Rows `v` on a `standardisation`'s columns and scale (NaN -> 0, the training mean)."""
+    return (np.where(np.isnan(v[:, keep]), mean, v[:, keep]) - mean) / sd
 
 
 def fit_predict(train: FapTable, test: FapTable, c: float = 0.1) -> tuple[np.ndarray, np.ndarray]:

@@ -23,8 +23,10 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.special import log_softmax
 
 from lab.model.data import FapTable
+from lab.model.evaluate import mean_log_score
 from lab.model.heldout import SETS, recipe, still_posteriors, training_tables, untempered
 from protocol.vocabulary import EXPRESSIONS
 
@@ -67,15 +69,13 @@ def held_out_readings(test: str, load, fit) -> dict[str, np.ndarray]:
 
 def combined(r: dict[str, np.ndarray], a: float, b: float, sel: np.ndarray) -> np.ndarray:
     """log P of the rows `sel`, proportional to P_first ** a * P_second ** b."""
-    z = a * r["first"][sel] + b * r["second"][sel]
-    z -= z.max(axis=1, keepdims=True)
-    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+    return log_softmax(a * r["first"][sel] + b * r["second"][sel], axis=1)
 
 
 def log_score(r: dict[str, np.ndarray], a: float, b: float, sel: np.ndarray) -> float:
+    """`lab.model.evaluate.mean_log_score` of the rows `sel` (label -1: a calm photo)."""
     lp, y = combined(r, a, b, sel), r["y"][sel]
-    expr = y >= 0
-    return float((lp[expr][np.arange(expr.sum()), y[expr]].sum() + lp[~expr].mean(axis=1).sum()) / len(y))
+    return mean_log_score(y[y >= 0], lp[y >= 0], lp[y < 0])
 
 
 def held_out_combination(r: dict[str, np.ndarray], grid) -> tuple[np.ndarray, set]:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.model.baseline import softmax_regression, standardisation, standardised
+from lab.model.baseline import softmax_regression, standardisation, standardise
 from lab.model.data import FapTable
 from protocol.model.direct_reading import DirectReading
 from protocol.model.structure import MEASURE_KEYS
@@ -49,14 +49,18 @@ def targets(table: FapTable) -> tuple[np.ndarray, np.ndarray]:
     return rows, out[rows]
 
 
+def fit_regression(table: FapTable, x: np.ndarray):
+    """(kept columns, mean, sd, (d + 1, 6) weights) of the regression on `table`'s photos, whose
+    inputs are the rows of `x` (columns never measured there left out; `targets`)."""
+    rows, target = targets(table)
+    keep, mean, sd = standardisation(x[rows])
+    return keep, mean, sd, softmax_regression(standardise(x[rows], keep, mean, sd), target, C)
+
+
 def learn_direct_reading(own: FapTable, exponent: float = 1.0) -> DirectReading:
-    """The reading learned on `own`'s photos (columns never measured there left out)."""
-    rows, target = targets(own)
-    x = own.values[rows]
-    z, _ = standardised(x, x[:0])
-    keep, mean, sd = standardisation(x)
-    return DirectReading([k for k, used in zip(MEASURE_KEYS, keep) if used], mean, sd,
-                         softmax_regression(z, target, C), exponent, DOC)
+    """The reading learned on `own`'s photos."""
+    keep, mean, sd, weights = fit_regression(own, own.values)
+    return DirectReading([k for k, used in zip(MEASURE_KEYS, keep) if used], mean, sd, weights, exponent, DOC)
 
 
 def add_to(model, own: FapTable, strength: float, iterations: int):

@@ -16,6 +16,7 @@ import logging
 import sys
 
 import numpy as np
+from scipy.special import log_softmax
 
 from lab.model.data import DataError, FapTable
 from lab.model.learn import PRIOR_STRENGTH, learn, load_table
@@ -71,9 +72,14 @@ WEIGHTS = np.round(np.arange(0.05, 1.001, 0.05), 2)
 
 def log_tempered(post: np.ndarray, w: float) -> np.ndarray:
     """log of the (n, 6) posteriors `post` tempered by the evidence weight w (uniform prior)."""
-    z = w * np.log(np.clip(post, 1e-300, None))
-    z -= z.max(axis=1, keepdims=True)
-    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+    return log_softmax(w * np.log(np.clip(post, 1e-300, None)), axis=1)
+
+
+def mean_log_score(y: np.ndarray, log_p: np.ndarray, log_calm: np.ndarray) -> float:
+    """The still weights' objective, one term per photo: log P(label) of the expression photos
+    (`log_p`, labels `y`) and, for the calm ones (`log_calm`), the mean over Theta of log P (the
+    uniform's score: neutral on the wire)."""
+    return float((log_p[np.arange(len(y)), y].sum() + log_calm.mean(axis=1).sum()) / (len(y) + len(log_calm)))
 
 
 def fit_evidence_weight(y: np.ndarray, post: np.ndarray,
@@ -89,8 +95,7 @@ def fit_evidence_weight(y: np.ndarray, post: np.ndarray,
     w.  Returns (w, mean log score at w, at w = 1)."""
     calm = np.zeros((0, 6)) if calm is None else calm
     def score(w):
-        total = log_tempered(post, w)[np.arange(len(y)), y].sum() + log_tempered(calm, w).mean(axis=1).sum()
-        return float(total / (len(y) + len(calm)))
+        return mean_log_score(y, log_tempered(post, w), log_tempered(calm, w))
     scores = [score(w) for w in WEIGHTS]
     best = int(np.argmax(scores))
     return float(WEIGHTS[best]), scores[best], score(1.0)
@@ -102,9 +107,7 @@ DIRECT_WEIGHTS = np.round(np.arange(0.0, 2.001, 0.1), 2)  # the direct reading's
 def log_product(post: np.ndarray, direct: np.ndarray, a: float, b: float) -> np.ndarray:
     """log of P proportional to post ** a * direct ** b, row by row (a still read by the BN and by
     its direct reading, `protocol.model.direct_reading`)."""
-    z = a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None))
-    z -= z.max(axis=1, keepdims=True)
-    return z - np.log(np.exp(z).sum(axis=1, keepdims=True))
+    return log_softmax(a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None)), axis=1)
 
 
 def fit_product_weights(y: np.ndarray, post: np.ndarray, calm: np.ndarray, direct: np.ndarray,
@@ -113,11 +116,8 @@ def fit_product_weights(y: np.ndarray, post: np.ndarray, calm: np.ndarray, direc
     reading's exponent b in DIRECT_WEIGHTS maximising the same mean log score (P(label) of the
     expression photos, the uniform's score on the calm ones).  Unlike a alone, the pair sets the
     arg max (how much each reading decides).  Returns (a, b, mean log score at (a, b))."""
-    n = len(y) + len(calm)
-
     def score(a, b):
-        lp, lc = log_product(post, direct, a, b), log_product(calm, direct_calm, a, b)
-        return float((lp[np.arange(len(y)), y].sum() + lc.mean(axis=1).sum()) / n)
+        return mean_log_score(y, log_product(post, direct, a, b), log_product(calm, direct_calm, a, b))
     best = max(((score(a, b), a, b) for a in WEIGHTS for b in DIRECT_WEIGHTS))
     return float(best[1]), float(best[2]), best[0]
 

@@ -23,15 +23,15 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+from scipy.special import softmax
 
-from lab.model.baseline import softmax_regression, standardised
+from lab.model.baseline import standardise
 from lab.model.both_readings import WEIGHTS, combined, format_row, held_out
 from lab.model.data import FapTable
-from lab.model.direct_reading import targets
+from lab.model.direct_reading import fit_regression
 from lab.model.heldout import SETS, concat, recipe, still_posteriors, training_tables, untempered
 from lab.model.own_estimate import BLENDSHAPES
 
-C = 0.1  # the baseline's regularisation, not searched
 REGRESSION_WEIGHTS = np.round(np.arange(0.0, 2.0001, 0.1), 2)
 CROSS = (("ckplus", ("tcce",)), ("tcce", ("ckplus",)), ("yale", ("tcce", "ckplus")))
 CROSS_WEIGHTS = ((0.2, 0.5), (0.2, 1.0), (0.3, 0.7))  # the range the within-set rows choose
@@ -44,12 +44,9 @@ def columns(table: FapTable, evidence: str) -> np.ndarray:
 
 def regression_posteriors(train: FapTable, test: FapTable, evidence: str) -> np.ndarray:
     """(n, 6) P(Theta) of `test`'s rows from a regression learned on `train`."""
-    rows, target = targets(train)
-    z, zt = standardised(columns(train, evidence)[rows], columns(test, evidence))
-    w = softmax_regression(z, target, C)
-    s = zt @ w - w[-1]  # evidence beyond the intercept, as the direct reading reads it (`DirectReading.log_evidence`)
-    p = np.exp(s - s.max(axis=1, keepdims=True))
-    return p / p.sum(axis=1, keepdims=True)
+    keep, mean, sd, w = fit_regression(train, columns(train, evidence))
+    # evidence beyond the intercept, as the direct reading reads it (`DirectReading.log_evidence`)
+    return softmax(standardise(columns(test, evidence), keep, mean, sd) @ w[:-1], axis=1)
 
 
 def rows_of(load, name: str, evidence: str) -> FapTable:
