@@ -11,8 +11,8 @@
    generic FAP nodes under that hidden layer (`lab.model.learn.learn_generic`).
 3. The two still-photo evidence weights: temperature scaling (`lab.model.evaluate.fit_evidence_weight`)
    of held-out probabilities of expression and calm photos, FOLDS folds of whole people over all
-   sets, each mode on its own nodes; for the own stills together with the exponent of their
-   direct reading (`lab.model.direct_reading`, `lab.model.evaluate.fit_product_weights`).
+   sets, each mode on its own nodes, together with the exponent of its direct reading
+   (`lab.model.direct_reading`, `lab.model.evaluate.fit_product_weights`).
 4. The DBN transition and the synthesis gains from the CK+ sequences (`lab.model.dynamics`).
 
 Without the data (``--prior``): the expert prior alone.
@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.data import DataError, FapTable
-from lab.model.direct_reading import learn_direct_reading
+from lab.model.direct_reading import learn_direct_reading, learn_generic_direct_reading
 from lab.model.discriminative import ALPHA as DISCRIMINATIVE_ALPHA
 from lab.model.discriminative import refine_on
 from lab.model.learn import PRIOR_STRENGTH, learn, learn_generic
@@ -52,8 +52,9 @@ def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *
     / ``generic_alpha``: the discriminative refinement of the own nodes and hidden layer (None: off,
     measured and not adopted, `lab.model.trials`) / of the generic nodes (None: EM alone);
     ``own_estimate``: learn the generic stills' second reading (`lab.model.own_estimate`; False: the
-    generic FAP nodes alone read them); ``direct``: learn the own stills' direct reading
-    (`lab.model.direct_reading`; its exponent is fitted with the still weights, `held_out_weights`)."""
+    generic FAP nodes alone read them); ``direct``: learn the stills' direct readings
+    (`lab.model.direct_reading`, the generic one beside the own estimate, whose blendshapes it reads;
+    their exponents are fitted with the still weights, `held_out_weights`)."""
     model = learn(own, start, iterations=iterations, strength=strength, source_note=NOTE.format("own"))[0]
     if own_alpha is not None:
         model = refine_on(model, own, alpha=own_alpha)
@@ -62,6 +63,8 @@ def fit_model(own: FapTable, generic: FapTable | None, start: ExpressionModel, *
                               source_note=NOTE.format("generic"), discriminative_alpha=generic_alpha)
         if own_estimate:
             model = model.replace(own_estimate=learn_own_estimate(own, generic))
+        if own_estimate and direct:
+            model = model.replace(generic_direct_reading=learn_generic_direct_reading(generic))
     if direct:
         model = model.replace(direct_reading=learn_direct_reading(own))
     return model
@@ -77,15 +80,15 @@ def person_folds(own: list[str], generic: list[str], folds: int) -> dict[str, in
 
 def held_out_weights(own: FapTable, generic: FapTable | None, fit, folds: int = FOLDS, over: str = ", ".join(SETS)):
     """The still weights, fitted on held-out probabilities of `folds` person-disjoint folds
-    (expression and calm photos, `lab.model.evaluate`): ((a, b, provenance) of the own stills:
-    the still weight and the direct reading's exponent, b None where the model has no direct
-    reading; (weight, provenance) of the generic stills, None without `generic`).  ``over``: the sets
-    the photos are of, for the provenance."""
+    (expression and calm photos, `lab.model.evaluate`): (a, b, provenance) of the own stills and of
+    the generic ones (None without `generic`): the still weight and the direct reading's exponent,
+    b None where the model has no such reading.  ``over``: the sets the photos are of, for the
+    provenance."""
     from lab.model.heldout import direct_posteriors, still_posteriors, untempered
 
     fold_of = person_folds(own.performers, [] if generic is None else generic.performers, folds)
     tables = {"own": own} if generic is None else {"own": own, "generic": generic}
-    held = {m: {"y": [], "p": [], "calm": [], "q": [], "q_calm": []} for m in tables}
+    held = {m: {"y": [], "p": [], "calm": [], "q": [], "q_calm": [], "c": [], "c_calm": []} for m in tables}
     for k in range(folds):
         split = {m: np.array([fold_of[p] == k for p in t.performers]) for m, t in tables.items()}
         model = fit(own.subset(~split["own"]), None if generic is None else generic.subset(~split["generic"]))
@@ -94,14 +97,13 @@ def held_out_weights(own: FapTable, generic: FapTable | None, fit, folds: int = 
             theta, p = test.theta_index(), still_posteriors(untempered(model), test, mode)
             for key, rows in (("y", theta[theta >= 0]), ("p", p[theta >= 0]), ("calm", p[test.calm_mask()])):
                 held[mode][key].append(rows)
-            q = direct_posteriors(model, test, mode)
-            if q is not None:
-                held[mode]["q"].append(q[theta >= 0])
-                held[mode]["q_calm"].append(q[test.calm_mask()])
-    if generic is None:
-        return _fitted_weights(held["own"], "own", folds, over), None
-    w, _, why = _fitted_weights(held["generic"], "generic", folds, over)
-    return _fitted_weights(held["own"], "own", folds, over), (w, why)
+            direct = direct_posteriors(model, test, mode)
+            for q, (key, key_calm) in zip(direct or (), (("q", "q_calm"), ("c", "c_calm"))):
+                if q is not None:
+                    held[mode][key].append(q[theta >= 0])
+                    held[mode][key_calm].append(q[test.calm_mask()])
+    return _fitted_weights(held["own"], "own", folds, over), (
+        None if generic is None else _fitted_weights(held["generic"], "generic", folds, over))
 
 
 def _fitted_weights(held: dict, mode: str, folds: int, over: str) -> tuple[float, float | None, str]:
@@ -113,23 +115,27 @@ def _fitted_weights(held: dict, mode: str, folds: int, over: str) -> tuple[float
     how = (f"(max mean log score: P(label) of {len(y)} expression photos, the uniform on {len(calm)} calm ones) "
            f"of held-out stills measured against {against}, {folds} person-disjoint folds over {over}")
     if held["q"]:
-        a, b, at = fit_product_weights(y, p, calm, np.concatenate(held["q"]), np.concatenate(held["q_calm"]))
-        return a, b, f"the still weight and the direct reading's exponent together, {how} ({at:.3f})"
+        gates = [np.concatenate(held[k]) if held[k] else None for k in ("c", "c_calm")]
+        a, b, at = fit_product_weights(y, p, calm, np.concatenate(held["q"]), np.concatenate(held["q_calm"]), *gates)
+        gated = ", gated by its calm probability" if held["c"] else ""
+        return a, b, f"the still weight and the direct reading's exponent together{gated}, {how} ({at:.3f})"
     w, at_w, at_1 = fit_evidence_weight(y, p, calm)
     return w, None, f"temperature scaling {how} ({at_w:.3f}; {at_1:.3f} at weight 1)"
 
 
 def with_still_weights(model: ExpressionModel, own_weights: tuple, generic_weights: tuple | None) -> ExpressionModel:
     """`model` with the weights `held_out_weights` fitted, and their provenance."""
-    (a, b, why), prov = own_weights, dict(model.provenance)
-    changes = {"evidence_weight": a}
-    prov["evidence_weight"] = f"{a:g}: {why}"
-    if b is not None:
-        changes["direct_reading"] = model.direct_reading.replace(exponent=b)
-        prov["direct_reading"] = f"exponent {b:g}: {why}"
-    if generic_weights is not None:
-        changes["generic_evidence_weight"] = generic_weights[0]
-        prov["generic_evidence_weight"] = f"{generic_weights[0]:g}: {generic_weights[1]}"
+    changes, prov = {}, dict(model.provenance)
+    names = {"own": ("evidence_weight", "direct_reading"), "generic": ("generic_evidence_weight", "generic_direct_reading")}
+    for mode, weights in (("own", own_weights), ("generic", generic_weights)):
+        if weights is None:
+            continue
+        (a, b, why), (weight_name, reading_name) = weights, names[mode]
+        changes[weight_name] = a
+        prov[weight_name] = f"{a:g}: {why}"
+        if b is not None:
+            changes[reading_name] = getattr(model, reading_name).replace(exponent=b)
+            prov[reading_name] = f"exponent {b:g}: {why}"
     return model.replace(provenance=prov, **changes)
 
 

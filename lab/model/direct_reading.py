@@ -1,4 +1,4 @@
-"""The own stills' direct reading (`protocol.model.direct_reading`): learned from the photo sets.
+"""The stills' direct readings (`protocol.model.direct_reading`): learned from the photo sets.
 
     python -m lab.model.direct_reading [--model protocol/model] [--cache out/model_cache]
 
@@ -9,11 +9,16 @@ observer shares), else its label; each calm photo the uniform (neutral on the wi
 face reads calm by this reading too.  `lab.model.build.fit_model` learns it with the rest of the
 model and `held_out_weights` fits its exponent together with the still weight.
 
-The command adds it to an existing model without relearning anything else (its BN file stays
-byte-identical): the reading on every own-measured photo of the three sets, the still weight and
-the exponent on the build's person-disjoint folds, the own nodes of each fold learned as the build
-learns them (they do not depend on the generic nodes, so the folds' own probabilities are the
-build's).
+The generic stills' reading (`learn_generic_direct_reading`) is the same regression on the FAPs
+measured against the generic face and the 30 blendshape scores the own estimate reads
+(`lab.model.own_estimate.BLENDSHAPES`), with calm as a seventh class (calm photos one-hot on it):
+such a calm face measures its resting offsets, not zeros, so the reading must say it is calm
+rather than spread six probabilities over it (why: `protocol.model.direct_reading`).
+
+The command adds both to an existing model without relearning anything else (its BN file stays
+byte-identical): each reading on every photo of the three sets measured its way, the still weights
+and the exponents on the build's person-disjoint folds, each fold's nodes learned as the build
+learns them.
 """
 
 from __future__ import annotations
@@ -26,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.baseline import softmax_regression, standardisation, standardise
-from lab.model.data import FapTable
+from lab.model.data import DataError, FapTable
+from lab.model.own_estimate import BLENDSHAPES
 from protocol.model.direct_reading import DirectReading
 from protocol.model.structure import MEASURE_KEYS
 
@@ -34,11 +40,17 @@ C = 0.1
 DOC = ("P_direct(Theta | FAPs) of a still measured against the person's calm photo: softmax(((x - mean) / "
        "scale) @ weights[:-1] + weights[-1]), x = the FAPs of keys (unobserved: the mean); the still's posterior "
        "is proportional to the BN's likelihood ** evidence.weight * P_direct ** exponent (lab.model.direct_reading).")
+GENERIC_DOC = ("P_direct(Theta, calm | FAPs, blendshapes) of a still measured against the generic face: softmax(((x - "
+               "mean) / scale) @ weights[:-1] + weights[-1]) over the six expressions and calm, x = the FAPs of keys "
+               "then the scores of blendshapes (unobserved: the mean); the still's posterior is c * uniform + (1 - c) "
+               "* (the BN's likelihood ** evidence.generic_weight * P_direct(Theta) ** exponent, normalised), c = "
+               "P_direct(calm) (lab.model.direct_reading).")
 
 
-def targets(table: FapTable) -> tuple[np.ndarray, np.ndarray]:
+def targets(table: FapTable, calm_class: bool = False) -> tuple[np.ndarray, np.ndarray]:
     """(rows, (m, 6) targets) of the rows a reading learns from: expression photos (their soft
-    label where the set has one, else one-hot) and calm photos (the uniform)."""
+    label where the set has one, else one-hot) and calm photos (the uniform; with ``calm_class``,
+    (m, 7) targets and calm photos one-hot on the seventh)."""
     theta = table.theta_index()
     rows, expr = (theta >= 0) | table.calm_mask(), theta >= 0
     out = np.full((len(table), 6), 1.0 / 6.0)
@@ -46,32 +58,52 @@ def targets(table: FapTable) -> tuple[np.ndarray, np.ndarray]:
         out[expr] = table.soft[expr] / table.soft[expr].sum(axis=1, keepdims=True)
     else:
         out[expr] = np.eye(6)[theta[expr]]
+    if calm_class:
+        out = np.hstack([np.where(expr[:, None], out, 0.0), (~expr)[:, None].astype(np.float64)])
     return rows, out[rows]
 
 
-def fit_regression(table: FapTable, x: np.ndarray):
-    """(kept columns, mean, sd, (d + 1, 6) weights) of the regression on `table`'s photos, whose
+def fit_regression(table: FapTable, x: np.ndarray, calm_class: bool = False):
+    """(kept columns, mean, sd, (d + 1, 6 or 7) weights) of the regression on `table`'s photos, whose
     inputs are the rows of `x` (columns never measured there left out; `targets`)."""
-    rows, target = targets(table)
+    rows, target = targets(table, calm_class)
     keep, mean, sd = standardisation(x[rows])
     return keep, mean, sd, softmax_regression(standardise(x[rows], keep, mean, sd), target, C)
 
 
 def learn_direct_reading(own: FapTable, exponent: float = 1.0) -> DirectReading:
-    """The reading learned on `own`'s photos."""
+    """The own stills' reading learned on `own`'s photos."""
     keep, mean, sd, weights = fit_regression(own, own.values)
     return DirectReading([k for k, used in zip(MEASURE_KEYS, keep) if used], mean, sd, weights, exponent, DOC)
 
 
-def add_to(model, own: FapTable, strength: float, iterations: int):
-    """`model` with a direct reading learned on `own` and the own still weight refitted with its exponent."""
+def generic_inputs(table: FapTable) -> np.ndarray:
+    """The generic reading's inputs: the FAPs, then the blendshape scores (`BLENDSHAPES` order)."""
+    return np.hstack([table.values, table.blendshape_columns(BLENDSHAPES)])
+
+
+def learn_generic_direct_reading(generic: FapTable, exponent: float = 1.0) -> DirectReading:
+    """The generic stills' reading (six expressions and calm) learned on `generic`'s photos; every
+    blendshape is kept (a score the photos never give is standardised to 0 and reads nothing)."""
+    keep, mean, sd, weights = fit_regression(generic, generic_inputs(generic), calm_class=True)
+    n = len(MEASURE_KEYS)
+    if not keep[n:].all():
+        raise DataError("generic direct reading: the photos lack blendshape scores (measure them with --blendshapes)")
+    return DirectReading([k for k, used in zip(MEASURE_KEYS, keep[:n]) if used], mean, sd, weights, exponent,
+                         GENERIC_DOC, BLENDSHAPES)
+
+
+def add_to(model, own: FapTable, generic: FapTable, strength: float, iterations: int):
+    """`model` with both direct readings learned on `own` / `generic` and both still weights refitted with their exponents."""
     from lab.model.build import fit_model, held_out_weights, with_still_weights
     from lab.model.prior import expert_model
 
     start = expert_model()
-    own_weights, _ = held_out_weights(
-        own, None, lambda o, g: fit_model(o, None, start, strength=strength, iterations=iterations))
-    return with_still_weights(model.replace(direct_reading=learn_direct_reading(own)), own_weights, None)
+    own_weights, generic_weights = held_out_weights(
+        own, generic, lambda o, g: fit_model(o, g, start, strength=strength, iterations=iterations))
+    readings = model.replace(direct_reading=learn_direct_reading(own),
+                             generic_direct_reading=learn_generic_direct_reading(generic))
+    return with_still_weights(readings, own_weights, generic_weights)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -80,7 +112,6 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cache", type=Path, default=Path("out/model_cache"))
     args = ap.parse_args(argv)
     from lab.model.build import ITERATIONS, _tables
-    from lab.model.data import DataError
     from lab.model.learn import PRIOR_STRENGTH
     from lab.shared_data import shared_data_root
     from protocol.model.model import DEFAULT_DIR, ExpressionModel, ModelError
@@ -92,14 +123,17 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     directory = args.model or DEFAULT_DIR
     try:
-        model = add_to(ExpressionModel.load(directory), _tables(root, args.cache, "own"), PRIOR_STRENGTH, ITERATIONS)
+        model = add_to(ExpressionModel.load(directory), _tables(root, args.cache, "own"),
+                       _tables(root, args.cache, "generic"), PRIOR_STRENGTH, ITERATIONS)
         model.save(directory)
     except (DataError, ModelError, OSError) as exc:
         print(f"direct_reading: {exc}", file=sys.stderr)
         return 2
-    reading = model.direct_reading
-    print(f"wrote {directory}: still weight {model.evidence_weight:g}, direct reading ** {reading.exponent:g} "
-          f"({len(reading.keys)} FAPs); fingerprint {model.fingerprint.hex()}")
+    own, generic = model.direct_reading, model.generic_direct_reading
+    print(f"wrote {directory}: own stills: still weight {model.evidence_weight:g}, direct reading ** {own.exponent:g} "
+          f"({len(own.keys)} FAPs); generic stills: still weight {model.still_weight('generic'):g}, direct reading ** "
+          f"{generic.exponent:g} ({len(generic.keys)} FAPs, {len(generic.blendshapes)} blendshapes, calm); "
+          f"fingerprint {model.fingerprint.hex()}")
     return 0
 
 

@@ -104,20 +104,27 @@ def fit_evidence_weight(y: np.ndarray, post: np.ndarray,
 DIRECT_WEIGHTS = np.round(np.arange(0.0, 2.001, 0.1), 2)  # the direct reading's exponent b
 
 
-def log_product(post: np.ndarray, direct: np.ndarray, a: float, b: float) -> np.ndarray:
+def log_product(post: np.ndarray, direct: np.ndarray, a: float, b: float, calm: np.ndarray | None = None) -> np.ndarray:
     """log of P proportional to post ** a * direct ** b, row by row (a still read by the BN and by
-    its direct reading, `protocol.model.direct_reading`)."""
-    return log_softmax(a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None)), axis=1)
+    its direct reading, `protocol.model.direct_reading`); with the reading's calm probability of
+    each row ``calm``, P = calm * uniform + (1 - calm) * that (`ExpressionModel.still_likelihood_many`)."""
+    lp = log_softmax(a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None)), axis=1)
+    if calm is None:
+        return lp
+    return np.log((1.0 - calm)[:, None] * np.exp(lp) + calm[:, None] / lp.shape[1])
 
 
 def fit_product_weights(y: np.ndarray, post: np.ndarray, calm: np.ndarray, direct: np.ndarray,
-                        direct_calm: np.ndarray) -> tuple[float, float, float]:
+                        direct_calm: np.ndarray, gate: np.ndarray | None = None,
+                        gate_calm: np.ndarray | None = None) -> tuple[float, float, float]:
     """`fit_evidence_weight` for stills read twice: the still weight a in WEIGHTS and the direct
     reading's exponent b in DIRECT_WEIGHTS maximising the same mean log score (P(label) of the
-    expression photos, the uniform's score on the calm ones).  Unlike a alone, the pair sets the
-    arg max (how much each reading decides).  Returns (a, b, mean log score at (a, b))."""
+    expression photos, the uniform's score on the calm ones), the product gated by the reading's
+    calm probabilities (``gate`` of the expression photos, ``gate_calm`` of the calm ones) where it
+    has them.  Unlike a alone, the pair sets the arg max (how much each reading decides).  Returns
+    (a, b, mean log score at (a, b))."""
     def score(a, b):
-        return mean_log_score(y, log_product(post, direct, a, b), log_product(calm, direct_calm, a, b))
+        return mean_log_score(y, log_product(post, direct, a, b, gate), log_product(calm, direct_calm, a, b, gate_calm))
     best = max(((score(a, b), a, b) for a in WEIGHTS for b in DIRECT_WEIGHTS))
     return float(best[1]), float(best[2]), best[0]
 

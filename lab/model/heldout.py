@@ -89,26 +89,37 @@ def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "o
     return lik / lik.sum(axis=1, keepdims=True)
 
 
-def direct_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray | None:
-    """(n, 6) the direct reading's evidence of each row, normalised, where the model reads stills so (None: it does not)."""
-    if evidence != "own" or model.direct_reading is None:
+def direct_posteriors(model: ExpressionModel, table: FapTable,
+                      evidence: str = "own") -> tuple[np.ndarray, np.ndarray | None] | None:
+    """((n, 6) the direct reading's evidence of each row, normalised; (n,) its calm probability, None
+    for a reading without a calm class) where the model reads `evidence` stills so (None: it does not)."""
+    reading = model.direct_reading if evidence == "own" else model.generic_direct_reading
+    if reading is None:
         return None
-    q = np.exp(model.direct_reading.log_evidence(table.values))
-    return q / q.sum(axis=1, keepdims=True)
+    estimate = model.own_estimate
+    shapes = None if evidence == "own" or estimate is None else table.blendshape_columns(estimate.blendshapes)
+    q = np.exp(reading.log_evidence(table.values, shapes))
+    calm = reading.calm_probability(table.values, shapes) if reading.reads_calm else None
+    return q / q.sum(axis=1, keepdims=True), calm
 
 
 def untempered(model: ExpressionModel) -> ExpressionModel:
-    """The model's readings at weight 1 and without its direct reading, whose weights are fitted beside the still weight."""
-    return model.replace(evidence_weight=1.0, generic_evidence_weight=None, direct_reading=None)
+    """The model's readings at weight 1 and without its direct readings, whose weights are fitted beside the still weights."""
+    return model.replace(evidence_weight=1.0, generic_evidence_weight=None, direct_reading=None,
+                         generic_direct_reading=None)
 
 
 def _score(model: ExpressionModel, table: FapTable, evidence: str):
-    """(labels, P of the expression photos, P of the calm photos, the direct reading's P of both or None)."""
+    """(labels, P of the expression photos, P of the calm photos, the direct reading's P and calm
+    probability (or None) of the expression photos, then of the calm photos; or None)."""
     p = still_posteriors(untempered(model), table, evidence)
-    q = direct_posteriors(model, table, evidence)
+    direct = direct_posteriors(model, table, evidence)
     theta = table.theta_index()
     calm = table.calm_mask()
-    return theta[theta >= 0], p[theta >= 0], p[calm], None if q is None else (q[theta >= 0], q[calm])
+    if direct is None:
+        return theta[theta >= 0], p[theta >= 0], p[calm], None
+    q, c = direct
+    return theta[theta >= 0], p[theta >= 0], p[calm], (q[theta >= 0], q[calm], *((None, None) if c is None else (c[theta >= 0], c[calm])))
 
 
 # train mode -> (what the own FAP nodes learn on, what the generic FAP nodes learn on: None = the expert prior)
@@ -139,13 +150,16 @@ def cross_set(name: str, fit, load, row: tuple) -> Scores:
     kind, test_mode, train_mode, test, train = row
     own, generic = training_tables(load, train_mode, test, train)
     model = fit(own, generic)
-    y, p, _, q = _score(model, load(test, test_mode).table, reading_nodes(test_mode, train_mode))
+    evidence = reading_nodes(test_mode, train_mode)
+    y, p, _, q = _score(model, load(test, test_mode).table, evidence)
     notes = ["calm photos: see the LOSO rows (the still weight is fitted held out there)"]
     if q is not None:
         from lab.model.build import held_out_weights
 
-        (a, b, why), _ = held_out_weights(concat(own), None, lambda o, g: fit([o], []), over="+".join(train))
-        p = np.exp(log_product(p, q[0], a, b))
+        weights = held_out_weights(concat(own), concat(generic) if generic else None,
+                                   lambda o, g: fit([o], [] if g is None else [g]), over="+".join(train))
+        a, b, why = weights[evidence == "generic"]
+        p = np.exp(log_product(p, q[0], a, b, q[2]))
         notes.append(f"still weight {a:g}, direct reading ** {b:g}: {why}")
     return Scores(name, y, p, np.zeros((0, 6)), notes)
 
@@ -161,28 +175,30 @@ def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
     subjects = sorted({s for s in table.performers if s is not None})
     people = np.array(table.performers)
     evidence = reading_nodes(test_mode, train_mode)
-    parts: dict[str, list] = {k: [] for k in ("y", "p", "calm", "q", "q_calm", "who", "calm_who")}
+    parts: dict[str, list] = {k: [] for k in ("y", "p", "calm", "q", "q_calm", "c", "c_calm", "who", "calm_who")}
     for s in subjects:
         model = fit(*training_tables(load, train_mode, test, train, s))
         ys, ps, cs, qs = _score(model, table.subset(people == s), evidence)
         for k, v in zip(("y", "p", "calm"), (ys, ps, cs)):
             parts[k].append(v)
-        if qs is not None:
-            parts["q"].append(qs[0])
-            parts["q_calm"].append(qs[1])
+        for k, v in zip(("q", "q_calm", "c", "c_calm"), qs or ()):
+            if v is not None:
+                parts[k].append(v)
         parts["who"] += [s] * len(ys)
         parts["calm_who"] += [s] * len(cs)
         log.info("%s: subject %s done", name, s)
     y, p, calm = (np.concatenate(parts[k]) for k in ("y", "p", "calm"))
-    direct = (np.concatenate(parts["q"]), np.concatenate(parts["q_calm"])) if parts["q"] else None
+    direct = tuple(np.concatenate(parts[k]) if parts[k] else None for k in ("q", "q_calm", "c", "c_calm")) \
+        if parts["q"] else None
     return _tempered(Scores(name, y, p, calm), subjects, np.array(parts["who"]), np.array(parts["calm_who"]), direct)
 
 
 def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray,
-              direct: tuple[np.ndarray, np.ndarray] | None = None) -> Scores:
+              direct: tuple | None = None) -> Scores:
     """Each person's probabilities tempered by the weight the *untempered* probabilities of the
     others give (so the order of the people does not matter); with the direct reading's
-    probabilities ``direct`` (expression, calm photos), the pair (still weight, exponent)."""
+    probabilities ``direct`` (expression, calm photos, then its calm probabilities of both or None),
+    the pair (still weight, exponent)."""
     p, calm = s.p.copy(), s.calm.copy()
     chosen = []
     for person in subjects:
@@ -192,14 +208,19 @@ def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndar
             p[mine], calm[calm_mine] = np.exp(log_tempered(s.p[mine], w)), np.exp(log_tempered(s.calm[calm_mine], w))
             chosen.append((w,))
         else:
-            q, q_calm = direct
-            a, b, _ = fit_product_weights(s.y[others], s.p[others], s.calm[calm_others], q[others], q_calm[calm_others])
-            p[mine] = np.exp(log_product(s.p[mine], q[mine], a, b))
-            calm[calm_mine] = np.exp(log_product(s.calm[calm_mine], q_calm[calm_mine], a, b))
+            q, q_calm, c, c_calm = direct
+            a, b, _ = fit_product_weights(s.y[others], s.p[others], s.calm[calm_others], q[others], q_calm[calm_others],
+                                          _rows(c, others), _rows(c_calm, calm_others))
+            p[mine] = np.exp(log_product(s.p[mine], q[mine], a, b, _rows(c, mine)))
+            calm[calm_mine] = np.exp(log_product(s.calm[calm_mine], q_calm[calm_mine], a, b, _rows(c_calm, calm_mine)))
             chosen.append((a, b))
     what = "still weight" if direct is None else "(still weight, direct reading's exponent)"
-    spread = ", ".join(f"{min(c):g}..{max(c):g}" for c in zip(*chosen))
+    spread = ", ".join(f"{min(w):g}..{max(w):g}" for w in zip(*chosen))
     return Scores(s.name, s.y, p, calm, s.notes + [f"{what} per person (fitted on the others): {spread}"])
+
+
+def _rows(v: np.ndarray | None, sel: np.ndarray) -> np.ndarray | None:
+    return None if v is None else v[sel]
 
 
 def format_confusion(m: np.ndarray) -> str:

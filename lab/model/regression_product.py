@@ -6,8 +6,9 @@ The BN's reading, a logistic regression's on the same measurements, and P propor
 P_regression ** b.  With the own neutral the regression is the direct reading the model ships
 (`lab.model.direct_reading`: the build's targets, observer shares and calm photos as the uniform);
 with ``--neutral generic`` it also reads the 30 FACS blendshapes beside the FAPs
-(`lab.model.own_estimate.BLENDSHAPES`, the model's second reading of such stills) - research, not
-shipped (calm faces read too sure).  Within a set, leave-one-subject-out (the build's recipe trained
+(`lab.model.own_estimate.BLENDSHAPES`) as six classes, without a calm gate: what was measured before
+the shipped generic reading (`lab.model.direct_reading.learn_generic_direct_reading`: a seventh class,
+calm, whose probability mixes the uniform in), and read calm faces too sure.  Within a set, leave-one-subject-out (the build's recipe trained
 on every other person of the three sets, `lab.model.heldout`), each person's (a, b) chosen on every
 other person's held-out probabilities (`lab.model.both_readings`' objective).  ``--cross``: learned
 on whole sets, scored on another, at the weights the within-set rows chose.  Figures:

@@ -10,8 +10,8 @@ Two weights w, both in the model file: a video frame uses the transition's
 ``evidence_weight`` (consecutive frames measure the same face again, so each counts for
 little; learned from the CK+ sequences, `lab.model.dynamics`), a still (`classify`) the
 model's ``evidence_weight`` (a tempered likelihood, because the conditionally independent
-FAP nodes double-count correlated measurements - see `lab.model.evaluate`), and a still measured
-against the person's calm face its direct reading too (`ExpressionModel.still_likelihood_many`,
+FAP nodes double-count correlated measurements - see `lab.model.evaluate`), and a still its
+direct reading too, the one of what it was measured against (`ExpressionModel.still_likelihood_many`,
 `protocol.model.direct_reading`; video frames are read by the BN alone).  Where the
 transition has none, a video frame uses the still weight.
 

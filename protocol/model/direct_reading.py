@@ -8,12 +8,21 @@ both, P(Theta | e) proportional to L_BN(Theta) ** a * (P_direct(Theta) / P_direc
 which measured the product against each reading alone within and across the photo sets
 (lab/model/README.md).  The BN stays the model: it alone gives the likelihood a video frame is
 filtered with and the structure the synthesizer rebuilds every FAP from; this reading only sharpens
-a still's answer.  Video frames and generic-measured stills are not read so (their weights were
-fitted without it).
+a still's answer.  Video frames are not read so (their weights were fitted without it).
+
+A still measured against the generic face (no calm photo of the person) has a reading of its own,
+on its FAPs and the landmarker's blendshape scores (``blendshapes``), with a seventh class: calm.
+Why: against the person's calm photo a calm face measures all zeros, which the reading above reads
+as nothing observed (neutral); against the generic face a calm face measures its resting offsets,
+which look like some expression to any reading of six.  So the generic reading also says how
+likely the still is calm (`calm_probability`), and the still reads P = c * uniform + (1 - c) *
+P(Theta | an expression is shown): calm is uniform Theta on the wire
+(`protocol.model.model.ExpressionModel.still_likelihood_many`).
 
 The map: ``P_direct = softmax(((x - mean) / scale) @ weights[:-1] + weights[-1])``, x = the still's
-FAPs of `keys` (FAPU against the calm photo); an unobserved FAP counts as its mean, i.e. adds
-nothing (missing FAPs stay unobserved).
+FAPs of `keys` (FAPU against the calm photo or the generic face) followed by the `blendshapes`
+scores; an unobserved FAP or score counts as its mean, i.e. adds nothing (missing FAPs stay
+unobserved).  ``weights`` has 6 columns (the expressions) or 7 (the expressions, then calm).
 """
 
 from __future__ import annotations
@@ -21,6 +30,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
+from scipy.special import log_softmax
 
 from protocol.model.arrays import finite_array
 from protocol.model.structure import MEASURE_KEYS
@@ -31,18 +41,22 @@ class DirectReadingError(ValueError):
 
 
 class DirectReading:
-    """Immutable linear-softmax map from a still's FAPs to P(Theta)."""
+    """Immutable linear-softmax map from a still's FAPs (and blendshape scores) to P(Theta) (and calm)."""
 
     def __init__(self, keys: Sequence[str], mean: np.ndarray, scale: np.ndarray, weights: np.ndarray,
-                 exponent: float, doc: str = ""):
-        self.keys = tuple(keys)
+                 exponent: float, doc: str = "", blendshapes: Sequence[str] = ()):
+        self.keys, self.blendshapes = tuple(keys), tuple(blendshapes)
         unknown = set(self.keys) - set(MEASURE_KEYS)
         if unknown or not self.keys:
             raise DirectReadingError(f"direct reading: keys must be FAP measures, got {sorted(unknown) or 'none'}")
         self._columns = np.array([MEASURE_KEYS.index(k) for k in self.keys])
-        n = len(self.keys)
+        n = len(self.keys) + len(self.blendshapes)
         self.mean, self.scale = _array(mean, (n,), "mean"), _array(scale, (n,), "scale")
-        self.weights = _array(weights, (n + 1, 6), "weights")
+        classes = np.shape(weights)[1] if np.ndim(weights) == 2 else 0
+        if classes not in (6, 7):
+            raise DirectReadingError("direct reading: weights need 6 columns (the expressions) or 7 (and calm)")
+        self.weights = _array(weights, (n + 1, classes), "weights")
+        self.reads_calm = classes == 7
         if np.any(self.scale <= 0):
             raise DirectReadingError("direct reading: every scale must be > 0")
         if not (np.isfinite(exponent) and exponent >= 0):
@@ -51,33 +65,44 @@ class DirectReading:
         self.doc = doc
         self._log_nothing_observed = self.log_posteriors(np.full((1, len(MEASURE_KEYS)), np.nan))[0]
 
-    def log_posteriors(self, values: np.ndarray) -> np.ndarray:
-        """(n, n_fap) FAPU in `MEASURE_KEYS` order (NaN unobserved) -> (n, 6) log P_direct(Theta)."""
+    def log_posteriors(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
+        """(n, n_fap) FAPU in `MEASURE_KEYS` order (NaN unobserved) and (n, len(self.blendshapes))
+        scores (None or NaN: not given) -> (n, 6 or 7) log P_direct of the classes."""
         x = np.atleast_2d(np.asarray(values, dtype=np.float64))[:, self._columns]
+        if self.blendshapes:
+            shapes = (np.full((len(x), len(self.blendshapes)), np.nan) if blendshapes is None
+                      else np.atleast_2d(np.asarray(blendshapes, dtype=np.float64)))
+            x = np.hstack([x, shapes])
         z = np.where(np.isnan(x), 0.0, (x - self.mean) / self.scale)
-        s = z @ self.weights[:-1] + self.weights[-1]
-        s -= s.max(axis=1, keepdims=True)
-        return s - np.log(np.exp(s).sum(axis=1, keepdims=True))
+        return log_softmax(z @ self.weights[:-1] + self.weights[-1], axis=1)
 
-    def log_evidence(self, values: np.ndarray) -> np.ndarray:
+    def log_evidence(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
         """(n, 6) what the reading says of Theta beyond what it says of a still with nothing observed:
         log P_direct(Theta | x) - log P_direct(Theta | no FAP), up to a constant per row.  Why: the
         regression's intercept carries its training photos' class balance, and a FAP the still does
         not show must leave the posterior as it was (a still with none observed reads neutral)."""
-        return self.log_posteriors(values) - self._log_nothing_observed
+        return (self.log_posteriors(values, blendshapes) - self._log_nothing_observed)[:, :6]
+
+    def calm_probability(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
+        """(n,) P(the still shows a calm face), for a reading with a calm class (`reads_calm`)."""
+        if not self.reads_calm:
+            raise DirectReadingError("direct reading: this reading has no calm class")
+        return np.exp(self.log_posteriors(values, blendshapes)[:, 6])
 
     def replace(self, exponent: float) -> DirectReading:
-        return DirectReading(self.keys, self.mean, self.scale, self.weights, exponent, self.doc)
+        return DirectReading(self.keys, self.mean, self.scale, self.weights, exponent, self.doc, self.blendshapes)
 
     def json_object(self) -> dict:
-        return {"keys": list(self.keys), "mean": self.mean.tolist(), "scale": self.scale.tolist(),
-                "weights": self.weights.tolist(), "exponent": self.exponent, "doc": self.doc}
+        shapes = {"blendshapes": list(self.blendshapes)} if self.blendshapes else {}
+        return {"keys": list(self.keys)} | shapes | {
+            "mean": self.mean.tolist(), "scale": self.scale.tolist(), "weights": self.weights.tolist(),
+            "exponent": self.exponent, "doc": self.doc}
 
     @classmethod
     def from_json(cls, obj: Mapping) -> DirectReading:
         try:
             return cls(obj["keys"], np.array(obj["mean"]), np.array(obj["scale"]), np.array(obj["weights"]),
-                       float(obj["exponent"]), str(obj.get("doc", "")))
+                       float(obj["exponent"]), str(obj.get("doc", "")), tuple(obj.get("blendshapes", ())))
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, DirectReadingError):
                 raise

@@ -8,8 +8,9 @@ A model is two files side by side (three with a residual basis):
   (in FAPU), f_max per FAP per expression (Eq. 11, FAPU), the DBN transition
   P(Theta_t | Theta_t-1) (`protocol.model.transition`), the synthesis gain per FAP measure
   (Eq. 11's calibration, `protocol.model.synthesis`; absent: derived from f_max), the generic
-  stills' own-neutral estimate and the own stills' direct reading (`protocol.model.own_estimate`,
-  `protocol.model.direct_reading`; absent: not read so), and a provenance note per group of numbers;
+  stills' own-neutral estimate and the direct readings of stills measured against the person's calm
+  photo and against the generic face (`protocol.model.own_estimate`, `protocol.model.direct_reading`;
+  absent: not read so), and a provenance note per group of numbers;
 * ``residual_basis.json`` (optional) - the learned part of the residual layer
   (`protocol.model.residual`); a model without it still serves 9-byte and layered sessions
   (the layer's components are then never sent).
@@ -68,7 +69,8 @@ class ExpressionModel:
                  residual: ResidualBasis | None = None,
                  generic_thresholds: Mapping[str, tuple[float, float]] | None = None,
                  generic_evidence_weight: float | None = None,
-                 own_estimate: OwnFapEstimate | None = None, direct_reading: DirectReading | None = None):
+                 own_estimate: OwnFapEstimate | None = None, direct_reading: DirectReading | None = None,
+                 generic_direct_reading: DirectReading | None = None):
         missing = set(NODES) - set(cpts)
         if missing:
             raise ModelError(f"no CPT for {sorted(missing)}")
@@ -103,21 +105,15 @@ class ExpressionModel:
             raise ModelError("generic evidence weight must be in (0, 1]")
         # a still measured against the generic face: its own tempering (None: as own)
         self.generic_evidence_weight = None if generic_evidence_weight is None else float(generic_evidence_weight)
-        self.synthesis_gain = None
-        if synthesis_gain is not None:
-            if set(synthesis_gain) != set(MEASURE_KEYS):
-                raise ModelError("synthesis gains must give every FAP measure")
-            g = np.array([float(synthesis_gain[k]) for k in MEASURE_KEYS])
-            if not np.all(np.isfinite(g)) or np.any(g < 0):
-                raise ModelError("synthesis gains must be finite and >= 0")
-            self.synthesis_gain = g  # (n_fap,) FAPU per unit of P(X = true) above neutral
-            self.synthesis_gain.setflags(write=False)
+        self.synthesis_gain = _gains(synthesis_gain)  # (n_fap,) FAPU per unit of P(X = true) above neutral
         self.provenance = dict(provenance)
         self.residual = _optional(residual, ResidualBasis, "residual")
         # generic-measured stills: their FAPs against the person's calm face, estimated (None: not read so)
         self.own_estimate = _optional(own_estimate, OwnFapEstimate, "own_estimate")
-        # own-measured stills: their second reading, straight from the FAPs (None: the BN alone)
+        # stills measured against the calm photo / the generic face: a second reading, straight from
+        # the measurements (None: the BN alone)
         self.direct_reading = _optional(direct_reading, DirectReading, "direct_reading")
+        self.generic_direct_reading = _generic_reading(generic_direct_reading, self.own_estimate)
 
     # ---- vocabulary -------------------------------------------------------------------
     measure_keys: tuple[str, ...] = MEASURE_KEYS
@@ -150,6 +146,8 @@ class ExpressionModel:
             "provenance": dict(sorted(self.provenance.items())),
         } | ({} if self.own_estimate is None else {"own_estimate": self.own_estimate.json_object()}) | (
             {} if self.direct_reading is None else {"direct_reading": self.direct_reading.json_object()}) | (
+            {} if self.generic_direct_reading is None else {
+                "generic_direct_reading": self.generic_direct_reading.json_object()}) | (
             {} if self.synthesis_gain is None else {"synthesis": {
             "map": "calibrated_linear",
             "gain": {k: float(g) for k, g in zip(MEASURE_KEYS, self.synthesis_gain)},
@@ -210,8 +208,8 @@ class ExpressionModel:
                        generic_evidence_weight=meta.get("evidence", {}).get("generic_weight"),
                        own_estimate=(OwnFapEstimate.from_json(meta["own_estimate"]) if "own_estimate" in meta
                                      else None),
-                       direct_reading=(DirectReading.from_json(meta["direct_reading"]) if "direct_reading" in meta
-                                       else None))
+                       direct_reading=_reading(meta, "direct_reading"),
+                       generic_direct_reading=_reading(meta, "generic_direct_reading"))
         except ValueError as exc:  # OwnEstimateError and DirectReadingError among them
             raise ModelError(f"{js}: {exc}") from None
         except (KeyError, TypeError) as exc:
@@ -230,7 +228,7 @@ class ExpressionModel:
                     generic_thresholds=(None if self.generic_thresholds is self.thresholds
                                         else dict(zip(MEASURE_KEYS, map(tuple, self.generic_thresholds)))),
                     generic_evidence_weight=self.generic_evidence_weight, own_estimate=self.own_estimate,
-                    direct_reading=self.direct_reading)
+                    direct_reading=self.direct_reading, generic_direct_reading=self.generic_direct_reading)
         if "cpts" in changes and "synthesis_gain" not in changes:
             # Learned gains calibrate these CPTs' FAP intensities; new CPTs need them refitted
             # (lab.model.dynamics), so until then the synthesis falls back to Eq. 11's own calibration.
@@ -302,21 +300,55 @@ class ExpressionModel:
     def still_likelihood_many(self, values: np.ndarray, evidence: str = "own",
                               blendshapes: np.ndarray | None = None) -> np.ndarray:
         """(n, 6) what each still says of Theta, up to a factor per row: the BN's likelihood
-        (`likelihood_many`) tempered by the still weight, times, for a still measured against the
-        person's calm face, its direct reading ** its exponent (`protocol.model.direct_reading`)."""
+        (`likelihood_many`) tempered by the still weight, times the direct reading of `evidence` **
+        its exponent (`protocol.model.direct_reading`); a reading with a calm class (the generic
+        stills') then mixes in the uniform by the still's calm probability c: P = c * uniform +
+        (1 - c) * P(Theta | an expression is shown) under a uniform prior (calm is uniform Theta on
+        the wire).  ``blendshapes``: in `own_estimate`'s order, as `likelihood_many` reads them."""
         lik = self.likelihood_many(values, evidence, blendshapes)
         top = lik.max(axis=1, keepdims=True)
         lik = (lik / np.where(top > 0, top, 1.0)) ** self.still_weight(evidence)
-        if evidence == "own" and self.direct_reading is not None:
-            lp = self.direct_reading.exponent * self.direct_reading.log_evidence(values)
-            lik = lik * np.exp(lp - lp.max(axis=1, keepdims=True))
-        return lik
+        reading = self.direct_reading if evidence == "own" else self.generic_direct_reading
+        if reading is None:
+            return lik
+        lp = reading.exponent * reading.log_evidence(values, blendshapes)
+        lik = lik * np.exp(lp - lp.max(axis=1, keepdims=True))
+        if not reading.reads_calm:
+            return lik
+        calm = reading.calm_probability(values, blendshapes)[:, None]
+        return (1.0 - calm) * lik / lik.sum(axis=1, keepdims=True) + calm / lik.shape[1]
 
     def still_weight(self, evidence: str = "own") -> float:
         """The tempering of a still's likelihood measured against `evidence`."""
         if evidence == "generic" and self.generic_evidence_weight is not None:
             return self.generic_evidence_weight
         return self.evidence_weight
+
+
+def _gains(gains: Mapping[str, float] | None) -> np.ndarray | None:
+    if gains is None:
+        return None
+    if set(gains) != set(MEASURE_KEYS):
+        raise ModelError("synthesis gains must give every FAP measure")
+    g = np.array([float(gains[k]) for k in MEASURE_KEYS])
+    if not np.all(np.isfinite(g)) or np.any(g < 0):
+        raise ModelError("synthesis gains must be finite and >= 0")
+    g.setflags(write=False)
+    return g
+
+
+def _reading(meta: Mapping, name: str) -> DirectReading | None:
+    return DirectReading.from_json(meta[name]) if name in meta else None
+
+
+def _generic_reading(reading: DirectReading | None, estimate: OwnFapEstimate | None) -> DirectReading | None:
+    """The generic stills' direct reading; it reads the blendshape scores the own estimate reads, in
+    its order (`still_likelihood_many` is handed one array of them)."""
+    reading = _optional(reading, DirectReading, "generic_direct_reading")
+    if reading is not None and reading.blendshapes and (
+            estimate is None or reading.blendshapes != estimate.blendshapes):
+        raise ModelError("generic_direct_reading must read the own estimate's blendshapes, in its order")
+    return reading
 
 
 def _optional(part, cls: type, name: str):

@@ -1,5 +1,6 @@
-"""protocol.model.direct_reading and how a still is read with it: the BN's likelihood ** a times the reading ** b,
-own-measured stills only; video frames and generic stills as before."""
+"""protocol.model.direct_reading and how an own-measured still is read with it: the BN's likelihood ** a times the
+reading ** b; video frames and generic stills do not read it (the generic stills' reading:
+test_generic_direct_reading)."""
 
 import numpy as np
 import pytest
@@ -89,7 +90,7 @@ def test_an_own_still_is_the_bn_tempered_times_the_reading_to_its_exponent(model
     np.testing.assert_allclose(ExpressionFilter(with_reading).classify(values), want / want.sum(), rtol=1e-9)
 
 
-def test_video_frames_and_generic_stills_are_read_by_the_bn_alone(model):
+def test_video_frames_and_generic_stills_do_not_read_the_own_reading(model):
     bn = model.replace(direct_reading=None)
     with_reading = model.replace(direct_reading=_reading(2.0, favour=5))
     values = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))

@@ -20,17 +20,17 @@ def _estimate(rng) -> OwnFapEstimate:
 
 
 def test_the_map_travels_in_the_model_file_and_the_fingerprint_covers_it(model, rng, tmp_path):
-    with_map = model.replace(own_estimate=_estimate(rng))
+    with_map = model.replace(generic_direct_reading=None, own_estimate=_estimate(rng))
     with_map.save(tmp_path)
     again = ExpressionModel.load(tmp_path)
     assert again.json_object() == with_map.json_object()
-    assert again.fingerprint == with_map.fingerprint != model.replace(own_estimate=None).fingerprint
-    other = model.replace(own_estimate=_estimate(rng))
+    assert again.fingerprint == with_map.fingerprint != model.replace(generic_direct_reading=None, own_estimate=None).fingerprint
+    other = model.replace(generic_direct_reading=None, own_estimate=_estimate(rng))
     assert other.fingerprint != with_map.fingerprint
 
 
 def test_a_generic_still_with_blendshapes_is_read_by_both_node_sets(model, rng):
-    m = model.replace(own_estimate=_estimate(rng))
+    m = model.replace(generic_direct_reading=None, own_estimate=_estimate(rng))
     x = rng.normal(0, 60, (4, len(MEASURE_KEYS)))
     x[0, 3] = np.nan
     shapes = rng.uniform(0, 1, (4, len(SHAPES)))
@@ -58,7 +58,7 @@ def test_an_unobserved_fap_stays_unobserved_and_a_missing_blendshape_counts_as_i
 
 
 def test_a_malformed_map_in_the_file_is_a_model_error(model, rng, tmp_path):
-    model.replace(own_estimate=_estimate(rng)).save(tmp_path)
+    model.replace(generic_direct_reading=None, own_estimate=_estimate(rng)).save(tmp_path)
     js = tmp_path / JSON_NAME
     meta = json.loads(js.read_text())
     meta["own_estimate"]["weights"] = meta["own_estimate"]["weights"][:-1]
@@ -70,7 +70,7 @@ def test_a_malformed_map_in_the_file_is_a_model_error(model, rng, tmp_path):
 def test_the_filter_reads_a_generic_frame_with_its_blendshapes(model, rng):
     from protocol.model import ExpressionFilter
 
-    m = model.replace(own_estimate=_estimate(rng))
+    m = model.replace(generic_direct_reading=None, own_estimate=_estimate(rng))
     values = dict(zip(MEASURE_KEYS, rng.normal(0, 60, len(MEASURE_KEYS))))
     shapes = rng.uniform(0, 1, len(SHAPES))
     lik = m.likelihood_many(m.values_vector(values)[None], "generic", shapes[None])[0]

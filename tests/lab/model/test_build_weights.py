@@ -27,16 +27,16 @@ def _photos(model, rng, calm_face: str | None, people=10):
 
 def test_calm_photos_that_read_sure_lower_the_still_weight(model):
     def fit(own, generic):  # the recipe's stand-in: the committed model, whatever the folds hold
-        return model.replace(direct_reading=None)  # the still weight alone (the pair: test_direct_reading)
+        return model.replace(direct_reading=None, generic_direct_reading=None)  # the still weights alone (the pairs: below)
 
     rng = np.random.default_rng(5)
     plain = _photos(model, rng, None)
-    (w_own, _, why_own), (w_gen, _) = held_out_weights(plain, plain, fit)
+    (w_own, _, why_own), (w_gen, b_gen, _) = held_out_weights(plain, plain, fit)
     rng = np.random.default_rng(5)
     with_calm = _photos(model, rng, "disgust")  # its apex reads sure by both readings
-    (w_own_calm, _, why_calm), (w_gen_calm, _) = held_out_weights(with_calm, with_calm, fit)
+    (w_own_calm, _, why_calm), (w_gen_calm, _, _) = held_out_weights(with_calm, with_calm, fit)
     assert {w_own, w_gen, w_own_calm, w_gen_calm} <= set(WEIGHTS.tolist())
-    assert w_own_calm < w_own and w_gen_calm < w_gen
+    assert w_own_calm < w_own and w_gen_calm < w_gen and b_gen is None
     assert "60 expression photos, the uniform on 0 calm" in why_own
     assert "60 expression photos, the uniform on 10 calm" in why_calm
 
@@ -58,3 +58,22 @@ def test_a_model_with_a_direct_reading_gets_its_exponent_with_the_still_weight(m
     shipped = with_still_weights(fit(photos, None), own_weights, None)
     assert shipped.evidence_weight == a and shipped.direct_reading.exponent == b
     assert shipped.generic_evidence_weight == model.generic_evidence_weight
+
+
+def test_generic_stills_with_a_calm_reading_get_their_pair_fitted_through_the_gate(model, rng):
+    from lab.model.build import with_still_weights
+    from lab.model.direct_reading import learn_generic_direct_reading
+    from tests.lab.model.test_direct_reading_learning import _generic_photos
+
+    photos = _generic_photos(rng)
+    reading = learn_generic_direct_reading(photos)
+
+    def fit(own, generic):
+        return model.replace(generic_direct_reading=reading)
+
+    own_weights, generic_weights = held_out_weights(photos, photos, fit)
+    a, b, why = generic_weights
+    assert a in WEIGHTS.tolist() and b is not None and b > 0 and "gated by its calm probability" in why
+    assert "gated" not in own_weights[2]
+    shipped = with_still_weights(fit(photos, photos), own_weights, generic_weights)
+    assert shipped.generic_evidence_weight == a and shipped.generic_direct_reading.exponent == b

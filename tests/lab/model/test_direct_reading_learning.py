@@ -1,8 +1,9 @@
 """lab.model.direct_reading and the weights fitted with it: learned on labelled photos, calm ones read near uniform."""
 
 import numpy as np
+import pytest
 
-from lab.model.data import FapTable
+from lab.model.data import DataError, FapTable
 from lab.model.direct_reading import learn_direct_reading, targets
 from lab.model.evaluate import DIRECT_WEIGHTS, WEIGHTS, fit_product_weights
 from protocol.model.structure import MEASURE_KEYS
@@ -62,3 +63,35 @@ def test_the_exponent_follows_the_reading_that_knows(rng):
         a, b, _ = fit_product_weights(y, _posteriors(rng, y, bn_knows), calm, _posteriors(rng, y, not bn_knows), calm)
         assert a in WEIGHTS and b in DIRECT_WEIGHTS
         assert (b == 0.0) if bn_knows else (b > 0.5 and a <= 0.1)
+
+
+def _generic_photos(rng, people=("a", "b", "c", "d"), per_person=12, calm=6):
+    """Against the generic face: each person's FAPs carry a resting offset of their own (so a calm
+    face measures far from zero); an expression adds a bump to one FAP and raises one blendshape."""
+    from analyzer.tracker import BLENDSHAPE_NAMES
+    from lab.model.own_estimate import BLENDSHAPES
+
+    base = _photos(rng, people, per_person, calm)
+    offsets = {p: rng.normal(0, 25.0, len(MEASURE_KEYS)) for p in people}
+    values = base.values + np.array([offsets[p] for p in base.performers])
+    shapes = rng.uniform(0, 0.05, (len(base), len(BLENDSHAPE_NAMES)))
+    expressive = base.theta_index() >= 0
+    shapes[expressive, BLENDSHAPE_NAMES.index(BLENDSHAPES[0])] += 0.6
+    return FapTable(values, base.labels, base.performers, base.sources, None, shapes)
+
+
+def test_the_generic_reading_tells_calm_faces_from_expressions_where_the_faps_cannot(rng):
+    from lab.model.direct_reading import learn_generic_direct_reading
+    from lab.model.own_estimate import BLENDSHAPES
+
+    train, test = _generic_photos(rng), _generic_photos(rng, people=("e",))
+    rows, target = targets(train, calm_class=True)
+    assert target.shape == (rows.sum(), 7) and np.all(target[train.calm_mask()[rows], 6] == 1.0)
+    r = learn_generic_direct_reading(train)
+    assert r.reads_calm and r.blendshapes == BLENDSHAPES
+    shapes = test.blendshape_columns(BLENDSHAPES)
+    c = r.calm_probability(test.values, shapes)
+    assert c[test.calm_mask()].min() > 0.5 > c[test.theta_index() >= 0].max()
+    no_shapes = FapTable(train.values, train.labels, train.performers, train.sources)
+    with pytest.raises(DataError, match="blendshape"):
+        learn_generic_direct_reading(no_shapes)
