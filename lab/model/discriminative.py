@@ -91,6 +91,10 @@ def refine(model: ExpressionModel, levels: np.ndarray, q: np.ndarray, *, alpha: 
         m = _unpack(centre, x, faps, free_hidden)
         cmap = CountMap(m.compiled, m.cpts)
         lik = m.compiled.likelihood_many(levels, evidence)
+        if np.any(lik.sum(axis=1) <= 0):
+            # A trial step that drives a table entry a photo needs to 0: reject it, so the line
+            # search steps back (an infinite loss never satisfies its decrease condition).
+            return np.inf, np.zeros_like(x)
         post = lik / lik.sum(axis=1, keepdims=True)
         loss = -float((q * np.log(np.clip(post, 1e-300, None))).sum())
         clamped = expected_counts(cmap, levels, q, evidence)

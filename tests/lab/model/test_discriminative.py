@@ -41,3 +41,25 @@ def test_counts_stay_finite_when_a_table_entry_is_zero(model, rng):
     counts = expected_counts(CountMap(zeroed.compiled, zeroed.cpts), levels, np.eye(6)[theta])
     assert all(np.isfinite(t).all() for t in counts.fap.values())
     assert all(np.isfinite(v).all() for v in counts.yes.values())
+
+
+def test_a_trial_step_that_leaves_a_photo_impossible_is_rejected_not_an_error(model, rng, monkeypatch):
+    """L-BFGS's line search may try tables so sharp that some photo's every FAP level is
+    (numerically) impossible: that trial must read as an infinite loss, which the search steps
+    back from, instead of stopping the whole build (it did on a fold of tcce_dev alone)."""
+    import lab.model.discriminative as discriminative
+
+    theta = rng.integers(0, 6, 60)
+    levels = sample_levels(model, theta, rng)
+    q = targets(theta, None, np.zeros(60, dtype=bool))
+    real_minimize, trials = discriminative.minimize, []
+
+    def minimize(fun, x0, **kwargs):
+        trials.append(fun(1000.0 * x0))  # every table row one-hot at its largest entry
+        return real_minimize(fun, x0, **kwargs)
+
+    monkeypatch.setattr(discriminative, "minimize", minimize)
+    refined, value = refine(model, levels, q, iterations=5, evidence="generic", hidden=False)
+    loss, grad = trials[0]
+    assert loss == np.inf and not grad.any()
+    assert np.isfinite(value)
