@@ -18,6 +18,11 @@ figures and why the variant was left out.
   of soft evidence under the estimate's error.
 * ``no-opposites``: the opposite-direction measures (5_, 19_, 31_, ...) left unobserved, so each
   measured distance is one observation instead of two dependent ones.
+* ``generic-bn-alone``: generic-measured stills read by the BN's two readings alone (the generic
+  nodes and the own nodes on the own-neutral estimate), without the generic stills' direct reading
+  and its calm gate (`lab.model.direct_reading`; what shipped at 10514c9: the "before" of the
+  generic rows in this revision).  ``own-estimate-alone`` and ``own-estimate-hard`` are without it
+  too, as they were measured.
 """
 
 from __future__ import annotations
@@ -50,7 +55,7 @@ def _own_estimate_alone(fit):
     def alone(own, generic):
         model = fit(own, generic)
         cpts = {n: (np.full_like(t, 1.0 / t.shape[1]) if n in GENERIC_FAP_NODES else t) for n, t in model.cpts.items()}
-        return model.replace(cpts=cpts)
+        return model.replace(cpts=cpts, generic_direct_reading=None)
     return alone
 
 
@@ -59,11 +64,19 @@ def _own_estimate_hard(fit):
         model = fit(own, generic)
         e = model.own_estimate  # an error of 1e-9 FAPU: all of a FAP's weight on the estimate's level
         return model.replace(own_estimate=OwnFapEstimate(e.blendshapes, e.mean, e.scale, e.weights, e.bias,
-                                                         np.full_like(e.error_sd, 1e-9), e.doc))
+                                                         np.full_like(e.error_sd, 1e-9), e.doc),
+                             generic_direct_reading=None)
     return hard
 
 
-VARIANTS = {"own-estimate-alone": _own_estimate_alone, "own-estimate-hard": _own_estimate_hard}
+def _generic_bn_alone(fit):
+    def bn_alone(own, generic):
+        return fit(own, generic).replace(generic_direct_reading=None)
+    return bn_alone
+
+
+VARIANTS = {"own-estimate-alone": _own_estimate_alone, "own-estimate-hard": _own_estimate_hard,
+            "generic-bn-alone": _generic_bn_alone}
 
 
 def main(argv: list[str] | None = None) -> int:
