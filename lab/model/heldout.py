@@ -93,7 +93,7 @@ def direct_posteriors(model: ExpressionModel, table: FapTable,
                       evidence: str = "own") -> tuple[np.ndarray, np.ndarray | None] | None:
     """((n, 6) the direct reading's evidence of each row, normalised; (n,) its calm probability, None
     for a reading without a calm class) where the model reads `evidence` stills so (None: it does not)."""
-    reading = model.direct_reading if evidence == "own" else model.generic_direct_reading
+    reading = model.direct_reading_for(evidence)
     if reading is None:
         return None
     estimate = model.own_estimate

@@ -308,7 +308,7 @@ class ExpressionModel:
         lik = self.likelihood_many(values, evidence, blendshapes)
         top = lik.max(axis=1, keepdims=True)
         lik = (lik / np.where(top > 0, top, 1.0)) ** self.still_weight(evidence)
-        reading = self.direct_reading if evidence == "own" else self.generic_direct_reading
+        reading = self.direct_reading_for(evidence)
         if reading is None:
             return lik
         lp = reading.exponent * reading.log_evidence(values, blendshapes)
@@ -317,6 +317,10 @@ class ExpressionModel:
             return lik
         calm = reading.calm_probability(values, blendshapes)[:, None]
         return (1.0 - calm) * lik / lik.sum(axis=1, keepdims=True) + calm / lik.shape[1]
+
+    def direct_reading_for(self, evidence: str = "own") -> DirectReading | None:
+        """The direct reading of stills measured against `evidence` (None: read by the BN alone)."""
+        return self.direct_reading if evidence == "own" else self.generic_direct_reading
 
     def still_weight(self, evidence: str = "own") -> float:
         """The tempering of a still's likelihood measured against `evidence`."""

@@ -38,7 +38,8 @@ def test_the_shipped_generic_rows_learn_own_nodes_on_own_photos_and_generic_node
     seen, read = [], []
 
     class Model:
-        direct_reading = generic_direct_reading = None  # the BN alone
+        def direct_reading_for(self, evidence):
+            return None  # the BN alone
 
         def replace(self, **_):
             return self
