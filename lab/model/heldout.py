@@ -190,10 +190,10 @@ def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
     y, p, calm = (np.concatenate(parts[k]) for k in ("y", "p", "calm"))
     direct = tuple(np.concatenate(parts[k]) if parts[k] else None for k in ("q", "q_calm", "c", "c_calm")) \
         if parts["q"] else None
-    return _tempered(Scores(name, y, p, calm), subjects, np.array(parts["who"]), np.array(parts["calm_who"]), direct)
+    return tempered_per_person(Scores(name, y, p, calm), subjects, np.array(parts["who"]), np.array(parts["calm_who"]), direct)
 
 
-def _tempered(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray,
+def tempered_per_person(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray,
               direct: tuple | None = None) -> Scores:
     """Each person's probabilities tempered by the weight the *untempered* probabilities of the
     others give (so the order of the people does not matter); with the direct reading's

@@ -103,7 +103,7 @@ def test_the_wild_set_is_scored_with_the_generic_neutral_by_a_model_of_the_three
 
 def test_each_person_is_tempered_by_the_others_untempered_probabilities_in_any_order():
     from lab.model.evaluate import fit_evidence_weight, log_tempered
-    from lab.model.heldout import Scores, _tempered
+    from lab.model.heldout import Scores, tempered_per_person
     rng = np.random.default_rng(3)
     people = np.repeat(["a", "b", "c", "d"], 50)
     p = rng.dirichlet(np.ones(6) * 0.4, size=len(people))
@@ -111,8 +111,8 @@ def test_each_person_is_tempered_by_the_others_untempered_probabilities_in_any_o
     y[::3] = rng.integers(0, 6, len(y[::3]))  # overconfident: a third of the labels disagree
     calm = rng.dirichlet(np.ones(6) * 0.4, size=8)
     calm_who = np.repeat(["a", "b", "c", "d"], 2)
-    forward = _tempered(Scores("x", y, p.copy(), calm.copy()), ["a", "b", "c", "d"], people, calm_who)
-    backward = _tempered(Scores("x", y, p.copy(), calm.copy()), ["d", "c", "b", "a"], people, calm_who)
+    forward = tempered_per_person(Scores("x", y, p.copy(), calm.copy()), ["a", "b", "c", "d"], people, calm_who)
+    backward = tempered_per_person(Scores("x", y, p.copy(), calm.copy()), ["d", "c", "b", "a"], people, calm_who)
     assert np.allclose(forward.p, backward.p) and np.allclose(forward.calm, backward.calm)
     w = fit_evidence_weight(y[people != "a"], p[people != "a"], calm[calm_who != "a"])[0]
     assert w < 1.0

@@ -1,0 +1,117 @@
+"""Research behind the generic stills' calm gate: ``python -m lab.model.calm_gate [tcce ckplus yale]``.
+
+The shipped generic reading (`lab.model.direct_reading.learn_generic_direct_reading`) is one
+seven-class regression: its six expressions are the evidence multiplied into the BN's, its seventh
+(calm) the probability with which the uniform is mixed in.  This measures it against its parts and
+neighbours on the same held-out people (leave-one-subject-out, the build's recipe on every other
+person of the three sets, each person's (still weight, exponent) fitted on the others through the
+gate, `lab.model.heldout`): the BN's readings alone, ungated and gated; a six-class reading (calm
+photos as the uniform target, as the own stills' reading) ungated, and gated by the seven-class
+reading's P(calm); and the shipped reading with MediaPipe's "_neutral" score also read by its gate.
+Figures: lab/model/README.md ("The generic stills' direct reading").
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+from scipy.special import softmax
+
+from lab.model.baseline import standardise
+from lab.model.direct_reading import fit_regression, generic_inputs
+from lab.model.heldout import (SETS, Scores, concat, recipe, still_posteriors, tempered_per_person, training_tables,
+                               untempered)
+
+NEUTRAL_SCORE = "_neutral"
+
+
+def _regression(train, test, x_train, x_test, calm_class: bool) -> tuple[np.ndarray, np.ndarray | None]:
+    """(the six expressions as evidence, normalised; P(calm) or None) of `test`'s rows."""
+    keep, mean, sd, w = fit_regression(train, x_train, calm_class)
+    z = standardise(x_test, keep, mean, sd)
+    calm = softmax(z @ w[:-1] + w[-1], axis=1)[:, 6] if calm_class else None
+    return softmax(z @ w[:-1, :6], axis=1), calm
+
+
+def _with_neutral_score(t) -> np.ndarray:
+    return np.hstack([generic_inputs(t), t.blendshape_columns((NEUTRAL_SCORE,))])
+
+
+def readings(model, train, test) -> dict[str, tuple]:
+    """Per variant: (P_BN, evidence or None, gate or None) of `test`'s rows, untempered."""
+    p = still_posteriors(untempered(model), test, "generic")
+    shipped = model.generic_direct_reading
+    shapes = test.blendshape_columns(model.own_estimate.blendshapes)
+    q7 = np.exp(shipped.log_evidence(test.values, shapes))
+    q7, c7 = q7 / q7.sum(axis=1, keepdims=True), shipped.calm_probability(test.values, shapes)
+    q6, _ = _regression(train, test, generic_inputs(train), generic_inputs(test), False)
+    _, c_neutral = _regression(train, test, _with_neutral_score(train), _with_neutral_score(test), True)
+    return {"the BN's readings alone": (p, None, None),
+            "the BN's readings alone, gated": (p, np.full_like(p, 1 / 6), c7),
+            "six-class reading, ungated": (p, q6, None),
+            "six-class reading, gated by the seven-class P(calm)": (p, q6, c7),
+            "seven-class reading (shipped)": (p, q7, c7),
+            "seven-class reading, its gate also reading _neutral": (p, q7, c_neutral)}
+
+
+def loso(test: str, load, fit) -> list[Scores]:
+    table = load(test, "generic").table
+    people = np.array(table.performers)
+    subjects = sorted({s for s in table.performers if s is not None})
+    theta, calm = table.theta_index(), table.calm_mask()
+    parts: dict[str, list] = {}
+    for s in subjects:
+        own, generic = training_tables(load, "own+generic", test, SETS, s)
+        mine = table.subset(people == s)
+        for name, r in readings(fit(own, generic), concat(generic), mine).items():
+            parts.setdefault(name, []).append(r)
+    e, c = theta >= 0, calm
+    who, calm_who = people[e], people[c]
+    out = []
+    for name, rows in parts.items():
+        p = np.concatenate([r[0] for r in rows])
+        order = np.concatenate([np.flatnonzero(people == s) for s in subjects])
+        ee, cc = e[order], c[order]
+        direct = None
+        if rows[0][1] is not None:
+            q = np.concatenate([r[1] for r in rows])
+            g = None if rows[0][2] is None else np.concatenate([r[2] for r in rows])
+            direct = (q[ee], q[cc], None if g is None else g[ee], None if g is None else g[cc])
+        scores = Scores(name, theta[order][ee], p[ee], p[cc])
+        out.append(tempered_per_person(scores, subjects, people[order][ee], people[order][cc], direct))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m lab.model.calm_gate", description=__doc__.splitlines()[0])
+    ap.add_argument("sets", nargs="*", default=["tcce"])
+    ap.add_argument("--cache", type=Path, default=Path("out/model_cache"))
+    args = ap.parse_args(argv)
+    from lab.model.build import ITERATIONS
+    from lab.model.data import DataError
+    from lab.model.datasets import load_set
+    from lab.model.learn import PRIOR_STRENGTH
+    from lab.shared_data import shared_data_root
+
+    root = shared_data_root()
+    if root is None:
+        print("calm_gate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        return 2
+    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, args.cache, root))
+    try:
+        for test in args.sets:
+            print(f"{test} LOSO, generic neutral:")
+            for s in loso(test, load, recipe(PRIOR_STRENGTH, ITERATIONS)):
+                print(f"  {s.name}: top-1 {s.accuracy:.1%} of {len(s.y)}, calm max P {s.calm_max:.3f}", flush=True)
+    except (DataError, OSError) as exc:
+        print(f"calm_gate: {exc}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
