@@ -19,37 +19,29 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from scipy.special import softmax
 
-from lab.model.baseline import standardise
-from lab.model.direct_reading import fit_regression, generic_inputs
+from lab.model.direct_reading import learn_generic_direct_reading
 from lab.model.heldout import (SETS, Scores, concat, recipe, still_posteriors, tempered_per_person, training_tables,
                                untempered)
 
 NEUTRAL_SCORE = "_neutral"
 
 
-def _regression(train, test, x_train, x_test, calm_class: bool) -> tuple[np.ndarray, np.ndarray | None]:
-    """(the six expressions as evidence, normalised; P(calm) or None) of `test`'s rows."""
-    keep, mean, sd, w = fit_regression(train, x_train, calm_class)
-    z = standardise(x_test, keep, mean, sd)
-    calm = softmax(z @ w[:-1] + w[-1], axis=1)[:, 6] if calm_class else None
-    return softmax(z @ w[:-1, :6], axis=1), calm
-
-
-def _with_neutral_score(t) -> np.ndarray:
-    return np.hstack([generic_inputs(t), t.blendshape_columns((NEUTRAL_SCORE,))])
+def _evidence(reading, test) -> np.ndarray:
+    """The reading's six expressions as evidence of `test`'s rows, normalised (`heldout.direct_posteriors`)."""
+    q = np.exp(reading.log_evidence(test.values, test.blendshape_columns(reading.blendshapes)))
+    return q / q.sum(axis=1, keepdims=True)
 
 
 def readings(model, train, test) -> dict[str, tuple]:
     """Per variant: (P_BN, evidence or None, gate or None) of `test`'s rows, untempered."""
     p = still_posteriors(untempered(model), test, "generic")
     shipped = model.generic_direct_reading
-    shapes = test.blendshape_columns(model.own_estimate.blendshapes)
-    q7 = np.exp(shipped.log_evidence(test.values, shapes))
-    q7, c7 = q7 / q7.sum(axis=1, keepdims=True), shipped.calm_probability(test.values, shapes)
-    q6, _ = _regression(train, test, generic_inputs(train), generic_inputs(test), False)
-    _, c_neutral = _regression(train, test, _with_neutral_score(train), _with_neutral_score(test), True)
+    q7 = _evidence(shipped, test)
+    c7 = shipped.calm_probability(test.values, test.blendshape_columns(shipped.blendshapes))
+    q6 = _evidence(learn_generic_direct_reading(train, calm_class=False), test)
+    with_neutral = learn_generic_direct_reading(train, blendshapes=shipped.blendshapes + (NEUTRAL_SCORE,))
+    c_neutral = with_neutral.calm_probability(test.values, test.blendshape_columns(with_neutral.blendshapes))
     return {"the BN's readings alone": (p, None, None),
             "the BN's readings alone, gated": (p, np.full_like(p, 1 / 6), c7),
             "six-class reading, ungated": (p, q6, None),

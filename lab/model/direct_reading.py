@@ -77,20 +77,23 @@ def learn_direct_reading(own: FapTable, exponent: float = 1.0) -> DirectReading:
     return DirectReading([k for k, used in zip(MEASURE_KEYS, keep) if used], mean, sd, weights, exponent, DOC)
 
 
-def generic_inputs(table: FapTable) -> np.ndarray:
-    """The generic reading's inputs: the FAPs, then the blendshape scores (`BLENDSHAPES` order)."""
-    return np.hstack([table.values, table.blendshape_columns(BLENDSHAPES)])
+def generic_inputs(table: FapTable, blendshapes: tuple[str, ...] = BLENDSHAPES) -> np.ndarray:
+    """The generic reading's inputs: the FAPs, then the blendshape scores (`blendshapes` order)."""
+    return np.hstack([table.values, table.blendshape_columns(blendshapes)])
 
 
-def learn_generic_direct_reading(generic: FapTable, exponent: float = 1.0) -> DirectReading:
+def learn_generic_direct_reading(generic: FapTable, exponent: float = 1.0, *, calm_class: bool = True,
+                                 blendshapes: tuple[str, ...] = BLENDSHAPES) -> DirectReading:
     """The generic stills' reading (six expressions and calm) learned on `generic`'s photos; every
-    blendshape is kept (a score the photos never give is standardised to 0 and reads nothing)."""
-    keep, mean, sd, weights = fit_regression(generic, generic_inputs(generic), calm_class=True)
+    blendshape is kept (a score the photos never give is standardised to 0 and reads nothing).
+    ``calm_class`` / ``blendshapes``: the shipped recipe's; other values for research
+    (`lab.model.regression_product`, `lab.model.calm_gate`)."""
+    keep, mean, sd, weights = fit_regression(generic, generic_inputs(generic, blendshapes), calm_class)
     n = len(MEASURE_KEYS)
     if not keep[n:].all():
         raise DataError("generic direct reading: the photos lack blendshape scores (measure them with --blendshapes)")
     return DirectReading([k for k, used in zip(MEASURE_KEYS, keep[:n]) if used], mean, sd, weights, exponent,
-                         GENERIC_DOC, BLENDSHAPES)
+                         GENERIC_DOC, blendshapes)
 
 
 def add_to(model, own: FapTable, generic: FapTable, strength: float, iterations: int):

@@ -119,7 +119,7 @@ def _score(model: ExpressionModel, table: FapTable, evidence: str):
     if direct is None:
         return theta[theta >= 0], p[theta >= 0], p[calm], None
     q, c = direct
-    return theta[theta >= 0], p[theta >= 0], p[calm], (q[theta >= 0], q[calm], *((None, None) if c is None else (c[theta >= 0], c[calm])))
+    return theta[theta >= 0], p[theta >= 0], p[calm], (q[theta >= 0], q[calm], _rows(c, theta >= 0), _rows(c, calm))
 
 
 # train mode -> (what the own FAP nodes learn on, what the generic FAP nodes learn on: None = the expert prior)

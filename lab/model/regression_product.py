@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 from scipy.special import softmax
 
-from lab.model.baseline import standardise
 from lab.model.both_readings import WEIGHTS, combined, format_row, held_out
 from lab.model.data import FapTable
-from lab.model.direct_reading import fit_regression
+from lab.model.direct_reading import learn_direct_reading, learn_generic_direct_reading
 from lab.model.heldout import SETS, concat, recipe, still_posteriors, training_tables, untempered
 from lab.model.own_estimate import BLENDSHAPES
 
@@ -38,16 +37,14 @@ CROSS = (("ckplus", ("tcce",)), ("tcce", ("ckplus",)), ("yale", ("tcce", "ckplus
 CROSS_WEIGHTS = ((0.2, 0.5), (0.2, 1.0), (0.3, 0.7))  # the range the within-set rows choose
 
 
-def columns(table: FapTable, evidence: str) -> np.ndarray:
-    """The regression's inputs: the FAPs, and for generic-measured stills the blendshapes too."""
-    return table.values if evidence == "own" else np.hstack([table.values, table.blendshape_columns(BLENDSHAPES)])
-
-
 def regression_posteriors(train: FapTable, test: FapTable, evidence: str) -> np.ndarray:
-    """(n, 6) P(Theta) of `test`'s rows from a regression learned on `train`."""
-    keep, mean, sd, w = fit_regression(train, columns(train, evidence))
-    # evidence beyond the intercept, as the direct reading reads it (`DirectReading.log_evidence`)
-    return softmax(standardise(columns(test, evidence), keep, mean, sd) @ w[:-1], axis=1)
+    """(n, 6) P(Theta) of `test`'s rows from a regression learned on `train`: its evidence beyond the
+    intercept, as the model reads a direct reading (`DirectReading.log_evidence`), normalised."""
+    if evidence == "own":
+        reading, shapes = learn_direct_reading(train), None
+    else:
+        reading, shapes = learn_generic_direct_reading(train, calm_class=False), test.blendshape_columns(BLENDSHAPES)
+    return softmax(reading.log_evidence(test.values, shapes), axis=1)
 
 
 def rows_of(load, name: str, evidence: str) -> FapTable:

@@ -5,7 +5,8 @@ import numpy as np
 from lab.model.baseline import softmax_regression, standardised
 from lab.model.both_readings import held_out
 from lab.model.data import FapTable
-from lab.model.regression_product import columns, regression_posteriors
+from lab.model.direct_reading import generic_inputs
+from lab.model.regression_product import regression_posteriors
 from protocol.vocabulary import EXPRESSIONS
 
 
@@ -53,8 +54,8 @@ def test_the_regression_names_expressions_and_reads_a_calm_face_as_near_uniform(
 def test_generic_stills_add_the_blendshapes_to_the_fap_columns():
     rng = np.random.default_rng(3)
     t = _table(rng, people=("a",), per_person=6, calm=0)
-    assert columns(t, "own").shape == (6, 7)
-    assert columns(t, "generic").shape[1] > 7  # (NaN without any scores: dropped by `standardised`)
+    assert t.values.shape == (6, 7)  # the own reading's inputs: the FAPs
+    assert generic_inputs(t).shape[1] > 7  # the generic reading's (and the research product's): FAPs + scores
 
 
 def test_each_person_is_read_by_what_was_learned_without_them():
