@@ -1,6 +1,7 @@
 """FAP measures (Table III) in FAPU from pose-free points, with "missing" where points are unreliable.
 
-For every measure of `protocol.facs.MEASURES` with measured=True:
+For every measure of `protocol.facs.MEASURES` with measured=True (or of `EXTRA_MEASURES`, which the
+stills' direct reading alone reads, with ``keys=EXTRA_KEYS``):
 
     value = sign * ((p[point] - p[reference])[axis] - neutral_value) / FAPU
 
@@ -22,7 +23,7 @@ import numpy as np
 from protocol.canonical_face import load_canonical_face
 from analyzer.fapu import NeutralFace
 from analyzer.pose import Pose
-from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.facs import EXTRA_MEASURES, MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.vocabulary import AXIS_INDEX
 
@@ -42,7 +43,7 @@ class FapExtractor:
                  keys: tuple[str, ...] = MEASURED_KEYS):
         self.keys = keys
         self.limits = limits
-        ms = [MEASURES[k] for k in keys]
+        ms = [MEASURES[k] if k in MEASURES else EXTRA_MEASURES[k] for k in keys]
         self._point = np.array([landmark(m.point) for m in ms], dtype=np.intp)
         self._ref = np.array([landmark(m.reference) for m in ms], dtype=np.intp)
         self._axis = np.array([AXIS_INDEX[m.axis] for m in ms], dtype=np.intp)

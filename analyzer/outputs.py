@@ -14,7 +14,9 @@ CSV columns (`csv_columns`): ``source`` (stills only: the image's file name), ``
 point misfit / 0.25 cm); 0 without a face), ``yaw_deg, pitch_deg, roll_deg``
 (`protocol.pose_convention`), one ``fap_<key>`` per measured key of `protocol.facs.MEASURES`
 in FAPU (empty: missing), the eyeball FAPs ``fap_23 .. fap_26`` in AU (`analyzer.residual`;
-empty while an eye is closed), then ``p_<expression>`` in wire order (empty under --no-model),
+empty while an eye is closed), one ``fap_<key>`` per `protocol.facs.EXTRA_MEASURES` key in FAPU (the
+inner lip's FAPs ``fap_4i, fap_5i, fap_6 .. fap_13`` and more, which only a still's direct reading
+reads; against the neutral as measured, without the session's zero points), then ``p_<expression>`` in wire order (empty under --no-model),
 then ``neutral``: what the FAPs were measured against (``session``: the calm face learned as
 the session goes, `analyzer.running_neutral`; ``first-frames``; ``generic``; ``file``;
 ``labels``/``map`` for stills; empty without a face); with ``--blendshapes``, then the landmarker's
@@ -32,19 +34,21 @@ from pathlib import Path
 
 from analyzer.residual import EYEBALL_FAPS
 from analyzer.tracker import BLENDSHAPE_NAMES
-from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.facs import EXTRA_KEYS, EXTRA_MEASURES, MEASURED_KEYS, MEASURES
 from protocol.vocabulary import EXPRESSIONS
 
 STAGES = ("decode", "track", "pose", "faps", "dbn", "send")
 FAP_COLUMNS = tuple(MEASURES[k].column for k in MEASURED_KEYS)
 EYEBALL_COLUMNS = tuple(f"fap_{n}" for n in EYEBALL_FAPS)
+EXTRA_COLUMNS = tuple(EXTRA_MEASURES[k].column for k in EXTRA_KEYS)
 PROBABILITY_COLUMNS = tuple(f"p_{e}" for e in EXPRESSIONS)
 BASE_COLUMNS = ("frame", "timestamp_s", "success", "confidence", "yaw_deg", "pitch_deg", "roll_deg")
 BLENDSHAPE_COLUMNS = tuple(f"bs_{n}" for n in BLENDSHAPE_NAMES)
 
 
 def csv_columns(stills: bool = False, blendshapes: bool = False) -> tuple[str, ...]:
-    return ((("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + PROBABILITY_COLUMNS
+    return ((("source",) if stills else ()) + BASE_COLUMNS + FAP_COLUMNS + EYEBALL_COLUMNS + EXTRA_COLUMNS
+            + PROBABILITY_COLUMNS
             + ("neutral",) + (BLENDSHAPE_COLUMNS if blendshapes else ()))
 
 
@@ -72,6 +76,8 @@ class CsvSink:
         row += [_num(faps.get(k), 2) for k in MEASURED_KEYS]
         eyeballs = r.eyeballs or {}
         row += [_num(eyeballs.get(n), 0) for n in EYEBALL_FAPS]
+        extras = r.extras or {}
+        row += [_num(extras.get(k), 2) for k in EXTRA_KEYS]
         probs = r.probabilities
         row += [_num(None if probs is None else float(p), 6) for p in (probs if probs is not None else [None] * 6)]
         row.append(r.neutral)

@@ -36,6 +36,7 @@ from analyzer.residual import EyeballMeter, ResidualEncoder, signed_faps
 from analyzer.running_neutral import CalmZeroPoints, reads_calm
 from analyzer.sources import Frame, Source, open_source
 from analyzer.tracker import Detection, FaceTracker
+from protocol.facs import EXTRA_KEYS
 from protocol.frame import encode_frame
 
 log = logging.getLogger(__name__)
@@ -51,6 +52,8 @@ class FrameResult:
 
     pose_angles: (yaw, pitch, roll) degrees (`protocol.pose_convention`), None without a face.
     faps: {measure key: FAPU value or None (missing)}, None without a face or neutral.
+    extras: the same for `protocol.facs.EXTRA_MEASURES` (the inner lip and more: read by a still's
+      direct reading, written to the CSV, never corrected by the session's zero points).
     probabilities: (6,) in `protocol.vocabulary.EXPRESSIONS` order, None without a model.
     frame_bytes: the wire bytes (9, or 9 + k with the residual layer), None without a model.
     timings: stage -> milliseconds for this frame (read-only: what happens to the result
@@ -76,6 +79,7 @@ class FrameResult:
     dropped_before: int = 0
     eyeballs: dict[int, float | None] | None = None  # gaze FAPs 23-26 in AU, None without a face
     neutral: str = ""
+    extras: dict[str, float | None] | None = None
 
 
 def load_expression_filter():
@@ -101,7 +105,7 @@ class FrameMeasurer:
         self.limits = limits
         self.control = control
         self.weights = weights
-        self._meters: dict[int, tuple[FapExtractor, EyeballMeter]] = {}
+        self._meters: dict[int, tuple[FapExtractor, EyeballMeter, FapExtractor]] = {}
         # The neutral face must be calibrated with the same control points as the frames.
         self.pose_points = {"control": control, "weights": weights}
         self._last_angles = (0.0, 0.0, 0.0)
@@ -112,15 +116,17 @@ class FrameMeasurer:
         self.evidence_frames = {"own": 0, "generic": 0}
         self.stills = False  # `analyze_stills` sets it: each image is classified on its own
 
-    def meters(self, neutral: NeutralFace) -> tuple[FapExtractor, EyeballMeter]:
-        """The FAP extractor and the gaze meter against this neutral face, made once per neutral
-        (stills may bring a neutral per performer)."""
+    def meters(self, neutral: NeutralFace) -> tuple[FapExtractor, EyeballMeter, FapExtractor]:
+        """The FAP extractor, the gaze meter and the extra measures' extractor against this neutral
+        face, made once per neutral (stills may bring a neutral per performer)."""
         meters = self._meters.get(id(neutral))
         if meters is None or meters[0].neutral is not neutral:  # an id reused by another neutral
-            meters = self._meters[id(neutral)] = (FapExtractor(neutral, self.limits), EyeballMeter(neutral, self.limits))
+            meters = self._meters[id(neutral)] = (FapExtractor(neutral, self.limits), EyeballMeter(neutral, self.limits),
+                                                  FapExtractor(neutral, self.limits, EXTRA_KEYS))
         return meters
 
-    def _probabilities(self, faps, timestamp_s: float | None, evidence: str, det: Detection | None) -> np.ndarray:
+    def _probabilities(self, faps, timestamp_s: float | None, evidence: str, det: Detection | None,
+                       extras=None) -> np.ndarray:
         """P(Theta) for this frame: a video frame updates the filter; a still is classified on its
         own, with the model's still weight (`ExpressionFilter.classify`), as the model was
         evaluated, not tempered like one of 30 correlated video frames a second."""
@@ -129,7 +135,7 @@ class FrameMeasurer:
         self.evidence_frames[evidence] += 1
         shapes = self._blendshapes(det, evidence)
         if self.stills:
-            return np.asarray(self.filter.classify(faps, evidence, shapes), dtype=np.float64)
+            return np.asarray(self.filter.classify(faps, evidence, shapes, extras), dtype=np.float64)
         return np.asarray(self.filter.update(faps, timestamp_s, evidence, shapes), dtype=np.float64)
 
     def _blendshapes(self, det: Detection | None, evidence: str) -> np.ndarray | None:
@@ -158,15 +164,16 @@ class FrameMeasurer:
     def measure(self, frame: Frame, det: Detection | None, neutral: NeutralFace | None,
                 track_ms: float) -> FrameResult:
         timings = {"decode": frame.decode_ms, "track": track_ms}
-        pose = faps = eyeballs = None
+        pose = faps = eyeballs = extras = None
         confidence = 0.0
         t0 = time.perf_counter()
         if det is not None and neutral is not None:
             pose, points = face_frame_points(det.pixels, neutral.shape_model, self.control, self.weights)
             t1 = time.perf_counter()
             in_frame = det.in_frame()
-            fap_meter, gaze_meter = self.meters(neutral)
+            fap_meter, gaze_meter, extra_meter = self.meters(neutral)
             raw = faps = fap_meter.measure(points, pose, in_frame)
+            extras = extra_meter.measure(points, pose, in_frame)
             if self.zero_points is not None:
                 faps = self.zero_points.correct(raw)
             eyeballs = gaze_meter.measure(points, pose, in_frame)
@@ -180,7 +187,7 @@ class FrameMeasurer:
             # Measured against the generic face, a person's resting shape reads as motion: the
             # model's generic FAP nodes, learned on FAPs measured that way, read those frames.
             evidence = "generic" if neutral is not None and neutral.generic else "own"
-            probabilities = self._probabilities(faps, frame.timestamp_s, evidence, det)
+            probabilities = self._probabilities(faps, frame.timestamp_s, evidence, det, extras)
             t3 = time.perf_counter()
             timings["dbn"] = (t3 - t2) * 1000.0
             # The head holds its last pose while the face is lost (no jump to frontal).
@@ -196,7 +203,7 @@ class FrameMeasurer:
         return FrameResult(frame.index, frame.timestamp_s, frame.captured, det is not None, confidence,
                            pose.angles if pose is not None else None, faps, probabilities, frame_bytes,
                            MappingProxyType(timings), frame.name, det, pose, frame.dropped_before, eyeballs,
-                           self.neutral_kind if neutral is not None else "")
+                           self.neutral_kind if neutral is not None else "", extras)
 
 
 def _landmarked(frames, tracker: FaceTracker, stop: threading.Event | None, max_frames: int | None):

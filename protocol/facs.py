@@ -76,7 +76,7 @@ assert tuple(TABLE_V) == tuple(sorted(TABLE_V, key=EXPRESSIONS.index))
 @dataclass(frozen=True)
 class FapMeasure:
     key: str  # "31", or "31_" for the opposite-direction variant
-    fap: int  # the MPEG-4 FAP number it belongs to
+    fap: int | None  # the MPEG-4 FAP number it belongs to (None: an `EXTRA_MEASURES` distance that is no FAP)
     opposite: bool
     name: str
     point: str  # moving feature point
@@ -93,10 +93,10 @@ class FapMeasure:
 
 
 def _measure(fap: int, reference: str, point: str | None = None, axis: str | None = None,
-             measured: bool = True) -> FapMeasure:
+             measured: bool = True, key: str | None = None) -> FapMeasure:
     f = FAPS[fap]
     std_axis, sign = f.axis_sign  # type: ignore[misc]
-    return FapMeasure(str(fap), fap, False, f.name, point or f.feature_point, reference,  # type: ignore[arg-type]
+    return FapMeasure(key or str(fap), fap, False, f.name, point or f.feature_point, reference,  # type: ignore[arg-type]
                       axis or std_axis, sign, f.fapu, measured)  # type: ignore[arg-type]
 
 
@@ -150,6 +150,30 @@ for _key, _m in _BASE.items():
 del _key, _m
 
 MEASURED_KEYS: tuple[str, ...] = tuple(k for k, m in MEASURES.items() if m.measured)
+
+# Measured beyond Table III and read by a still's direct reading only (`protocol.model.direct_reading`):
+# no AU codes them and the BN has no node for them.  The rest of the mouth's MPEG-4 FAPs (the inner lip
+# contour, group 2: the standard's FAPs 4-13; Table III measures the mouth on the outer contour), the
+# outer lip's mid points, the mid brows, the nose, and two distances that are no FAP: the nostril wings'
+# rise (AU9's nose wrinkle lifts them) and the chin's.  Why only the reading: screened with the
+# regression beside the committed measures, together they add to every held-out row of the own stills
+# (lab/model/README.md), while a BN node would need an AU to code it and Table IV has none for most.
+EXTRA_MEASURES: dict[str, FapMeasure] = {
+    m.key: m
+    for m in (
+        _measure(33, "3.11"), _measure(34, "3.12"),  # raise_*_m_eyebrow
+        _measure(55, "9.15"), _measure(56, "9.15"), _measure(57, "9.15"), _measure(58, "9.15"),  # outer lip mids
+        _measure(4, "9.15", key="4i"), _measure(5, "9.15", key="5i"),  # inner lip midpoints (the standard's 4 / 5)
+        *(_measure(f, "9.15") for f in range(6, 12)),  # inner lip corners (x) and mid points (y)
+        _measure(12, "3.11"), _measure(13, "3.12"),  # raise_*_cornerlip (inner), against the eye corners
+        _measure(63, "3.11"),  # raise_nose
+        FapMeasure("nostril_l_up", None, False, "raise_l_nostril", "9.1", "3.11", "y", 1, "ENS"),
+        FapMeasure("nostril_r_up", None, False, "raise_r_nostril", "9.2", "3.12", "y", 1, "ENS"),
+        FapMeasure("chin_up", None, False, "raise_chin", "2.1", "9.15", "y", -1, "MNS"),
+    )
+}
+EXTRA_KEYS: tuple[str, ...] = tuple(EXTRA_MEASURES)
+assert not set(EXTRA_MEASURES) & set(MEASURES)
 
 # The FAPs the measures move (24 of them), ascending: what the synthesizer reconstructs.
 USED_FAPS: tuple[int, ...] = tuple(sorted({m.fap for m in MEASURES.values()}))

@@ -147,7 +147,7 @@ def _tables(root: Path, cache: Path, mode: str) -> FapTable:
     for name in SETS:
         t = load_set(name, mode, cache, root).table
         tables.append(FapTable(t.values, t.labels, [f"{name}:{p}" for p in t.performers], t.sources, t.soft,
-                               t.blendshapes))
+                               t.blendshapes, t.extras))
     return concat(tables)
 
 

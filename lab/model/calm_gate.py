@@ -29,7 +29,7 @@ NEUTRAL_SCORE = "_neutral"
 
 def _evidence(reading, test) -> np.ndarray:
     """The reading's six expressions as evidence of `test`'s rows, normalised (`heldout.direct_posteriors`)."""
-    q = np.exp(reading.log_evidence(test.values, test.blendshape_columns(reading.blendshapes)))
+    q = np.exp(reading.log_evidence(test.values, test.blendshape_columns(reading.blendshapes), test.extra_columns()))
     return q / q.sum(axis=1, keepdims=True)
 
 
@@ -38,10 +38,11 @@ def readings(model, train, test) -> dict[str, tuple]:
     p = still_posteriors(untempered(model), test, "generic")
     shipped = model.generic_direct_reading
     q7 = _evidence(shipped, test)
-    c7 = shipped.calm_probability(test.values, test.blendshape_columns(shipped.blendshapes))
+    c7 = shipped.calm_probability(test.values, test.blendshape_columns(shipped.blendshapes), test.extra_columns())
     q6 = _evidence(learn_generic_direct_reading(train, calm_class=False), test)
     with_neutral = learn_generic_direct_reading(train, blendshapes=shipped.blendshapes + (NEUTRAL_SCORE,))
-    c_neutral = with_neutral.calm_probability(test.values, test.blendshape_columns(with_neutral.blendshapes))
+    c_neutral = with_neutral.calm_probability(test.values, test.blendshape_columns(with_neutral.blendshapes),
+                                              test.extra_columns())
     return {"the BN's readings alone": (p, None, None),
             "the BN's readings alone, gated": (p, np.full_like(p, 1 / 6), c7),
             "six-class reading, ungated": (p, q6, None),

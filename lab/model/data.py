@@ -1,7 +1,8 @@
 """Labelled FAP tables: the analyzer's CSV (+ an optional labels TSV) -> arrays for learning.
 
 CSV columns (the analyzer's): ``source`` (file name, stills) or ``frame``, ``success``, and
-``fap_<key>`` per `protocol.facs.MEASURES` key (empty / nan = not measured). Labels come
+``fap_<key>`` per `protocol.facs.MEASURES` key and per `EXTRA_MEASURES` key (empty / nan = not
+measured; a CSV without the extra columns reads them as never measured). Labels come
 from a column of the CSV (``--label-column``) or from a TSV joined on the file name
 (tcce_dev's ``labels.tsv``: ``path``, ``performer``, ``posed_label`` ...). A label is one
 of the six expressions, or "neutral"; anything else (or none) leaves the row unlabelled.
@@ -16,7 +17,7 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from analyzer.outputs import BLENDSHAPE_COLUMNS
+from analyzer.outputs import BLENDSHAPE_COLUMNS, EXTRA_COLUMNS
 from analyzer.tracker import BLENDSHAPE_NAMES
 from protocol.facs import MEASURES
 from protocol.model.structure import MEASURE_KEYS
@@ -44,6 +45,8 @@ class FapTable:
     soft: np.ndarray | None = None
     # (n, 52) the landmarker's blendshape scores (`BLENDSHAPE_NAMES` order, NaN: not given), None: none in the CSV
     blendshapes: np.ndarray | None = None
+    # (n, len(EXTRA_KEYS)) the extra measures (`protocol.facs.EXTRA_MEASURES`, FAPU, NaN: not measured), None: none in the CSV
+    extras: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.labels)
@@ -58,13 +61,18 @@ class FapTable:
         return FapTable(self.values[idx], [self.labels[i] for i in idx],
                         [self.performers[i] for i in idx], [self.sources[i] for i in idx],
                         None if self.soft is None else self.soft[idx],
-                        None if self.blendshapes is None else self.blendshapes[idx])
+                        None if self.blendshapes is None else self.blendshapes[idx],
+                        None if self.extras is None else self.extras[idx])
 
     def blendshape_columns(self, names) -> np.ndarray:
         """(n, len(names)) the scores of the named blendshapes (all NaN without any in the table)."""
         if self.blendshapes is None:
             return np.full((len(self), len(names)), np.nan)
         return blendshape_columns(self.blendshapes, names)
+
+    def extra_columns(self) -> np.ndarray:
+        """(n, len(EXTRA_KEYS)) the extra measures (all NaN without any in the table)."""
+        return np.full((len(self), len(EXTRA_COLUMNS)), np.nan) if self.extras is None else self.extras
 
     def calm_mask(self) -> np.ndarray:
         """(n,) bool: the calm photos (label neutral)."""
@@ -112,7 +120,7 @@ def read_labels_tsv(path: str | Path, label_column: str = "posed_label") -> dict
 
 def read_fap_csv(paths: list[str | Path], label_column: str | None = None,
                  labels: dict[str, tuple[str | None, str | None]] | None = None) -> FapTable:
-    values, lbs, perf, srcs, shapes = [], [], [], [], []
+    values, lbs, perf, srcs, shapes, extras = [], [], [], [], [], []
     for path in paths:
         try:
             with open(path, newline="", encoding="utf-8") as f:
@@ -137,11 +145,13 @@ def read_fap_csv(paths: list[str | Path], label_column: str | None = None,
                 label, performer = labels.get(PurePosixPath(source).name, (None, performer))
             values.append([_float(r.get(MEASURES[k].column)) for k in MEASURE_KEYS])
             shapes.append([_float(r.get(c)) for c in BLENDSHAPE_COLUMNS])
+            extras.append([_float(r.get(c)) for c in EXTRA_COLUMNS])
             lbs.append(label)
             perf.append(performer)
             srcs.append(source)
     if not values:
         raise DataError("no usable rows (every row failed or the files are empty)")
-    shapes = np.array(shapes, dtype=np.float64)
+    shapes, extras = np.array(shapes, dtype=np.float64), np.array(extras, dtype=np.float64)
     return FapTable(np.array(values, dtype=np.float64), lbs, perf, srcs,
-                    blendshapes=None if np.isnan(shapes).all() else shapes)
+                    blendshapes=None if np.isnan(shapes).all() else shapes,
+                    extras=None if np.isnan(extras).all() else extras)

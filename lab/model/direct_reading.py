@@ -3,7 +3,9 @@
     python -m lab.model.direct_reading [--model protocol/model] [--cache out/model_cache]
 
 The reading is a multinomial logistic regression (`lab.model.baseline.softmax_regression`, C =
-0.1, the baseline's, not searched) on the own-measured FAPs, standardised on the training photos.
+0.1, the baseline's, not searched) on the own-measured FAPs and the extra measures beside them
+(`protocol.facs.EXTRA_MEASURES`: the inner lip and more, which the BN has no node for), standardised
+on the training photos.
 Its targets are the build's: each expression photo's soft label where the set has one (tcce_dev's
 observer shares), else its label; each calm photo the uniform (neutral on the wire), so a calm
 face reads calm by this reading too.  `lab.model.build.fit_model` learns it with the rest of the
@@ -34,11 +36,13 @@ from lab.model.baseline import softmax_regression, standardisation, standardise
 from lab.model.data import DataError, FapTable
 from lab.model.own_estimate import BLENDSHAPES
 from protocol.model.direct_reading import DirectReading
+from protocol.facs import EXTRA_KEYS
 from protocol.model.structure import MEASURE_KEYS
 
 C = 0.1
 DOC = ("P_direct(Theta | FAPs) of a still measured against the person's calm photo: softmax(((x - mean) / "
-       "scale) @ weights[:-1] + weights[-1]), x = the FAPs of keys (unobserved: the mean); the still's posterior "
+       "scale) @ weights[:-1] + weights[-1]), x = the FAPs of keys then the measures of extras (unobserved: the "
+       "mean); the still's posterior "
        "is proportional to the BN's likelihood ** evidence.weight * P_direct ** exponent (lab.model.direct_reading).")
 GENERIC_DOC = ("P_direct(Theta, calm | FAPs, blendshapes) of a still measured against the generic face: softmax(((x - "
                "mean) / scale) @ weights[:-1] + weights[-1]) over the six expressions and calm, x = the FAPs of keys "
@@ -71,29 +75,36 @@ def fit_regression(table: FapTable, x: np.ndarray, calm_class: bool = False):
     return keep, mean, sd, softmax_regression(standardise(x[rows], keep, mean, sd), target, C)
 
 
-def learn_direct_reading(own: FapTable, exponent: float = 1.0) -> DirectReading:
-    """The own stills' reading learned on `own`'s photos."""
-    keep, mean, sd, weights = fit_regression(own, own.values)
-    return DirectReading([k for k, used in zip(MEASURE_KEYS, keep) if used], mean, sd, weights, exponent, DOC)
+def learn_direct_reading(own: FapTable, exponent: float = 1.0, *, extras: bool = True) -> DirectReading:
+    """The own stills' reading learned on `own`'s photos (an extra measure the photos never give is
+    left out; ``extras=False``: the FAPs alone, the recipe before them, for `lab.model.trials`)."""
+    x = np.hstack([own.values, own.extra_columns()]) if extras else own.values
+    keep, mean, sd, weights = fit_regression(own, x)
+    n = len(MEASURE_KEYS)
+    return DirectReading([k for k, used in zip(MEASURE_KEYS, keep[:n]) if used], mean, sd, weights, exponent, DOC,
+                         extras=[k for k, used in zip(EXTRA_KEYS, keep[n:]) if used])
 
 
-def generic_inputs(table: FapTable, blendshapes: tuple[str, ...] = BLENDSHAPES) -> np.ndarray:
-    """The generic reading's inputs: the FAPs, then the blendshape scores (`blendshapes` order)."""
-    return np.hstack([table.values, table.blendshape_columns(blendshapes)])
+def generic_inputs(table: FapTable, blendshapes: tuple[str, ...] = BLENDSHAPES, extras: bool = False) -> np.ndarray:
+    """The generic reading's inputs: the FAPs, the extra measures (with ``extras``), then the
+    blendshape scores (`blendshapes` order), as `DirectReading` reads them."""
+    return np.hstack([table.values, *([table.extra_columns()] if extras else []), table.blendshape_columns(blendshapes)])
 
 
 def learn_generic_direct_reading(generic: FapTable, exponent: float = 1.0, *, calm_class: bool = True,
-                                 blendshapes: tuple[str, ...] = BLENDSHAPES) -> DirectReading:
+                                 blendshapes: tuple[str, ...] = BLENDSHAPES, extras: bool = False) -> DirectReading:
     """The generic stills' reading (six expressions and calm) learned on `generic`'s photos; every
     blendshape is kept (a score the photos never give is standardised to 0 and reads nothing).
-    ``calm_class`` / ``blendshapes``: the shipped recipe's; other values for research
-    (`lab.model.regression_product`, `lab.model.calm_gate`)."""
-    keep, mean, sd, weights = fit_regression(generic, generic_inputs(generic, blendshapes), calm_class)
-    n = len(MEASURE_KEYS)
-    if not keep[n:].all():
+    ``calm_class`` / ``blendshapes`` / ``extras``: the shipped recipe's; other values for research
+    (`lab.model.regression_product`, `lab.model.calm_gate`, `lab.model.trials`).  Why not the extra
+    measures: against the generic face they measure each mouth's resting shape too, and read so they
+    lost on the sets the reading never saw (`trials generic-extras`, lab/model/README.md)."""
+    keep, mean, sd, weights = fit_regression(generic, generic_inputs(generic, blendshapes, extras), calm_class)
+    n, m = len(MEASURE_KEYS), len(EXTRA_KEYS) if extras else 0
+    if not keep[n + m:].all():
         raise DataError("generic direct reading: the photos lack blendshape scores (measure them with --blendshapes)")
     return DirectReading([k for k, used in zip(MEASURE_KEYS, keep[:n]) if used], mean, sd, weights, exponent,
-                         GENERIC_DOC, blendshapes)
+                         GENERIC_DOC, blendshapes, [k for k, used in zip(EXTRA_KEYS[:m], keep[n:n + m]) if used])
 
 
 def add_to(model, own: FapTable, generic: FapTable, strength: float, iterations: int):

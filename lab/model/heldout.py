@@ -40,13 +40,16 @@ EVALUATION_ONLY = ("wild",)  # scored only, generic neutral (no calm photo of an
 
 
 def concat(tables: list[FapTable]) -> FapTable:
-    soft = shapes = None
+    soft = shapes = extras = None
     if any(t.soft is not None for t in tables):
         soft = np.concatenate([t.soft if t.soft is not None else _one_hot(t) for t in tables])
     if any(t.blendshapes is not None for t in tables):
         shapes = np.concatenate([t.blendshape_columns(BLENDSHAPE_NAMES) for t in tables])
+    if any(t.extras is not None for t in tables):
+        extras = np.concatenate([t.extra_columns() for t in tables])
     return FapTable(np.concatenate([t.values for t in tables]), [x for t in tables for x in t.labels],
-                    [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft, shapes)
+                    [x for t in tables for x in t.performers], [x for t in tables for x in t.sources], soft, shapes,
+                    extras)
 
 
 def _one_hot(t: FapTable) -> np.ndarray:
@@ -85,7 +88,7 @@ def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "o
     reads one (`ExpressionModel.still_likelihood_many`, uniform prior)."""
     estimate = model.own_estimate
     shapes = None if estimate is None else table.blendshape_columns(estimate.blendshapes)
-    lik = model.still_likelihood_many(table.values, evidence, shapes)
+    lik = model.still_likelihood_many(table.values, evidence, shapes, table.extra_columns())
     return lik / lik.sum(axis=1, keepdims=True)
 
 
@@ -98,8 +101,8 @@ def direct_posteriors(model: ExpressionModel, table: FapTable,
         return None
     estimate = model.own_estimate
     shapes = None if evidence == "own" or estimate is None else table.blendshape_columns(estimate.blendshapes)
-    q = np.exp(reading.log_evidence(table.values, shapes))
-    calm = reading.calm_probability(table.values, shapes) if reading.reads_calm else None
+    q = np.exp(reading.log_evidence(table.values, shapes, table.extra_columns()))
+    calm = reading.calm_probability(table.values, shapes, table.extra_columns()) if reading.reads_calm else None
     return q / q.sum(axis=1, keepdims=True), calm
 
 

@@ -44,7 +44,7 @@ def regression_posteriors(train: FapTable, test: FapTable, evidence: str) -> np.
         reading, shapes = learn_direct_reading(train), None
     else:
         reading, shapes = learn_generic_direct_reading(train, calm_class=False), test.blendshape_columns(BLENDSHAPES)
-    return softmax(reading.log_evidence(test.values, shapes), axis=1)
+    return softmax(reading.log_evidence(test.values, shapes, test.extra_columns()), axis=1)
 
 
 def rows_of(load, name: str, evidence: str) -> FapTable:

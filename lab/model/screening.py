@@ -25,25 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from lab.model.baseline import softmax_regression
-from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.facs import EXTRA_MEASURES, MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.vocabulary import AXIS_INDEX, EXPRESSIONS
 
-# (moving point, reference, axis, sign, FAPU): MPEG-4 FAPs the model does not measure yet, and two
-# distances that are no FAP (the nostrils' rise for AU9, the chin)
-CANDIDATES = {
-    "33": ("4.3", "3.11", "y", 1, "ENS"), "34": ("4.4", "3.12", "y", 1, "ENS"),
-    "55": ("8.5", "9.15", "y", -1, "MNS"), "56": ("8.6", "9.15", "y", -1, "MNS"),
-    "57": ("8.7", "9.15", "y", 1, "MNS"), "58": ("8.8", "9.15", "y", 1, "MNS"),
-    "4 inner": ("2.2", "9.15", "y", -1, "MNS"), "5 inner": ("2.3", "9.15", "y", 1, "MNS"),
-    "6": ("2.4", "9.15", "x", 1, "MW"), "7": ("2.5", "9.15", "x", -1, "MW"),
-    "8": ("2.6", "9.15", "y", -1, "MNS"), "9": ("2.7", "9.15", "y", -1, "MNS"),
-    "10": ("2.8", "9.15", "y", 1, "MNS"), "11": ("2.9", "9.15", "y", 1, "MNS"),
-    "12": ("2.4", "3.11", "y", 1, "MNS"), "13": ("2.5", "3.12", "y", 1, "MNS"),
-    "63": ("9.3", "3.11", "y", 1, "ENS"),
-    "left nostril up": ("9.1", "3.11", "y", 1, "ENS"), "right nostril up": ("9.2", "3.12", "y", 1, "ENS"),
-    "chin": ("2.1", "9.15", "y", -1, "MNS"),
-}
+# (moving point, reference, axis, sign, FAPU) of each candidate: the measures the build now reads beside
+# the committed ones (`protocol.facs.EXTRA_MEASURES`, screened here first)
+CANDIDATES = {k: (m.point, m.reference, m.axis, m.sign, m.fapu) for k, m in EXTRA_MEASURES.items()}
 # landmarks (MediaPipe indices) expression barely moves: the upper face outline, the nose, the eye corners
 RIGID = [10, 338, 297, 332, 284, 251, 389, 356, 454, 323, 93, 234, 127, 162, 21, 54, 103, 67, 109,
          1, 2, 4, 5, 6, 168, 195, 197, 98, 327, 129, 358, 48, 278, 33, 133, 263, 362]

@@ -23,6 +23,11 @@ figures and why the variant was left out.
   and its calm gate (`lab.model.direct_reading`; what shipped at 10514c9: the "before" of the
   generic rows in this revision).  ``own-estimate-alone`` and ``own-estimate-hard`` are without it
   too, as they were measured.
+* ``no-extras``: the photos' extra measures (`protocol.facs.EXTRA_MEASURES`: the inner lip and more)
+  dropped, so the own stills' direct reading reads their FAPs alone (what shipped at 3f2cb1b: the
+  "before" of the own rows in this revision).
+* ``generic-extras``: the generic stills' direct reading also reads the extra measures (taken against
+  the generic face), between the FAPs and the blendshapes, as the own one does.
 """
 
 from __future__ import annotations
@@ -34,7 +39,9 @@ from dataclasses import replace
 import numpy as np
 
 from lab.model.build import ITERATIONS
+from lab.model.direct_reading import learn_generic_direct_reading
 from lab.model.discriminative import ALPHA
+from lab.model.heldout import concat
 from lab.model.learn import PRIOR_STRENGTH
 from protocol.model.own_estimate import OwnFapEstimate
 from protocol.model.structure import GENERIC_FAP_NODES, MEASURE_KEYS
@@ -49,6 +56,13 @@ def _without_opposites(labelled):
     values = labelled.table.values.copy()
     values[:, drop] = np.nan
     return replace(labelled, table=replace(labelled.table, values=values))
+
+
+def _without_extras(labelled):
+    return replace(labelled, table=replace(labelled.table, extras=None))
+
+
+TRANSFORMS = {"no-opposites": _without_opposites, "no-extras": _without_extras}
 
 
 def _own_estimate_alone(fit):
@@ -75,15 +89,25 @@ def _generic_bn_alone(fit):
     return bn_alone
 
 
+def _generic_extras(fit):
+    def with_extras(own, generic):
+        model = fit(own, generic)
+        if not generic:
+            return model
+        reading = learn_generic_direct_reading(concat(generic), model.generic_direct_reading.exponent, extras=True)
+        return model.replace(generic_direct_reading=reading)
+    return with_extras
+
+
 VARIANTS = {"own-estimate-alone": _own_estimate_alone, "own-estimate-hard": _own_estimate_hard,
-            "generic-bn-alone": _generic_bn_alone}
+            "generic-bn-alone": _generic_bn_alone, "generic-extras": _generic_extras}
 
 
 def main(argv: list[str] | None = None) -> int:
     from lab.model.heldout import main_all, recipe
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.trials", description=__doc__.splitlines()[0])
-    ap.add_argument("trial", choices=(*RECIPES, *VARIANTS, "no-opposites"))
+    ap.add_argument("trial", choices=(*RECIPES, *VARIANTS, *TRANSFORMS))
     ap.add_argument("--only", nargs="*", default=(), help="only the rows whose name contains one of these")
     ap.add_argument("--cache", default="out/model_cache")
     args = ap.parse_args(argv)
@@ -93,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.trial in VARIANTS:
         fit = VARIANTS[args.trial](recipe(PRIOR_STRENGTH, ITERATIONS))
         return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
-    return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=_without_opposites)
+    return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=TRANSFORMS[args.trial])
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from protocol.model.direct_reading import extras_vector
 from protocol.model.model import ExpressionModel
 from protocol.model.transition import Transition
 
@@ -96,13 +97,16 @@ class ExpressionFilter:
             self._posterior = _bayes(_tempered(likelihood, self._frame_weight), prior)
         return self._posterior.copy()
 
-    def classify(self, values: Values, evidence: str = "own", blendshapes: np.ndarray | None = None) -> np.ndarray:
-        """A still: one step from the initial prior, without touching the filter's state."""
+    def classify(self, values: Values, evidence: str = "own", blendshapes: np.ndarray | None = None,
+                 extras: Values | None = None) -> np.ndarray:
+        """A still: one step from the initial prior, without touching the filter's state.  ``extras``:
+        its measures of `protocol.facs.EXTRA_MEASURES` by key, which only the direct reading reads."""
         s = self._transition.stay_over(self._nominal_dt)
         prior = s * self._initial + (1.0 - s) * self._uniform
         x = self.model.values_vector(values)[None]
         shapes = None if blendshapes is None else np.asarray(blendshapes)[None]
-        return _bayes(self.model.still_likelihood_many(x, evidence, shapes)[0], prior)
+        more = None if extras is None else extras_vector(extras)[None]
+        return _bayes(self.model.still_likelihood_many(x, evidence, shapes, more)[0], prior)
 
     def _stay(self, timestamp_s: float | None) -> float:
         if timestamp_s is None or self._last_time is None:

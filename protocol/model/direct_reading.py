@@ -20,9 +20,11 @@ P(Theta | an expression is shown): calm is uniform Theta on the wire
 (`protocol.model.model.ExpressionModel.still_likelihood_many`).
 
 The map: ``P_direct = softmax(((x - mean) / scale) @ weights[:-1] + weights[-1])``, x = the still's
-FAPs of `keys` (FAPU against the calm photo or the generic face) followed by the `blendshapes`
-scores; an unobserved FAP or score counts as its mean, i.e. adds nothing (missing FAPs stay
-unobserved).  ``weights`` has 6 columns (the expressions) or 7 (the expressions, then calm).
+FAPs of `keys` (FAPU against the calm photo or the generic face), then its measures of `extras`
+(`protocol.facs.EXTRA_MEASURES`: the inner lip and more, which the BN has no node for), then the
+`blendshapes` scores; an unobserved FAP, measure or score counts as its mean, i.e. adds nothing
+(missing FAPs stay unobserved).  ``weights`` has 6 columns (the expressions) or 7 (the expressions,
+then calm).
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 from scipy.special import log_softmax
 
+from protocol.facs import EXTRA_KEYS
 from protocol.model.arrays import finite_array
 from protocol.model.structure import MEASURE_KEYS
 
@@ -44,13 +47,16 @@ class DirectReading:
     """Immutable linear-softmax map from a still's FAPs (and blendshape scores) to P(Theta) (and calm)."""
 
     def __init__(self, keys: Sequence[str], mean: np.ndarray, scale: np.ndarray, weights: np.ndarray,
-                 exponent: float, doc: str = "", blendshapes: Sequence[str] = ()):
-        self.keys, self.blendshapes = tuple(keys), tuple(blendshapes)
+                 exponent: float, doc: str = "", blendshapes: Sequence[str] = (), extras: Sequence[str] = ()):
+        self.keys, self.blendshapes, self.extras = tuple(keys), tuple(blendshapes), tuple(extras)
         unknown = set(self.keys) - set(MEASURE_KEYS)
         if unknown or not self.keys:
             raise DirectReadingError(f"direct reading: keys must be FAP measures, got {sorted(unknown) or 'none'}")
+        if set(self.extras) - set(EXTRA_KEYS):
+            raise DirectReadingError(f"direct reading: unknown extra measures {sorted(set(self.extras) - set(EXTRA_KEYS))}")
         self._columns = np.array([MEASURE_KEYS.index(k) for k in self.keys])
-        n = len(self.keys) + len(self.blendshapes)
+        self._extra_columns = np.array([EXTRA_KEYS.index(k) for k in self.extras], dtype=np.intp)
+        n = len(self.keys) + len(self.extras) + len(self.blendshapes)
         self.mean, self.scale = _array(mean, (n,), "mean"), _array(scale, (n,), "scale")
         classes = np.shape(weights)[1] if np.ndim(weights) == 2 else 0
         if classes not in (6, 7):
@@ -65,36 +71,44 @@ class DirectReading:
         self.doc = doc
         self._log_nothing_observed = self.log_posteriors(np.full((1, len(MEASURE_KEYS)), np.nan))[0]
 
-    def log_posteriors(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
-        """(n, n_fap) FAPU in `MEASURE_KEYS` order (NaN unobserved) and (n, len(self.blendshapes))
-        scores (None or NaN: not given) -> (n, 6 or 7) log P_direct of the classes."""
-        x = np.atleast_2d(np.asarray(values, dtype=np.float64))[:, self._columns]
+    def log_posteriors(self, values: np.ndarray, blendshapes: np.ndarray | None = None,
+                       extras: np.ndarray | None = None) -> np.ndarray:
+        """(n, n_fap) FAPU in `MEASURE_KEYS` order (NaN unobserved), (n, len(self.blendshapes)) scores
+        and (n, len(EXTRA_KEYS)) extra measures in `EXTRA_KEYS` order (None or NaN: not given) ->
+        (n, 6 or 7) log P_direct of the classes."""
+        x = np.atleast_2d(np.asarray(values, dtype=np.float64))
+        parts = [x[:, self._columns]]
+        if self.extras:
+            parts.append(_given(extras, len(x), len(EXTRA_KEYS))[:, self._extra_columns])
         if self.blendshapes:
-            shapes = (np.full((len(x), len(self.blendshapes)), np.nan) if blendshapes is None
-                      else np.atleast_2d(np.asarray(blendshapes, dtype=np.float64)))
-            x = np.hstack([x, shapes])
+            parts.append(_given(blendshapes, len(x), len(self.blendshapes)))
+        x = np.hstack(parts)
         z = np.where(np.isnan(x), 0.0, (x - self.mean) / self.scale)
         return log_softmax(z @ self.weights[:-1] + self.weights[-1], axis=1)
 
-    def log_evidence(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
+    def log_evidence(self, values: np.ndarray, blendshapes: np.ndarray | None = None,
+                     extras: np.ndarray | None = None) -> np.ndarray:
         """(n, 6) what the reading says of Theta beyond what it says of a still with nothing observed:
         log P_direct(Theta | x) - log P_direct(Theta | no FAP), up to a constant per row.  Why: the
         regression's intercept carries its training photos' class balance, and a FAP the still does
         not show must leave the posterior as it was (a still with none observed reads neutral)."""
-        return (self.log_posteriors(values, blendshapes) - self._log_nothing_observed)[:, :6]
+        return (self.log_posteriors(values, blendshapes, extras) - self._log_nothing_observed)[:, :6]
 
-    def calm_probability(self, values: np.ndarray, blendshapes: np.ndarray | None = None) -> np.ndarray:
+    def calm_probability(self, values: np.ndarray, blendshapes: np.ndarray | None = None,
+                         extras: np.ndarray | None = None) -> np.ndarray:
         """(n,) P(the still shows a calm face), for a reading with a calm class (`reads_calm`)."""
         if not self.reads_calm:
             raise DirectReadingError("direct reading: this reading has no calm class")
-        return np.exp(self.log_posteriors(values, blendshapes)[:, 6])
+        return np.exp(self.log_posteriors(values, blendshapes, extras)[:, 6])
 
     def replace(self, exponent: float) -> DirectReading:
-        return DirectReading(self.keys, self.mean, self.scale, self.weights, exponent, self.doc, self.blendshapes)
+        return DirectReading(self.keys, self.mean, self.scale, self.weights, exponent, self.doc, self.blendshapes,
+                             self.extras)
 
     def json_object(self) -> dict:
         shapes = {"blendshapes": list(self.blendshapes)} if self.blendshapes else {}
-        return {"keys": list(self.keys)} | shapes | {
+        extras = {"extras": list(self.extras)} if self.extras else {}
+        return {"keys": list(self.keys)} | extras | shapes | {
             "mean": self.mean.tolist(), "scale": self.scale.tolist(), "weights": self.weights.tolist(),
             "exponent": self.exponent, "doc": self.doc}
 
@@ -102,11 +116,22 @@ class DirectReading:
     def from_json(cls, obj: Mapping) -> DirectReading:
         try:
             return cls(obj["keys"], np.array(obj["mean"]), np.array(obj["scale"]), np.array(obj["weights"]),
-                       float(obj["exponent"]), str(obj.get("doc", "")), tuple(obj.get("blendshapes", ())))
+                       float(obj["exponent"]), str(obj.get("doc", "")), tuple(obj.get("blendshapes", ())),
+                       tuple(obj.get("extras", ())))
         except (KeyError, TypeError, ValueError) as exc:
             if isinstance(exc, DirectReadingError):
                 raise
             raise DirectReadingError(f"direct reading: malformed ({exc})") from None
+
+
+def extras_vector(values: Mapping[str, float | None] | None) -> np.ndarray:
+    """(len(EXTRA_KEYS),) a still's extra measures keyed by `EXTRA_KEYS` -> floats, NaN = not measured."""
+    values = values or {}
+    return np.array([np.nan if values.get(k) is None else float(values[k]) for k in EXTRA_KEYS])
+
+
+def _given(a: np.ndarray | None, n: int, k: int) -> np.ndarray:
+    return np.full((n, k), np.nan) if a is None else np.atleast_2d(np.asarray(a, dtype=np.float64))
 
 
 def _array(a, shape: tuple[int, ...], name: str) -> np.ndarray:

@@ -298,24 +298,25 @@ class ExpressionModel:
         return lik
 
     def still_likelihood_many(self, values: np.ndarray, evidence: str = "own",
-                              blendshapes: np.ndarray | None = None) -> np.ndarray:
+                              blendshapes: np.ndarray | None = None, extras: np.ndarray | None = None) -> np.ndarray:
         """(n, 6) what each still says of Theta, up to a factor per row: the BN's likelihood
         (`likelihood_many`) tempered by the still weight, times the direct reading of `evidence` **
         its exponent (`protocol.model.direct_reading`); a reading with a calm class (the generic
         stills') then mixes in the uniform by the still's calm probability c: P = c * uniform +
         (1 - c) * P(Theta | an expression is shown) under a uniform prior (calm is uniform Theta on
-        the wire).  ``blendshapes``: in `own_estimate`'s order, as `likelihood_many` reads them."""
+        the wire).  ``blendshapes``: in `own_estimate`'s order, as `likelihood_many` reads them;
+        ``extras``: (n, len(EXTRA_KEYS)) the measures only the reading reads (None: not measured)."""
         lik = self.likelihood_many(values, evidence, blendshapes)
         top = lik.max(axis=1, keepdims=True)
         lik = (lik / np.where(top > 0, top, 1.0)) ** self.still_weight(evidence)
         reading = self.direct_reading_for(evidence)
         if reading is None:
             return lik
-        lp = reading.exponent * reading.log_evidence(values, blendshapes)
+        lp = reading.exponent * reading.log_evidence(values, blendshapes, extras)
         lik = lik * np.exp(lp - lp.max(axis=1, keepdims=True))
         if not reading.reads_calm:
             return lik
-        calm = reading.calm_probability(values, blendshapes)[:, None]
+        calm = reading.calm_probability(values, blendshapes, extras)[:, None]
         return (1.0 - calm) * lik / lik.sum(axis=1, keepdims=True) + calm / lik.shape[1]
 
     def direct_reading_for(self, evidence: str = "own") -> DirectReading | None:

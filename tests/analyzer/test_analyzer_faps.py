@@ -7,7 +7,7 @@ from protocol.canonical_face import load_canonical_face
 from analyzer.fapu import fapus_from_points, generic_neutral
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.pose import CONTROL_LANDMARKS, estimate_pose, to_up_frame
-from protocol.facs import MEASURED_KEYS, MEASURES
+from protocol.facs import EXTRA_KEYS, EXTRA_MEASURES, MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.pose_convention import rotation_matrix
 from protocol.vocabulary import AXIS_INDEX, FAPU_DIVISOR
@@ -48,6 +48,20 @@ def test_each_measure_sign_and_size(key):
     opposite = key[:-1] if key.endswith("_") else key + "_"
     if opposite in values:
         assert values[opposite] == pytest.approx(-100.0)
+
+
+@pytest.mark.parametrize("key", EXTRA_KEYS)
+def test_each_extra_measure_sign_and_size_and_no_other_moves(key):
+    """The measures only the direct reading reads follow the same convention, each on its own point."""
+    m = EXTRA_MEASURES[key]
+    points = NEUTRAL.points.copy()
+    points[landmark(m.point), AXIS_INDEX[m.axis]] += m.sign * 100 * NEUTRAL.fapus[m.fapu]
+    ex = FapExtractor(NEUTRAL, keys=EXTRA_KEYS)
+    assert ex.measure(NEUTRAL.points, frontal_pose()) == pytest.approx({k: 0.0 for k in EXTRA_KEYS}, abs=1e-9)
+    values = ex.measure(points, frontal_pose())
+    assert values[key] == pytest.approx(100.0)
+    moved = {k for k, v in values.items() if abs(v) > 1e-6}
+    assert moved == {k for k in EXTRA_KEYS if EXTRA_MEASURES[k].point == m.point and EXTRA_MEASURES[k].axis == m.axis}
 
 
 def test_lowering_the_lower_lip_opens_the_jaw_and_lowers_the_midlip():

@@ -74,13 +74,18 @@ def test_a_photo_measured_against_the_generic_face_is_read_by_the_models_generic
     assert measurer.neutral_report()["model_evidence_frames"] == {"own": 2, "generic": 1}
     posed = results["02_posed.jpg"]
     shapes = model.own_estimate.scores(posed.detection.named_blendshapes())
-    both = ExpressionFilter(model).classify(posed.faps, "generic", shapes)
-    generic = ExpressionFilter(model).classify(posed.faps, "generic")
-    own = ExpressionFilter(model).classify(posed.faps, "own")
+    both = ExpressionFilter(model).classify(posed.faps, "generic", shapes, posed.extras)
+    generic = ExpressionFilter(model).classify(posed.faps, "generic", extras=posed.extras)
+    own = ExpressionFilter(model).classify(posed.faps, "own", extras=posed.extras)
     np.testing.assert_allclose(posed.probabilities, both, atol=1e-12)
     assert not np.allclose(both, generic, atol=1e-6) and not np.allclose(generic, own, atol=1e-6)
-    np.testing.assert_allclose(results["01_other.jpg"].probabilities,
-                               ExpressionFilter(model).classify(results["01_other.jpg"].faps, "own"), atol=1e-12)
+    # the extra measures (the inner lip and more) are measured, and only the own stills' reading reads them
+    assert posed.extras is not None and all(v is not None for v in posed.extras.values())
+    np.testing.assert_array_equal(both, ExpressionFilter(model).classify(posed.faps, "generic", shapes))
+    other = results["01_other.jpg"]
+    np.testing.assert_allclose(other.probabilities, ExpressionFilter(model).classify(other.faps, "own", extras=other.extras),
+                               atol=1e-12)
+    assert not np.allclose(other.probabilities, ExpressionFilter(model).classify(other.faps, "own"), atol=1e-6)
 
 
 def test_a_still_is_classified_with_the_still_weight_not_as_a_video_frame(collection):
@@ -94,7 +99,7 @@ def test_a_still_is_classified_with_the_still_weight_not_as_a_video_frame(collec
     for name, r in results.items():
         evidence = "own" if name.startswith("01") else "generic"
         shapes = model.own_estimate.scores(r.detection.named_blendshapes()) if evidence == "generic" else None
-        np.testing.assert_allclose(r.probabilities, ExpressionFilter(model).classify(r.faps, evidence, shapes),
+        np.testing.assert_allclose(r.probabilities, ExpressionFilter(model).classify(r.faps, evidence, shapes, r.extras),
                                    atol=1e-12)
     posed = results["02_posed.jpg"]  # the 01 photos are the neutral's own bytes: uniform either way
     shapes = model.own_estimate.scores(posed.detection.named_blendshapes())

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from analyzer.daemon import Analyzer, AnalyzerConfig
-from analyzer.outputs import FAP_COLUMNS, PROBABILITY_COLUMNS, csv_columns
+from analyzer.outputs import EXTRA_COLUMNS, FAP_COLUMNS, PROBABILITY_COLUMNS, csv_columns
 from analyzer.pipeline import analyze_frames, load_expression_filter
 from protocol.frame import ANGLE_STEP_DEG
 from protocol.recording import read_recording
@@ -40,11 +40,12 @@ def test_csv_and_recording_agree(tmp_path, model_and_fingerprint):
             for axis, value in zip(("yaw_deg", "pitch_deg", "roll_deg"), (frame.yaw, frame.pitch, frame.roll)):
                 # the CSV keeps 3 decimals: half a step plus half of its last digit
                 assert value == pytest.approx(float(row[axis]), abs=ANGLE_STEP_DEG / 2 + 5e-4 + 1e-9)
-            assert all(row[c] != "" for c in FAP_COLUMNS)  # a frontal webcam face: everything measured
-    # The clip goes from neutral to a smile: the open-jaw/lip-corner measures grow.
-    first = np.mean([float(r["fap_53"]) + float(r["fap_54"]) for r in rows[:5]])
-    last = np.mean([float(r["fap_53"]) + float(r["fap_54"]) for r in rows[-5:]])
-    assert last > first
+            assert all(row[c] != "" for c in FAP_COLUMNS + EXTRA_COLUMNS)  # a frontal webcam face: all measured
+    # The clip goes from neutral to a smile: the lip corners stretch, on the outer and the inner contour.
+    for pair in (("fap_53", "fap_54"), ("fap_6", "fap_7")):
+        first = np.mean([float(r[pair[0]]) + float(r[pair[1]]) for r in rows[:5]])
+        last = np.mean([float(r[pair[0]]) + float(r[pair[1]]) for r in rows[-5:]])
+        assert last > first
 
 
 def test_no_face_drifts_to_neutral_without_crashing():

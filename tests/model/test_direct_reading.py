@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from protocol.model import ExpressionFilter
-from protocol.model.direct_reading import DirectReading, DirectReadingError
+from protocol.facs import EXTRA_KEYS
+from protocol.model.direct_reading import DirectReading, DirectReadingError, extras_vector
 from protocol.model.model import ExpressionModel, ModelError
 from protocol.model.structure import MEASURE_KEYS
 from tests.model.test_dynamics import apex_values
@@ -35,6 +36,52 @@ def test_the_reading_is_a_softmax_of_the_standardised_faps_and_an_unobserved_fap
     want[0] = 2.0 * 20.0 / 10.0
     np.testing.assert_allclose(lp, want - np.log(np.exp(want).sum()))
     np.testing.assert_allclose(r.log_posteriors(_values())[0], np.log(np.full(6, 1 / 6)))  # all unobserved: uniform
+
+
+def _with_extras(exponent=1.0, favour=3):
+    """A reading of FAP 3 and two extra measures; the inner lip's FAP 8 (lowered) favours `favour`."""
+    extras = ("8", "nostril_l_up")
+    weights = np.zeros((len(KEYS) + len(extras) + 1, 6))
+    weights[len(KEYS), favour] = 1.5
+    n = len(KEYS) + len(extras)
+    return DirectReading(KEYS, np.zeros(n), np.full(n, 10.0), weights, exponent, "test", extras=extras)
+
+
+def _extras(**faps):
+    x = np.full(len(EXTRA_KEYS), np.nan)
+    for k, v in faps.items():
+        x[EXTRA_KEYS.index(k.lstrip("f"))] = v
+    return x[None]
+
+
+def test_extra_measures_are_read_in_their_place_and_unmeasured_ones_add_nothing():
+    r = _with_extras()
+    lp = r.log_posteriors(_values(), extras=_extras(f8=20.0))[0]
+    want = np.zeros(6)
+    want[3] = 1.5 * 20.0 / 10.0
+    np.testing.assert_allclose(lp, want - np.log(np.exp(want).sum()))
+    # another extra measure's column, and none given at all, read nothing
+    uniform = np.log(np.full(6, 1 / 6))
+    np.testing.assert_allclose(r.log_posteriors(_values(), extras=_extras(f9=20.0))[0], uniform)
+    np.testing.assert_allclose(r.log_posteriors(_values())[0], uniform)
+    back = DirectReading.from_json(r.json_object())
+    assert back.extras == r.extras
+    np.testing.assert_array_equal(back.log_posteriors(_values(), extras=_extras(f8=5.0)),
+                                  r.log_posteriors(_values(), extras=_extras(f8=5.0)))
+    with pytest.raises(DirectReadingError, match="extra"):
+        DirectReading(KEYS, np.zeros(5), np.ones(5), np.zeros((6, 6)), 1.0, extras=("3",))  # a BN measure is no extra
+
+
+def test_a_still_hands_its_extra_measures_to_the_reading_by_key(model):
+    m = model.replace(direct_reading=_with_extras(1.0, favour=3))
+    values = dict(zip(MEASURE_KEYS, apex_values(model, "happiness")))
+    f = ExpressionFilter(m)
+    plain, lowered = f.classify(values), f.classify(values, extras={"8": 30.0})
+    assert lowered[3] > plain[3]
+    np.testing.assert_array_equal(f.classify(values, extras={}), plain)  # none measured: as none given
+    np.testing.assert_array_equal(extras_vector({"8": 30.0, "9": None}), _extras(f8=30.0)[0])
+    # video frames never read them (nor the reading): the filter's update takes none
+    np.testing.assert_array_equal(ExpressionFilter(m).update(values), ExpressionFilter(model).update(values))
 
 
 def test_the_intercept_is_no_evidence_a_still_with_nothing_observed_reads_as_the_bn_alone(model):
@@ -107,5 +154,7 @@ def test_the_committed_model_reads_own_stills_both_ways(model):
     """What the build fitted is what ships: a reading with a positive exponent over the measured FAPs."""
     r = model.direct_reading
     assert r is not None and r.exponent > 0 and set(r.keys) <= set(MEASURE_KEYS)
+    assert {"4i", "5i", "8", "9"} <= set(r.extras) <= set(EXTRA_KEYS)  # the inner lip, read beside the FAPs
+    assert model.generic_direct_reading.extras == ()  # not the generic stills' (lab/model/README.md)
     assert "41" not in r.keys  # the cheeks are never measured: no column for them
     assert "direct_reading" in model.provenance

@@ -6,6 +6,7 @@ import pytest
 from lab.model.data import DataError, FapTable
 from lab.model.direct_reading import learn_direct_reading, targets
 from lab.model.evaluate import DIRECT_WEIGHTS, WEIGHTS, fit_product_weights
+from protocol.facs import EXTRA_KEYS
 from protocol.model.structure import MEASURE_KEYS
 from protocol.vocabulary import EXPRESSIONS
 
@@ -46,6 +47,28 @@ def test_the_learned_reading_names_expressions_and_reads_calm_faces_near_uniform
     theta = test.theta_index()
     assert np.mean(p[theta >= 0].argmax(axis=1) == theta[theta >= 0]) >= 11 / 12
     assert p[test.calm_mask()].max(axis=1).mean() < 0.5 < p[theta >= 0].max(axis=1).mean()
+
+
+def test_the_reading_learns_from_the_extra_measures_where_the_photos_have_them(rng):
+    """Happiness and sadness alike on every FAP, told apart by the inner lip alone (extra measure "8")."""
+    def photos(people):
+        t = _photos(rng, people)
+        values, extras = t.values.copy(), np.full((len(t), len(EXTRA_KEYS)), np.nan)
+        theta = t.theta_index()
+        values[theta == 1] = values[theta == 0][: (theta == 1).sum()]  # sadness measures as happiness does
+        extras[:, EXTRA_KEYS.index("8")] = rng.normal(0, 3.0, len(t)) + np.where(theta == 1, 40.0, 0.0)
+        return FapTable(values, t.labels, t.performers, t.sources, extras=extras)
+
+    train, test = photos(("a", "b", "c")), photos(("d",))
+    r = learn_direct_reading(train)
+    assert r.extras == ("8",)  # the measures the photos never give are left out
+    theta, x = test.theta_index(), test.extra_columns()
+    p = np.exp(r.log_posteriors(test.values, extras=x))
+    told = np.isin(theta, (0, 1))
+    assert np.mean(p[told].argmax(axis=1) == theta[told]) >= 0.9
+    blind = learn_direct_reading(train, extras=False)
+    assert blind.extras == ()
+    assert np.mean(np.exp(blind.log_posteriors(test.values))[told].argmax(axis=1) == theta[told]) < 0.8
 
 
 def _posteriors(rng, y, sure):
@@ -95,3 +118,34 @@ def test_the_generic_reading_tells_calm_faces_from_expressions_where_the_faps_ca
     no_shapes = FapTable(train.values, train.labels, train.performers, train.sources)
     with pytest.raises(DataError, match="blendshape"):
         learn_generic_direct_reading(no_shapes)
+    assert r.extras == ()  # photos without extra measures: a reading without them
+    extras = np.full((len(train), len(EXTRA_KEYS)), np.nan)
+    extras[:, EXTRA_KEYS.index("4i")] = rng.normal(0, 3.0, len(train))
+    measured = FapTable(train.values, train.labels, train.performers, train.sources, None, train.blendshapes, extras)
+    assert learn_generic_direct_reading(measured).extras == ()  # the shipped recipe reads none of them
+    with_extras = learn_generic_direct_reading(measured, extras=True)  # research (`lab.model.trials generic-extras`)
+    assert with_extras.extras == ("4i",) and with_extras.blendshapes == BLENDSHAPES
+    assert len(with_extras.mean) == len(r.mean) + 1  # FAPs, then the extra measure, then the scores
+
+
+def test_the_analyzer_csv_s_extra_columns_are_read_and_a_csv_without_them_reads_none(tmp_path):
+    import csv
+
+    from analyzer.outputs import EXTRA_COLUMNS, FAP_COLUMNS
+    from lab.model.data import read_fap_csv
+
+    def write(path, columns, rows):
+        with open(path, "w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["source", "success", "label", *columns])
+            w.writerows(rows)
+
+    write(tmp_path / "new.csv", FAP_COLUMNS + EXTRA_COLUMNS,
+          [["a.jpg", 1, "happiness", *["1.0"] * len(FAP_COLUMNS), "7.5", *[""] * (len(EXTRA_COLUMNS) - 1)]])
+    write(tmp_path / "old.csv", FAP_COLUMNS, [["b.jpg", 1, "sadness", *["2.0"] * len(FAP_COLUMNS)]])
+    new = read_fap_csv([tmp_path / "new.csv"], label_column="label")
+    assert new.extras[0, 0] == 7.5 and np.isnan(new.extras[0, 1:]).all()
+    old = read_fap_csv([tmp_path / "old.csv"], label_column="label")
+    assert old.extras is None and np.isnan(old.extra_columns()).all()
+    both = read_fap_csv([tmp_path / "new.csv", tmp_path / "old.csv"], label_column="label")
+    assert both.extras.shape == (2, len(EXTRA_KEYS)) and np.isnan(both.extras[1]).all()
