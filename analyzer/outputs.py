@@ -16,9 +16,9 @@ point misfit / 0.25 cm); 0 without a face), ``yaw_deg, pitch_deg, roll_deg``
 in FAPU (empty: missing), the eyeball FAPs ``fap_23 .. fap_26`` in AU (`analyzer.residual`;
 empty while an eye is closed), one ``fap_<key>`` per `protocol.facs.EXTRA_MEASURES` key in FAPU (the
 inner lip's FAPs ``fap_4i, fap_5i, fap_6 .. fap_13`` and more, which only a still's direct reading
-reads; against the neutral as measured, without the session's zero points), then ``p_<expression>`` in wire order (empty under --no-model),
-then ``neutral``: what the FAPs were measured against (``session``: the calm face learned as
-the session goes, `analyzer.running_neutral`; ``first-frames``; ``generic``; ``file``;
+reads; against the neutral as measured, without the session's zero points), then ``p_<expression>``
+in wire order (empty under --no-model), then ``neutral``: what the FAPs were measured against
+(``session``: the calm face learned as the session goes, `analyzer.running_neutral`; ``first-frames``; ``generic``; ``file``;
 ``labels``/``map`` for stills; empty without a face); with ``--blendshapes``, then the landmarker's
 52 blendshape scores ``bs_<name>`` (`analyzer.tracker.BLENDSHAPE_NAMES`, 0..1). Empty cells, never
 zeros, for what was not measured.

@@ -155,9 +155,9 @@ MEASURED_KEYS: tuple[str, ...] = tuple(k for k, m in MEASURES.items() if m.measu
 # no AU codes them and the BN has no node for them.  The rest of the mouth's MPEG-4 FAPs (the inner lip
 # contour, group 2: the standard's FAPs 4-13; Table III measures the mouth on the outer contour), the
 # outer lip's mid points, the mid brows, the nose, and two distances that are no FAP: the nostril wings'
-# rise (AU9's nose wrinkle lifts them) and the chin's.  Why only the reading: screened with the
-# regression beside the committed measures, together they add to every held-out row of the own stills
-# (lab/model/README.md), while a BN node would need an AU to code it and Table IV has none for most.
+# rise (AU9's nose wrinkle lifts them) and the chin's.  Why only the reading: one at a time none helped
+# the regression within tcce_dev, together they raise five of the own stills' six held-out rows and
+# lower none (lab/model/README.md), and a BN node would need an AU to code it (Table IV has none for most).
 EXTRA_MEASURES: dict[str, FapMeasure] = {
     m.key: m
     for m in (
