@@ -13,8 +13,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 
@@ -104,14 +102,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m lab.model.baseline", description=__doc__.splitlines()[0])
     ap.add_argument("--cache", default="out/model_cache", help="where the analyzer's CSVs are kept")
     args = ap.parse_args(argv)
-    from lab.model.datasets import load_set
-    from lab.shared_data import shared_data_root
+    from lab.model.datasets import cached_loader
 
-    root = shared_data_root()
-    if root is None:
-        print("baseline: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+    labelled = cached_loader(args.cache, "baseline")
+    if labelled is None:
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, Path(args.cache), root).table)
+    load = lambda name, mode: labelled(name, mode).table  # noqa: E731
     try:
         for row in plan():
             acc = regression_row(row, load)

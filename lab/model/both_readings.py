@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -105,15 +104,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from lab.model.build import ITERATIONS
     from lab.model.data import DataError
-    from lab.model.datasets import load_set
+    from lab.model.datasets import cached_loader
     from lab.model.learn import PRIOR_STRENGTH
-    from lab.shared_data import shared_data_root
 
-    root = shared_data_root()
-    if root is None:
-        print("both_readings: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+    load = cached_loader(args.cache, "both_readings")
+    if load is None:
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, args.cache, root))
     fit = recipe(PRIOR_STRENGTH, ITERATIONS)
     grids = {"own reading (shipped)": [(a, 0.0) for a in WEIGHTS[1:]],
              "generic reading": [(0.0, b) for b in WEIGHTS[1:]],

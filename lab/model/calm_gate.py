@@ -15,34 +15,28 @@ from __future__ import annotations
 
 import argparse
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 
 from lab.model.direct_reading import learn_generic_direct_reading
-from lab.model.heldout import (SETS, Scores, concat, recipe, still_posteriors, tempered_per_person, training_tables,
-                               untempered)
+from lab.model.heldout import (SETS, Scores, concat, reading_posteriors, recipe, still_posteriors, tempered_per_person,
+                               training_tables, untempered)
 
 NEUTRAL_SCORE = "_neutral"
 
 
-def _evidence(reading, test) -> np.ndarray:
-    """The reading's six expressions as evidence of `test`'s rows, normalised (`heldout.direct_posteriors`)."""
-    q = np.exp(reading.log_evidence(test.values, test.blendshape_columns(reading.blendshapes), test.extra_columns()))
-    return q / q.sum(axis=1, keepdims=True)
+def _read(reading, test) -> tuple[np.ndarray, np.ndarray | None]:
+    return reading_posteriors(reading, test, test.blendshape_columns(reading.blendshapes))
 
 
 def readings(model, train, test) -> dict[str, tuple]:
     """Per variant: (P_BN, evidence or None, gate or None) of `test`'s rows, untempered."""
     p = still_posteriors(untempered(model), test, "generic")
     shipped = model.generic_direct_reading
-    q7 = _evidence(shipped, test)
-    c7 = shipped.calm_probability(test.values, test.blendshape_columns(shipped.blendshapes), test.extra_columns())
-    q6 = _evidence(learn_generic_direct_reading(train, calm_class=False), test)
-    with_neutral = learn_generic_direct_reading(train, blendshapes=shipped.blendshapes + (NEUTRAL_SCORE,))
-    c_neutral = with_neutral.calm_probability(test.values, test.blendshape_columns(with_neutral.blendshapes),
-                                              test.extra_columns())
+    q7, c7 = _read(shipped, test)
+    q6, _ = _read(learn_generic_direct_reading(train, calm_class=False), test)
+    _, c_neutral = _read(learn_generic_direct_reading(train, blendshapes=shipped.blendshapes + (NEUTRAL_SCORE,)), test)
     return {"the BN's readings alone": (p, None, None),
             "the BN's readings alone, gated": (p, np.full_like(p, 1 / 6), c7),
             "six-class reading, ungated": (p, q6, None),
@@ -86,15 +80,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from lab.model.build import ITERATIONS
     from lab.model.data import DataError
-    from lab.model.datasets import load_set
+    from lab.model.datasets import cached_loader
     from lab.model.learn import PRIOR_STRENGTH
-    from lab.shared_data import shared_data_root
 
-    root = shared_data_root()
-    if root is None:
-        print("calm_gate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+    load = cached_loader(args.cache, "calm_gate")
+    if load is None:
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, args.cache, root))
     try:
         for test in args.sets:
             print(f"{test} LOSO, generic neutral:")

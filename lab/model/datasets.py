@@ -233,3 +233,23 @@ def load_set(name: str, mode: str, cache: Path, root: Path) -> LabelledTable:
             soft[i, EXPRESSIONS.index(p.label)] = 1.0
     table.soft = soft
     return LabelledTable(name, mode, table)
+
+
+def cached_loader(cache: str | Path, prog: str, transform=None):
+    """``load(name, mode)``: `load_set` of ../shared/data, each (set, mode) read once and passed through
+    ``transform(LabelledTable) -> LabelledTable`` if given; None, after one line on stderr naming
+    `prog`, when ../shared/data is absent.  The lab commands' one way to read the photo sets."""
+    import sys
+    from functools import lru_cache
+
+    from lab.shared_data import shared_data_root
+
+    root = shared_data_root()
+    if root is None:
+        print(f"{prog}: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        return None
+
+    def read(name: str, mode: str) -> LabelledTable:
+        table = load_set(name, mode, Path(cache), root)
+        return transform(table) if transform is not None else table
+    return lru_cache(maxsize=None)(read)

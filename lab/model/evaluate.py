@@ -20,6 +20,7 @@ from scipy.special import log_softmax
 
 from lab.model.data import DataError, FapTable
 from lab.model.learn import PRIOR_STRENGTH, learn, load_table
+from protocol.model.direct_reading import mixed_with_uniform
 from protocol.model.model import ExpressionModel, ModelError
 from lab.model.prior import expert_model
 from protocol.vocabulary import EXPRESSIONS
@@ -109,9 +110,7 @@ def log_product(post: np.ndarray, direct: np.ndarray, a: float, b: float, calm: 
     its direct reading, `protocol.model.direct_reading`); with the reading's calm probability of
     each row ``calm``, P = calm * uniform + (1 - calm) * that (`ExpressionModel.still_likelihood_many`)."""
     lp = log_softmax(a * np.log(np.clip(post, 1e-300, None)) + b * np.log(np.clip(direct, 1e-300, None)), axis=1)
-    if calm is None:
-        return lp
-    return np.log((1.0 - calm)[:, None] * np.exp(lp) + calm[:, None] / lp.shape[1])
+    return lp if calm is None else np.log(mixed_with_uniform(np.exp(lp), calm))
 
 
 def fit_product_weights(y: np.ndarray, post: np.ndarray, calm: np.ndarray, direct: np.ndarray,

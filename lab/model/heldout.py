@@ -86,10 +86,14 @@ class Scores:
 def still_posteriors(model: ExpressionModel, table: FapTable, evidence: str = "own") -> np.ndarray:
     """(n, 6) P(Theta | e) of each row as a still read by the `evidence` FAP nodes, as the analyzer
     reads one (`ExpressionModel.still_likelihood_many`, uniform prior)."""
-    estimate = model.own_estimate
-    shapes = None if estimate is None else table.blendshape_columns(estimate.blendshapes)
-    lik = model.still_likelihood_many(table.values, evidence, shapes, table.extra_columns())
+    lik = model.still_likelihood_many(table.values, evidence, _blendshapes(model, table), table.extra_columns())
     return lik / lik.sum(axis=1, keepdims=True)
+
+
+def _blendshapes(model: ExpressionModel, table: FapTable) -> np.ndarray | None:
+    """The table's blendshape scores in the order the model reads them (its own estimate's), None without one."""
+    estimate = model.own_estimate
+    return None if estimate is None else table.blendshape_columns(estimate.blendshapes)
 
 
 def direct_posteriors(model: ExpressionModel, table: FapTable,
@@ -97,12 +101,15 @@ def direct_posteriors(model: ExpressionModel, table: FapTable,
     """((n, 6) the direct reading's evidence of each row, normalised; (n,) its calm probability, None
     for a reading without a calm class) where the model reads `evidence` stills so (None: it does not)."""
     reading = model.direct_reading_for(evidence)
-    if reading is None:
-        return None
-    estimate = model.own_estimate
-    shapes = None if evidence == "own" or estimate is None else table.blendshape_columns(estimate.blendshapes)
-    q = np.exp(reading.log_evidence(table.values, shapes, table.extra_columns()))
-    calm = reading.calm_probability(table.values, shapes, table.extra_columns()) if reading.reads_calm else None
+    return None if reading is None else reading_posteriors(reading, table, _blendshapes(model, table))
+
+
+def reading_posteriors(reading, table: FapTable, blendshapes: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """((n, 6) a direct reading's evidence of each row of `table`, normalised; (n,) its calm
+    probability, None for a reading without a calm class).  ``blendshapes``: the rows' scores in the
+    reading's order (a reading of none ignores them)."""
+    log_evidence, calm = reading.read(table.values, blendshapes, table.extra_columns())
+    q = np.exp(log_evidence)
     return q / q.sum(axis=1, keepdims=True), calm
 
 
@@ -197,7 +204,7 @@ def leave_one_subject_out(name: str, fit, load, row: tuple) -> Scores:
 
 
 def tempered_per_person(s: Scores, subjects: list[str], who: np.ndarray, calm_who: np.ndarray,
-              direct: tuple | None = None) -> Scores:
+                        direct: tuple | None = None) -> Scores:
     """Each person's probabilities tempered by the weight the *untempered* probabilities of the
     others give (so the order of the people does not matter); with the direct reading's
     probabilities ``direct`` (expression, calm photos, then its calm probabilities of both or None),
@@ -299,22 +306,13 @@ def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...]
     `recipe` or by ``fit`` (a trial's recipe, `lab.model.trials`), each table passed through
     ``transform(LabelledTable) -> LabelledTable`` if given."""
     import sys
-    from functools import lru_cache
-    from pathlib import Path
 
     from lab.model.data import DataError
-    from lab.model.datasets import load_set
-    from lab.shared_data import shared_data_root
+    from lab.model.datasets import cached_loader
 
-    root = shared_data_root()
-    if root is None:
-        print("evaluate: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+    load = cached_loader(cache, "evaluate", transform)
+    if load is None:
         return 2
-    def read(name: str, mode: str):
-        table = load_set(name, mode, Path(cache), root)
-        return transform(table) if transform is not None else table
-
-    load = lru_cache(maxsize=None)(read)
     try:
         rows = [r for r in plan() if not only or any(o in row_name(*r) for o in only)]
         scores = run_plan(rows, load, fit or recipe(strength, iterations))

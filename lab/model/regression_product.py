@@ -20,16 +20,14 @@ from __future__ import annotations
 import argparse
 import itertools
 import sys
-from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
-from scipy.special import softmax
 
 from lab.model.both_readings import WEIGHTS, combined, format_row, held_out
 from lab.model.data import FapTable
 from lab.model.direct_reading import learn_direct_reading, learn_generic_direct_reading
-from lab.model.heldout import SETS, concat, recipe, still_posteriors, training_tables, untempered
+from lab.model.heldout import SETS, concat, reading_posteriors, recipe, still_posteriors, training_tables, untempered
 from lab.model.own_estimate import BLENDSHAPES
 
 REGRESSION_WEIGHTS = np.round(np.arange(0.0, 2.0001, 0.1), 2)
@@ -44,7 +42,7 @@ def regression_posteriors(train: FapTable, test: FapTable, evidence: str) -> np.
         reading, shapes = learn_direct_reading(train), None
     else:
         reading, shapes = learn_generic_direct_reading(train, calm_class=False), test.blendshape_columns(BLENDSHAPES)
-    return softmax(reading.log_evidence(test.values, shapes, test.extra_columns()), axis=1)
+    return reading_posteriors(reading, test, shapes)[0]
 
 
 def rows_of(load, name: str, evidence: str) -> FapTable:
@@ -93,15 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from lab.model.build import ITERATIONS
     from lab.model.data import DataError
-    from lab.model.datasets import load_set
+    from lab.model.datasets import cached_loader
     from lab.model.learn import PRIOR_STRENGTH
-    from lab.shared_data import shared_data_root
 
-    root = shared_data_root()
-    if root is None:
-        print("regression_product: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+    load = cached_loader(args.cache, "regression_product")
+    if load is None:
         return 2
-    load = lru_cache(maxsize=None)(lambda name, mode: load_set(name, mode, args.cache, root))
     fit = recipe(PRIOR_STRENGTH, ITERATIONS)
     grids = {"model": [(a, 0.0) for a in WEIGHTS[1:]], "regression": [(0.0, b) for b in REGRESSION_WEIGHTS[1:]],
              "product": [ab for ab in itertools.product(WEIGHTS, REGRESSION_WEIGHTS) if ab != (0.0, 0.0)]}

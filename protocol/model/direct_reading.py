@@ -35,7 +35,7 @@ import numpy as np
 from scipy.special import log_softmax
 
 from protocol.facs import EXTRA_KEYS
-from protocol.model.arrays import finite_array
+from protocol.model.arrays import finite_array, keyed_vector
 from protocol.model.structure import MEASURE_KEYS
 
 
@@ -92,14 +92,20 @@ class DirectReading:
         log P_direct(Theta | x) - log P_direct(Theta | no FAP), up to a constant per row.  Why: the
         regression's intercept carries its training photos' class balance, and a FAP the still does
         not show must leave the posterior as it was (a still with none observed reads neutral)."""
-        return (self.log_posteriors(values, blendshapes, extras) - self._log_nothing_observed)[:, :6]
+        return self.read(values, blendshapes, extras)[0]
 
     def calm_probability(self, values: np.ndarray, blendshapes: np.ndarray | None = None,
                          extras: np.ndarray | None = None) -> np.ndarray:
         """(n,) P(the still shows a calm face), for a reading with a calm class (`reads_calm`)."""
         if not self.reads_calm:
             raise DirectReadingError("direct reading: this reading has no calm class")
-        return np.exp(self.log_posteriors(values, blendshapes, extras)[:, 6])
+        return self.read(values, blendshapes, extras)[1]
+
+    def read(self, values: np.ndarray, blendshapes: np.ndarray | None = None,
+             extras: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray | None]:
+        """(`log_evidence`, `calm_probability` or None for a reading without a calm class), in one pass."""
+        lp = self.log_posteriors(values, blendshapes, extras)
+        return (lp - self._log_nothing_observed)[:, :6], (np.exp(lp[:, 6]) if self.reads_calm else None)
 
     def replace(self, exponent: float) -> DirectReading:
         return DirectReading(self.keys, self.mean, self.scale, self.weights, exponent, self.doc, self.blendshapes,
@@ -125,9 +131,15 @@ class DirectReading:
 
 
 def extras_vector(values: Mapping[str, float | None] | None) -> np.ndarray:
-    """(len(EXTRA_KEYS),) a still's extra measures keyed by `EXTRA_KEYS` -> floats, NaN = not measured."""
-    values = values or {}
-    return np.array([np.nan if values.get(k) is None else float(values[k]) for k in EXTRA_KEYS])
+    """(len(EXTRA_KEYS),) a still's extra measures keyed by `EXTRA_KEYS` -> floats, NaN = not measured
+    (as `ExpressionModel.values_vector` reads its FAPs)."""
+    return keyed_vector(values or {}, EXTRA_KEYS, "extra measure", "protocol.facs.EXTRA_MEASURES")
+
+
+def mixed_with_uniform(p: np.ndarray, calm: np.ndarray) -> np.ndarray:
+    """(n, k) rows P = calm * uniform + (1 - calm) * p: a still read calm with probability `calm` (n,)
+    reads uniform Theta, neutral on the wire (`ExpressionModel.still_likelihood_many`)."""
+    return (1.0 - calm)[:, None] * p + calm[:, None] / p.shape[1]
 
 
 def _given(a: np.ndarray | None, n: int, k: int) -> np.ndarray:

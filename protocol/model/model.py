@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Mapping
 from functools import cached_property
 from pathlib import Path
@@ -36,9 +35,10 @@ from pathlib import Path
 import numpy as np
 
 from protocol.facs import MEASURES
+from protocol.model.arrays import keyed_vector
 from protocol.model.bif import quantize_rows, read_bif, write_bif
 from protocol.model.compiled import CompiledModel
-from protocol.model.direct_reading import DirectReading
+from protocol.model.direct_reading import DirectReading, mixed_with_uniform
 from protocol.model.own_estimate import OwnFapEstimate
 from protocol.model.residual import ResidualBasis, ResidualError
 from protocol.model.structure import FAP_NODES, LEVELS, MEASURE_KEYS, NODES
@@ -255,19 +255,7 @@ class ExpressionModel:
 
     def values_vector(self, values: Mapping[str, float | None]) -> np.ndarray:
         """FAP quantities keyed by MEASURES key -> (n_fap,) floats, NaN = unobserved."""
-        unknown = set(values) - set(MEASURE_KEYS)
-        if unknown:
-            raise ValueError(f"unknown FAP measure key(s) {sorted(unknown)}; expected keys of protocol.facs.MEASURES")
-        out = np.full(len(MEASURE_KEYS), np.nan)
-        for j, k in enumerate(MEASURE_KEYS):
-            v = values.get(k)
-            if v is not None:
-                try:
-                    fv = float(v)
-                except (TypeError, ValueError):
-                    raise ValueError(f"FAP {k}: not a number: {v!r}") from None
-                out[j] = fv if math.isfinite(fv) else np.nan
-        return out
+        return keyed_vector(values, MEASURE_KEYS, "FAP measure", "protocol.facs.MEASURES")
 
     def discretize_array(self, x: np.ndarray, evidence: str = "own") -> np.ndarray:
         """(..., n_fap) FAPU values (NaN = unobserved) -> int8 levels 0 low / 1 middle / 2 high, -1
@@ -312,12 +300,10 @@ class ExpressionModel:
         reading = self.direct_reading_for(evidence)
         if reading is None:
             return lik
-        lp = reading.exponent * reading.log_evidence(values, blendshapes, extras)
+        evidence_of, calm = reading.read(values, blendshapes, extras)
+        lp = reading.exponent * evidence_of
         lik = lik * np.exp(lp - lp.max(axis=1, keepdims=True))
-        if not reading.reads_calm:
-            return lik
-        calm = reading.calm_probability(values, blendshapes, extras)[:, None]
-        return (1.0 - calm) * lik / lik.sum(axis=1, keepdims=True) + calm / lik.shape[1]
+        return lik if calm is None else mixed_with_uniform(lik / lik.sum(axis=1, keepdims=True), calm)
 
     def direct_reading_for(self, evidence: str = "own") -> DirectReading | None:
         """The direct reading of stills measured against `evidence` (None: read by the BN alone)."""
