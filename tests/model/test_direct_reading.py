@@ -80,6 +80,11 @@ def test_a_still_hands_its_extra_measures_to_the_reading_by_key(model):
     assert lowered[3] > plain[3]
     np.testing.assert_array_equal(f.classify(values, extras={}), plain)  # none measured: as none given
     np.testing.assert_array_equal(extras_vector({"8": 30.0, "9": None}), _extras(f8=30.0)[0])
+    np.testing.assert_array_equal(extras_vector({"8": 30.0, "9": float("inf")}), _extras(f8=30.0)[0])  # as FAPs
+    with pytest.raises(ValueError, match="unknown extra measure"):
+        extras_vector({"3": 1.0})  # a FAP of the BN is no extra measure
+    with pytest.raises(ValueError, match="not a number"):
+        extras_vector({"8": "wide"})
     # video frames never read them (nor the reading): the filter's update takes none
     np.testing.assert_array_equal(ExpressionFilter(m).update(values), ExpressionFilter(model).update(values))
 
