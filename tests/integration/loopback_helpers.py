@@ -136,6 +136,13 @@ class CountingRelay:
         self._srv.close()
 
 
+# A file's session waits 5 s for its Accept by default, then analyses anyway (frames before the Accept
+# are dropped, as from a camera).  On a loaded 2-core machine several analyzers and synthesizers
+# starting at once can take longer than that, or than a short clip lasts: the tests that count every
+# frame wait for their session first, so they show the wire, not the machine's load.
+ACCEPTED_FIRST = ("--wait-connect", "60")
+
+
 def run_analyzer(*args: str, timeout: float = 240, env: dict | None = None) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "analyzer", *args, "--quiet"], cwd=ROOT, capture_output=True,
                           text=True, timeout=timeout, env={**os.environ, **(env or {})})

@@ -14,7 +14,7 @@ import sys
 import pytest
 
 from broker_helpers import BrokerSynthesizer, NatsServer, Tap, needs_nats
-from loopback_helpers import count_video_frames, run_analyzer, start_analyzer, wait_until
+from loopback_helpers import ACCEPTED_FIRST, count_video_frames, run_analyzer, start_analyzer, wait_until
 from protocol.broker import EndMessage, FramesMessage, HeaderMessage, parse_session_message
 from protocol.recording import read_recording
 
@@ -66,7 +66,7 @@ def test_one_session_end_to_end_through_the_broker(tmp_path, broker, synthesizer
     synth = synthesizers(out, workers="process")
     tap = Tap(broker.url).start()
     try:
-        res = run_analyzer(str(sample_clip), "--publish", broker.url, "--max-frames", "40",
+        res = run_analyzer(str(sample_clip), "--publish", broker.url, "--max-frames", "40", *ACCEPTED_FIRST,
                            "--record", str(tmp_path / "a.nb"), "--stats-json", str(tmp_path / "a.json"))
         assert res.returncode == 0, res.stderr
         wait_until(lambda: _csv_rows(out) >= 40, 60, "the session's 40 frames rendered")
@@ -98,7 +98,7 @@ def test_two_synthesizers_share_four_analyzers(tmp_path, broker, synthesizers, s
     made = [synthesizers(out, "--max-sessions", "2") for out in outs]
     assert broker.queue_members() == 2
     procs = [start_analyzer(str(sample_clip), "--publish", broker.url, "--max-frames", "30", "--realtime",
-                            "--session-name", f"s{i}", "--stats-json", str(tmp_path / f"s{i}.json"))
+                            *ACCEPTED_FIRST, "--session-name", f"s{i}", "--stats-json", str(tmp_path / f"s{i}.json"))
              for i in range(4)]
     outputs = []
     for p in procs:
@@ -205,7 +205,8 @@ def test_the_token_and_tls_are_the_broker_s_own(tmp_path, token_file, tls_certif
     try:
         synth.start()
         res = run_analyzer(str(sample_clip), "--publish", broker.url, "--token-file", str(token_path),
-                           "--tls-ca", str(cert), "--max-frames", "20", "--stats-json", str(tmp_path / "ok.json"))
+                           "--tls-ca", str(cert), "--max-frames", "20", *ACCEPTED_FIRST,
+                           "--stats-json", str(tmp_path / "ok.json"))
         assert res.returncode == 0, res.stderr
         [sid] = _stats(tmp_path / "ok.json")["network"]["session_ids"]
         wait_until(lambda: _csv_rows(out, sid) == 20, 60, "the session rendered")

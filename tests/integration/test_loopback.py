@@ -20,7 +20,7 @@ from protocol.model import FapSynthesizer, load_default_model
 from protocol.recording import read_recording
 from protocol.vocabulary import EXPRESSIONS
 
-from loopback_helpers import CountingRelay, count_video_frames, run_analyzer, start_analyzer, wait_until
+from loopback_helpers import ACCEPTED_FIRST, CountingRelay, count_video_frames, run_analyzer, start_analyzer, wait_until
 
 
 def _rows(path):
@@ -118,8 +118,8 @@ def test_reply_is_accept(tmp_path, synthesizer_factory, sample_clip):
 def test_two_analyzers_stream_to_one_synthesizer(tmp_path, synthesizer_factory, sample_clip):
     out = tmp_path / "sessions"
     synth = synthesizer_factory(out=out)
-    procs = [start_analyzer(str(sample_clip), "--connect", f"127.0.0.1:{synth.port}", "--session-name", f"s{i}",
-                            "--stats-json", str(tmp_path / f"s{i}.json")) for i in range(2)]
+    procs = [start_analyzer(str(sample_clip), "--connect", f"127.0.0.1:{synth.port}", *ACCEPTED_FIRST,
+                            "--session-name", f"s{i}", "--stats-json", str(tmp_path / f"s{i}.json")) for i in range(2)]
     outputs = [p.communicate(timeout=240)[0] for p in procs]
     for p, output in zip(procs, outputs):
         assert p.returncode == 0, output
@@ -170,7 +170,7 @@ def test_replay_renders_the_same_as_live(tmp_path, synthesizer_factory, sample_c
     out = tmp_path / "sessions"
     synth = synthesizer_factory(out=out)
     res = run_analyzer(str(sample_clip), "--connect", f"127.0.0.1:{synth.port}", "--record", str(tmp_path / "a.nb"),
-                       "--max-frames", "40")
+                       "--max-frames", "40", *ACCEPTED_FIRST)
     assert res.returncode == 0, res.stderr
     synth.stop(signal.SIGINT)
     live = _sessions(out)[0]
