@@ -13,6 +13,13 @@ to d_f's scale, so only that direction, and P itself, can matter.  The rows chan
   numbers per clip and FAP): a ceiling no fixed map reaches, how much the six numbers carry;
 * **P k frames later**: the committed map on P shifted in time, i.e. how much the filter's lag costs;
 * **P ** gamma, renormalised**: a monotone sharpening (gamma > 1) or flattening (< 1) of P;
+* **P chosen per frame to rebuild the frame** (analysis by synthesis): the analyzer could send,
+  instead of the filter's posterior, the distribution whose Eq. 11 rebuild is nearest to every FAP
+  it measured on that frame (each FAP in units of its largest rebuilt amplitude): a ceiling over
+  anything the sender can put in the six numbers for the committed map, and the share of frames on
+  which it keeps the expression named (the six numbers' first job); once fitted to every FAP the map
+  moves, once to the scored ones alone (what a sender gaming this figure would do: the jaw, the lids
+  and the expression named then give way);
 * **class means of SETS**: d_f[e] = the mean measured FAP of set photos labelled e (own neutral),
   a direction learned from the data instead of the BN's levels (``--sets``; needs ../shared/data
   and the photo sets' CSVs that `lab.model.build` caches, ``--cache``);
@@ -32,7 +39,7 @@ import numpy as np
 
 from lab.evaluation.fap_fidelity import GROUPS, format_table, score_fap
 from lab.evaluation.system import nine_byte_round_trip
-from lab.evaluation.temporal import measured_faps, probabilities_from_csv
+from lab.evaluation.temporal import CODED_FAPS, measured_faps, probabilities_from_csv
 from lab.model.sequences import read_session_csv
 from protocol.model import ExpressionFilter, ExpressionModel, FapSynthesizer
 from protocol.model.transition import Transition
@@ -43,6 +50,7 @@ LEADS = (-2, 2, 4)
 GAMMAS = (0.5, 2.0, 4.0)
 STAYS = (0.0, 0.5, 0.72, 0.95)
 WEIGHTS = (0.05, 0.168, 0.5)
+SUM_WEIGHT = 1e3  # the row that holds sum(q) = 1 in `fitted_to_frames`
 
 Rebuild = Callable[[np.ndarray, int, np.ndarray], np.ndarray]  # (P, FAP, measured) -> rebuilt (n,)
 
@@ -92,6 +100,39 @@ def powered(p: np.ndarray, gamma: float) -> np.ndarray:
     return q / q.sum(axis=1, keepdims=True)
 
 
+def linear_map(synth: FapSynthesizer) -> np.ndarray:
+    """(6, n_faps), columns in ``synth.fap_numbers`` order: Eq. 11's signed FAP values are P @ this
+    (before one-way FAPs are clipped at 0 and amplitudes under the rounding are snapped to 0)."""
+    d = synth.describe()
+    return np.asarray(d["amplitude"]) @ np.asarray(d["combine"])
+
+
+def fitted_to_frames(synth: FapSynthesizer, clip: Clip, faps=CODED_FAPS) -> np.ndarray:
+    """Per frame, the distribution q whose Eq. 11 rebuild is nearest (least squares) to the FAPs
+    measured on it, each of ``faps`` the map moves in units of its largest amplitude; a frame with
+    none measured keeps its P.  The simplex constraint as NNLS with a heavily weighted row
+    sum(q) = 1 (the standard device: scipy has no simplex-constrained least squares)."""
+    from scipy.optimize import nnls
+
+    g = linear_map(synth)
+    cols = [synth.fap_numbers.index(f) for f in faps if f in synth.fap_numbers and f in clip.measured]
+    cols = [j for j in cols if np.abs(g[:, j]).max() > 0]  # a FAP the map never moves says nothing about q
+    unit = np.abs(g[:, cols]).max(axis=0)
+    g = g[:, cols] / unit
+    m = np.stack([clip.measured[synth.fap_numbers[j]] for j in cols], axis=1)
+    one_way = np.asarray(synth.describe()["one_way"])[cols]
+    m[:, one_way] = np.maximum(m[:, one_way], 0.0)  # what the map can show of a one-way FAP (NaN stays NaN)
+    m /= unit
+    out = clip.p.copy()
+    for i, row in enumerate(m):
+        ok = np.isfinite(row)
+        if ok.any():
+            a = np.vstack([g[:, ok].T, np.full((1, 6), SUM_WEIGHT)])
+            q, _ = nnls(a, np.r_[row[ok], SUM_WEIGHT])
+            out[i] = q / q.sum()
+    return out
+
+
 def class_mean_directions(sets: list[str], model: ExpressionModel, cache: Path) -> dict[int, np.ndarray]:
     """FAP number -> (6,) mean signed FAP (the base measure's value) of each expression's photos
     in `sets`, measured against each person's calm photo."""
@@ -121,6 +162,12 @@ def rows(clips: list[Clip], model: ExpressionModel, sets: list[str], cache: Path
         out.append([f"committed map, P {k:+d} frames later", *median_r(clips, base, lambda c, k=k: shifted(c.p, k))])
     for g in GAMMAS:
         out.append([f"committed map, P ** {g:g} renormalised", *median_r(clips, base, lambda c, g=g: powered(c.p, g))])
+    for what, faps in (("all its FAPs", CODED_FAPS), ("only the scored FAPs", GROUPS[GROUP])):
+        fitted = {c.name: nine_byte_round_trip(fitted_to_frames(synth, c, faps), np.zeros((len(c.p), 3)))[0]
+                  for c in clips}
+        kept = np.mean([np.mean(fitted[c.name].argmax(1) == c.p.argmax(1)) for c in clips])
+        out.append([f"P chosen per frame to rebuild {what} (expression named kept on {kept:.0%} of frames)",
+                    *median_r(clips, base, lambda c: fitted[c.name])])
     if sets:
         d = class_mean_directions(sets, model, cache)
         out.append([f"class means of {' + '.join(sets)} (own neutral)", *median_r(clips, lambda p, f, _: p @ d[f])])

@@ -31,3 +31,28 @@ def test_powered_keeps_distributions_and_the_order():
         assert (np.argsort(q[0]) == np.argsort(p[0])).all()
         np.testing.assert_allclose(q[1], 1 / 6)  # uniform (neutral) stays uniform
     assert powered(p, 2.0)[0, 0] > p[0, 0] > powered(p, 0.5)[0, 0]
+
+
+def test_fitted_to_frames_recovers_the_distribution_that_made_the_faps():
+    from types import SimpleNamespace
+
+    from lab.evaluation.fidelity_limits import fitted_to_frames, linear_map
+    from protocol.model import ExpressionModel, FapSynthesizer
+
+    synth = FapSynthesizer(ExpressionModel.load())
+    g = linear_map(synth)
+    rng = np.random.default_rng(1)
+    truth = rng.dirichlet(np.ones(6), size=20)
+    values = truth @ g  # FAPs exactly as Eq. 11 rebuilds them from `truth`, one-way FAPs left out (clipped there)
+    one_way = synth.describe()["one_way"]
+    measured = {f: values[:, j].copy() for j, f in enumerate(synth.fap_numbers) if not one_way[j]}
+    measured[31][4] = np.nan  # one FAP missing on one frame: the others still fix q
+    for f in measured:
+        measured[f][7] = np.nan  # nothing measured on frame 7: its P is kept
+    sent = np.full((20, 6), 1 / 6)
+    q = fitted_to_frames(synth, SimpleNamespace(p=sent, measured=measured))
+    np.testing.assert_allclose(q.sum(axis=1), 1.0)
+    assert (q >= 0).all()
+    fitted = np.arange(20) != 7
+    np.testing.assert_allclose(q[fitted], truth[fitted], atol=1e-4)
+    np.testing.assert_allclose(q[7], sent[7])
