@@ -4,7 +4,8 @@ The CLI prints ``str(error)`` and exits with the error's ``exit_code``; it never
 traceback for these.  Exit status of ``python -m analyzer``:
 
 0  done: every frame analysed, every output complete (also after SIGINT/SIGTERM)
-1  an operating-system error (a full disk, an output folder that cannot be written)
+1  an operating-system error: an output that cannot be written (`OutputError`: a full disk, a vanished
+   folder; what was written before stays readable), an output folder that cannot be made
 2  a bad flag or environment variable (`ConfigError`), a recording that exists under --no-overwrite
 3  the source cannot be opened or read (`SourceError`)
 4  no neutral face where one was asked for (`NeutralError`)
@@ -38,6 +39,13 @@ class ConfigError(AnalyzerError):
     """A flag or environment variable has a value that cannot work."""
 
     exit_code = 2
+
+
+class OutputError(AnalyzerError):
+    """An output (the CSV, the recording) cannot be written: a full disk, a vanished folder.  What was
+    written before stays readable (both are flushed per frame)."""
+
+    exit_code = 1
 
 
 class StreamError(AnalyzerError):

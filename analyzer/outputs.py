@@ -26,15 +26,17 @@ zeros, for what was not measured.
 
 from __future__ import annotations
 
-import csv
+import contextlib
 import statistics
 import time
 from collections.abc import Iterable
 from pathlib import Path
 
+from analyzer.errors import OutputError
 from analyzer.residual import EYEBALL_FAPS
 from analyzer.tracker import BLENDSHAPE_NAMES
 from protocol.facs import EXTRA_KEYS, EXTRA_MEASURES, MEASURED_KEYS, MEASURES
+from protocol.row_files import RowFile
 from protocol.vocabulary import EXPRESSIONS
 
 STAGES = ("decode", "track", "pose", "faps", "dbn", "send")
@@ -57,15 +59,15 @@ def _num(value: float | None, digits: int) -> str:
 
 
 class CsvSink:
-    """One row per frame, OpenFace style; empty cells for missing values. Flushed per row."""
+    """One row per frame, OpenFace style; empty cells for missing values. Each row reaches the OS as
+    it is made, and the file always ends on a whole row (`protocol.row_files`)."""
 
     def __init__(self, path: str | Path, stills: bool = False, blendshapes: bool = False):
         self.path = Path(path)
         self.stills = stills
         self.blendshapes = blendshapes
-        self._file = open(self.path, "w", newline="", buffering=1)
-        self._writer = csv.writer(self._file)
-        self._writer.writerow(csv_columns(stills, blendshapes))
+        with _naming(self.path):
+            self._rows = RowFile(self.path, csv_columns(stills, blendshapes))
 
     def write(self, r) -> None:
         angles = r.pose_angles or (None, None, None)
@@ -84,11 +86,11 @@ class CsvSink:
         if self.blendshapes:
             shapes = r.detection.blendshapes if r.detection is not None else None
             row += [""] * len(BLENDSHAPE_NAMES) if shapes is None else [f"{v:.5f}" for v in shapes]
-        self._writer.writerow(row)
+        with _naming(self.path):
+            self._rows.write(row)
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        self._rows.close()
 
 
 class RecordingSink:
@@ -97,13 +99,27 @@ class RecordingSink:
     def __init__(self, path: str | Path, header, overwrite: bool = True):
         from protocol.recording import RecordingWriter
 
-        self._writer = RecordingWriter(path, header, overwrite=overwrite)
+        self.path = Path(path)
+        with _naming(self.path):  # the header is written here
+            self._writer = RecordingWriter(path, header, overwrite=overwrite)
 
     def submit(self, frame_bytes: bytes, captured: float | None = None) -> None:
-        self._writer.write_frame(frame_bytes)
+        with _naming(self.path):
+            self._writer.write_frame(frame_bytes)
 
     def close(self) -> None:
-        self._writer.close()
+        with _naming(self.path):
+            self._writer.close()
+
+
+@contextlib.contextmanager
+def _naming(path: Path):
+    """A failed write says which output and that what came before it is kept (an OSError from
+    ``write`` names no file: "[Errno 28] No space left on device" alone)."""
+    try:
+        yield
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc} (the frames before are in it)") from None
 
 
 class ProgressBar:

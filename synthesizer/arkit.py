@@ -22,7 +22,6 @@ The shapes no FAP drives (`UNCOVERED`) are written as 0.
 
 from __future__ import annotations
 
-import csv
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -31,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from protocol.facs import MEASURES
+from protocol.row_files import RowFile
 from protocol.vocabulary import ANGULAR_UNIT_RAD, FAPU_DIVISOR
 
 # ARKit's 52 shapes, as Live Link Face names and orders its CSV columns.
@@ -166,19 +166,15 @@ class ArkitCsvSink:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.fps, self.mapping = fps, mapping
-        self._file = open(self.path, "w", newline="")
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(COLUMNS)
+        self._rows = RowFile(self.path, COLUMNS)
         self.rows = 0
 
     def write(self, index: int, frame, rendered) -> None:
         weights = self.mapping(rendered.fap_values)
-        self._csv.writerow([timecode(index, self.fps), len(SHAPES) + len(ROTATIONS),
-                            *(f"{w:.6f}" for w in weights),
-                            *(f"{r:.6f}" for r in rotations(frame, rendered.fap_values))])
-        self.rows += 1
-        self._file.flush()  # to the OS per row: a crash of this process loses no row
+        self._rows.write([timecode(index, self.fps), len(SHAPES) + len(ROTATIONS),
+                          *(f"{w:.6f}" for w in weights),
+                          *(f"{r:.6f}" for r in rotations(frame, rendered.fap_values))])
+        self.rows += 1  # to the OS per row: a crash of this process loses no row
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        self._rows.close()

@@ -12,7 +12,6 @@ frames, the video never does).
 
 from __future__ import annotations
 
-import csv
 import functools
 import logging
 import threading
@@ -23,6 +22,7 @@ import cv2
 import numpy as np
 
 from protocol.facs import MEASURES
+from protocol.row_files import RowFile
 from protocol.vocabulary import EXPRESSIONS
 
 from .deformation import ANIMATED_FAPS
@@ -160,9 +160,7 @@ FAPs 23-26 in AU, 0 unless the residual layer sets them) and the Eq. 11
     def __init__(self, path: Path | str):
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.path, "w", newline="")
-        self._csv = csv.writer(self._file)
-        self._csv.writerow(CSV_COLUMNS)
+        self._rows = RowFile(self.path, CSV_COLUMNS)
         self.rows = 0
 
     def write(self, index: int, frame, rendered) -> None:
@@ -170,13 +168,11 @@ FAPs 23-26 in AU, 0 unless the residual layer sets them) and the Eq. 11
         row = [index, *(f"{p:.6f}" for p in frame.probabilities), f"{frame.yaw:.3f}", f"{frame.pitch:.3f}",
                f"{frame.roll:.3f}", *(f"{faps.get(n, 0.0):.3f}" for n in ANIMATED_FAPS),
                *(f"{amps.get(k, 0.0):.3f}" for k in MEASURES)]
-        self._csv.writerow(row)
+        self._rows.write(row)  # to the OS per row: a crash of this process loses no row
         self.rows += 1
-        self._file.flush()  # to the OS per row: a crash of this process loses no row
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._file.close()
+        self._rows.close()
 
 
 def open_sinks(mp4: Path | str, fps: float, size: tuple[int, int], *, csv_path: Path | str | None = None,

@@ -63,6 +63,14 @@ def test_damaged_png(tmp_path):
     assert_one_line_error(run_cli(str(png)), "damaged.png", "decoded")
 
 
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs /dev/full (a device every write to fails: ENOSPC)")
+@pytest.mark.parametrize("flag", ["--csv", "--record"])
+def test_a_full_disk_is_one_line_naming_the_output(flag):
+    proc = run_cli(str(asset("single_face.mp4")), flag, "/dev/full", "--max-frames", "3", "--quiet")
+    assert proc.returncode == 1
+    assert_one_line_error(proc, "cannot write /dev/full", "No space left on device")
+
+
 def test_missing_camera():
     assert_one_line_error(run_cli("/dev/video9"), "/dev/video9")
 
