@@ -112,4 +112,3 @@ def test_an_output_failing_mid_run_stops_the_decode_thread_before_the_source_clo
         Analyzer(cfg).run()
     assert written == [0, 1]
     assert decoding_at_close == [False]  # the source was released after its reader threads ended
-
