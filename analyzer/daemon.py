@@ -60,6 +60,7 @@ class AnalyzerConfig:
     csv: str | None = None
     stats_json: str | None = None
     stills: bool = False
+    mirror: bool = True  # stills: each photo read as it is and mirrored, averaged (`analyzer.mirror`)
     neutral: str | None = None  # None/"session": learned over the session (stills: generic); "first-frames"; "generic"; a file
     neutral_frames: int = 5
     neutral_from_labels: str | None = None
@@ -178,7 +179,8 @@ class Analyzer:
                               "a neutral photo, --neutral-from-labels or --neutral-map")
         if neutral is not None and neutral not in SESSION_MODES and not (
                 cfg.stills and (cfg.neutral_from_labels or cfg.neutral_map)):
-            neutral = resolve_neutral(neutral, cfg.neutral_frames, control=control, weights=weights)
+            neutral = resolve_neutral(neutral, cfg.neutral_frames, mirror=cfg.stills and cfg.mirror,
+                                      control=control, weights=weights)
         return _Session(filt, header, control, weights, neutral)
 
     def _analyse(self, source: Source, session: _Session, endpoint) -> tuple[StageStats, float]:
@@ -258,7 +260,7 @@ class Analyzer:
         if cfg.stills:
             return analyze_stills(source, neutral=session.neutral, neutral_from_labels=cfg.neutral_from_labels,
                                   neutral_map=cfg.neutral_map, max_frames=cfg.max_frames, stop=self.stop_event,
-                                  measurer=measurer)
+                                  measurer=measurer, mirror=cfg.mirror)
         return analyze_frames(source, neutral=session.neutral, neutral_frames=cfg.neutral_frames,
                               max_frames=cfg.max_frames, stop=self.stop_event, measurer=measurer,
                               blendshapes=cfg.blendshapes)

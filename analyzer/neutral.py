@@ -62,14 +62,15 @@ class NeutralCollector:
                                        **pose_points)
 
 
-def neutral_from_file(path: str | Path, frames: int = 5, **pose_points) -> NeutralFace:
-    """The neutral face of an image, or of the first ``frames`` faces of a video."""
+def neutral_from_file(path: str | Path, frames: int = 5, mirror: bool = False, **pose_points) -> NeutralFace:
+    """The neutral face of an image (``mirror``: read as stills are, `analyzer.mirror`), or of the
+    first ``frames`` faces of a video."""
     path = Path(path)
     if not path.exists():
         raise NeutralError(f"{path}: neutral file not found")
     detections: list[Detection] = []
     if path.suffix.lower() in IMAGE_EXTENSIONS:
-        with FaceTracker(video=False, blendshapes=False) as tracker:
+        with _still_tracker(mirror) as tracker:
             d = tracker.track(read_image(path))
         if d is not None:
             detections.append(d)
@@ -92,14 +93,24 @@ def neutral_from_file(path: str | Path, frames: int = 5, **pose_points) -> Neutr
     return neutral_from_detections(detections, f"{path.name} ({len(detections)} face(s))", **pose_points)
 
 
-def resolve_neutral(spec: str | None, frames: int = 5, **pose_points) -> NeutralFace | None:
+def resolve_neutral(spec: str | None, frames: int = 5, mirror: bool = False, **pose_points) -> NeutralFace | None:
     """``--neutral`` value -> a fixed neutral face, or None for one found in the source itself
-    (`SESSION` or `FIRST_FRAMES`; None and "" mean `SESSION`)."""
+    (`SESSION` or `FIRST_FRAMES`; None and "" mean `SESSION`); ``mirror``: a photo is read as
+    stills are (`analyzer.mirror`)."""
     if spec is None or spec == "" or spec in SESSION_MODES:
         return None
     if spec == GENERIC:
         return generic_neutral()
-    return neutral_from_file(spec, frames, **pose_points)
+    return neutral_from_file(spec, frames, mirror, **pose_points)
+
+
+def _still_tracker(mirror: bool):
+    tracker = FaceTracker(video=False, blendshapes=False)
+    if not mirror:
+        return tracker
+    from analyzer.mirror import MirroringTracker
+
+    return MirroringTracker(tracker)
 
 
 def _read_tsv(path: Path, required: tuple[str, ...]) -> list[dict[str, str]]:

@@ -29,6 +29,7 @@ import numpy as np
 from analyzer.capture import Prefetcher, threaded_frames
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
+from analyzer.mirror import MirroringTracker
 from analyzer.faps import FapExtractor, ReliabilityLimits
 from analyzer.neutral import FIRST_FRAMES, GENERIC, LabelledNeutrals, NeutralCollector, NeutralMap, resolve_neutral
 from analyzer.pose import Pose, control_set, face_frame_points
@@ -335,11 +336,14 @@ def _against_first_faces(tracked, collector: NeutralCollector, m: FrameMeasurer)
 def analyze_stills(source: Source | str, *, expression_filter=None, neutral: NeutralFace | str | None = GENERIC,
                    neutral_from_labels: str | Path | None = None, neutral_map: str | Path | None = None,
                    max_frames: int | None = None, stop: threading.Event | None = None,
-                   measurer: FrameMeasurer | None = None, blendshapes: bool = True) -> Iterator[FrameResult]:
+                   measurer: FrameMeasurer | None = None, blendshapes: bool = True,
+                   mirror: bool = True) -> Iterator[FrameResult]:
     """Each image its own short session (IMAGE-mode tracking, DBN from its prior).
 
     The landmarker gives its blendshape scores by default: an image measured against the generic
     face (no calm photo of the person) is read with them (`ExpressionModel.likelihood_many`).
+    With ``mirror`` (the default) each image and each calm photo is read twice, as it is and
+    mirrored, and the two readings averaged (`analyzer.mirror`).
 
     Neutral per image: from the labels TSV (its performer's neutral photos), from the
     map TSV, or the given fixed one (a `NeutralFace`, "generic" or a file).
@@ -349,6 +353,8 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
     try:
         m = measurer or FrameMeasurer(expression_filter)
         tracker = FaceTracker(video=False, blendshapes=blendshapes, transform=False)
+        if mirror:
+            tracker = MirroringTracker(tracker)
         folder = Path(src.name) if Path(src.name).is_dir() else Path(src.name).parent
         # Tracked in this thread: the per-image neutrals use the same landmarker between images.
         with _tracking(src, tracker, stop, max_frames, ahead=False) as tracked:
@@ -361,7 +367,7 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
                 provider = NeutralMap(neutral_map, tracker, **m.pose_points).for_image
             else:
                 fixed = (neutral if isinstance(neutral, NeutralFace)
-                         else resolve_neutral(neutral or GENERIC, **m.pose_points))
+                         else resolve_neutral(neutral or GENERIC, mirror=mirror, **m.pose_points))
                 provider = lambda _path: fixed  # noqa: E731
             for frame, det, track_ms in tracked:
                 m.reset()

@@ -186,20 +186,23 @@ def stage_photos(photo_set: PhotoSet, folder: Path) -> tuple[Path, Path, str]:
     return photos_dir, map_path, h.hexdigest()[:12]
 
 
-def analysed_csv(photo_set: PhotoSet, mode: str, cache: Path, version: str | None = None) -> Path:
-    """The analyzer's CSV of the set in a neutral mode ("own" or "generic"), cached."""
+def analysed_csv(photo_set: PhotoSet, mode: str, cache: Path, version: str | None = None,
+                 flags: tuple[str, ...] = ()) -> Path:
+    """The analyzer's CSV of the set in a neutral mode ("own" or "generic"), cached; ``flags``: more
+    of the analyzer's options (a trial's measurement, e.g. ``--no-mirror``), cached apart."""
     from lab.evaluation.clips import run_analyzer_to_csv  # the one way the lab runs the analyzer
 
     if mode not in MODES:
         raise ValueError(f"neutral mode must be one of {MODES}")
     folder = cache / photo_set.name
     photos_dir, map_path, data_hash = stage_photos(photo_set, folder)
-    path = folder / f"{mode}-{data_hash}-{version or fap_code_version()}.csv"
+    kind = mode + "".join(f"+{f.lstrip('-')}" for f in flags)  # "own", "own+no-mirror", ...
+    path = folder / f"{kind}-{data_hash}-{version or fap_code_version()}.csv"
     if not path.is_file():
         neutral = ["--neutral-map", str(map_path)] if mode == "own" else ["--neutral", "generic"]
-        run_analyzer_to_csv([str(photos_dir), "--stills", "--no-model", "--blendshapes", *neutral], path,
+        run_analyzer_to_csv([str(photos_dir), "--stills", "--no-model", "--blendshapes", *neutral, *flags], path,
                             f"{photo_set.name} ({mode} neutral)", TIMEOUT_S)
-        for stale in folder.glob(f"{mode}-*.csv"):
+        for stale in folder.glob(f"{kind}-*.csv"):
             if stale != path:
                 stale.unlink(missing_ok=True)
     return path
@@ -215,11 +218,12 @@ class LabelledTable:
     table: FapTable  # labels: expression or "neutral"; performers: the subject
 
 
-def load_set(name: str, mode: str, cache: Path, root: Path) -> LabelledTable:
-    """The set's photos that have a face (and, in "own" mode, a calm photo of the same person)."""
+def load_set(name: str, mode: str, cache: Path, root: Path, flags: tuple[str, ...] = ()) -> LabelledTable:
+    """The set's photos that have a face (and, in "own" mode, a calm photo of the same person);
+    ``flags``: as `analysed_csv`'s."""
     photo_set = PHOTO_SETS[name](root)
     info = photo_set.by_name()
-    table = read_fap_csv([analysed_csv(photo_set, mode, cache)],
+    table = read_fap_csv([analysed_csv(photo_set, mode, cache, flags=flags)],
                          labels={n: (p.label, p.subject) for n, p in info.items()})
     keep = np.array([Path(s).name in info and (mode == "generic" or bool(info[Path(s).name].neutrals))
                      for s in table.sources])
@@ -235,10 +239,11 @@ def load_set(name: str, mode: str, cache: Path, root: Path) -> LabelledTable:
     return LabelledTable(name, mode, table)
 
 
-def cached_loader(cache: str | Path, prog: str, transform=None):
-    """``load(name, mode)``: `load_set` of ../shared/data, each (set, mode) read once and passed through
-    ``transform(LabelledTable) -> LabelledTable`` if given; None, after one line on stderr naming
-    `prog`, when ../shared/data is absent.  The lab commands' one way to read the photo sets."""
+def cached_loader(cache: str | Path, prog: str, transform=None, flags: tuple[str, ...] = ()):
+    """``load(name, mode)``: `load_set` of ../shared/data (measured with the analyzer's ``flags``), each
+    (set, mode) read once and passed through ``transform(LabelledTable) -> LabelledTable`` if given;
+    None, after one line on stderr naming `prog`, when ../shared/data is absent.  The lab commands'
+    one way to read the photo sets."""
     import sys
     from functools import lru_cache
 
@@ -250,6 +255,6 @@ def cached_loader(cache: str | Path, prog: str, transform=None):
         return None
 
     def read(name: str, mode: str) -> LabelledTable:
-        table = load_set(name, mode, Path(cache), root)
+        table = load_set(name, mode, Path(cache), root, flags)
         return transform(table) if transform is not None else table
     return lru_cache(maxsize=None)(read)

@@ -301,16 +301,17 @@ def recipe(strength: float, iterations: int, **switches):
 
 
 def main_all(cache: str, strength: float, iterations: int, only: tuple[str, ...] = (), fit=None,
-             transform=None) -> int:
+             transform=None, flags: tuple[str, ...] = ()) -> int:
     """Every row of `plan` (those whose name contains one of `only`, if given), learned by
     `recipe` or by ``fit`` (a trial's recipe, `lab.model.trials`), each table passed through
-    ``transform(LabelledTable) -> LabelledTable`` if given."""
+    ``transform(LabelledTable) -> LabelledTable`` if given, the photos measured with the analyzer's
+    ``flags`` (a trial's measurement)."""
     import sys
 
     from lab.model.data import DataError
     from lab.model.datasets import cached_loader
 
-    load = cached_loader(cache, "evaluate", transform)
+    load = cached_loader(cache, "evaluate", transform, flags)
     if load is None:
         return 2
     try:

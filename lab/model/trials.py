@@ -28,6 +28,9 @@ figures and why the variant was left out.
   "before" of the own rows in this revision).
 * ``generic-extras``: the generic stills' direct reading also reads the extra measures (taken against
   the generic face), between the FAPs and the blendshapes, as the own one does.
+* ``no-mirror``: every photo read once (``python -m analyzer --stills --no-mirror``), not also
+  mirrored and averaged (`analyzer.mirror`; what shipped at 7cda776: the "before" of every row in
+  this revision).
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ def _without_extras(labelled):
 
 
 TRANSFORMS = {"no-opposites": _without_opposites, "no-extras": _without_extras}
+MEASUREMENTS = {"no-mirror": ("--no-mirror",)}  # trial -> the analyzer's flags for the photos
 
 
 def _own_estimate_alone(fit):
@@ -107,7 +111,7 @@ def main(argv: list[str] | None = None) -> int:
     from lab.model.heldout import main_all, recipe
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.trials", description=__doc__.splitlines()[0])
-    ap.add_argument("trial", choices=(*RECIPES, *VARIANTS, *TRANSFORMS))
+    ap.add_argument("trial", choices=(*RECIPES, *VARIANTS, *TRANSFORMS, *MEASUREMENTS))
     ap.add_argument("--only", nargs="*", default=(), help="only the rows whose name contains one of these")
     ap.add_argument("--cache", default="out/model_cache")
     args = ap.parse_args(argv)
@@ -117,6 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.trial in VARIANTS:
         fit = VARIANTS[args.trial](recipe(PRIOR_STRENGTH, ITERATIONS))
         return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), fit=fit)
+    if args.trial in MEASUREMENTS:
+        return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), flags=MEASUREMENTS[args.trial])
     return main_all(args.cache, PRIOR_STRENGTH, ITERATIONS, tuple(args.only), transform=TRANSFORMS[args.trial])
 
 

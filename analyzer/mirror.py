@@ -1,0 +1,120 @@
+"""A still read twice: as it is and mirrored left to right, the two readings averaged.
+
+Why: on a photo the landmarker's errors are its own for that image, and its mirror image is a
+second, partly independent look at the same face (test-time augmentation).  Mapped back - x to
+1 - x, each landmark to its mirror partner on the canonical mesh (`protocol.canonical_face`, whose
+left and right halves are exact mirror images), each left blendshape to its right one - the two
+readings are averaged.  Between the two readings of a tcce_dev or CK+ photo, the brow and mouth
+FAPs differ by a fifth to a half of their spread over the set (brow squeeze 37: r 0.79 between the
+two on CK+'s 128-pixel crops), so averaging halves that part of the noise; held-out accuracy and
+the measurements behind it are in lab/model/README.md ("A still read twice").
+
+Only stills (``--stills``, their calm photos included): a video frame has its neighbours (the
+filter in time), and a second landmarker call per frame would halve the analyzer's frame rate.
+The facial transformation matrix, when asked for, is the plain reading's: the pose is measured
+from the averaged landmarks (`analyzer.pose`), and rotation matrices do not average.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import cv2
+import numpy as np
+
+from analyzer.landmarker_output import LandmarkerOutput
+from analyzer.tracker import BLENDSHAPE_NAMES, Detection, FaceTracker, TrackerInput
+
+
+@lru_cache(maxsize=1)
+def landmark_partners() -> np.ndarray:
+    """(478,) index of each landmark's mirror partner (itself on the midline), from the canonical mesh."""
+    from protocol.canonical_face import load_canonical_face
+
+    v = np.asarray(load_canonical_face().vertices, dtype=np.float64)[:, :3]
+    mirrored = v * np.array([-1.0, 1.0, 1.0])
+    gaps = np.linalg.norm(v[None, :, :] - mirrored[:, None, :], axis=2)
+    partners = gaps.argmin(axis=1)
+    if gaps[np.arange(len(v)), partners].max() > 1e-3 or not np.array_equal(partners[partners], np.arange(len(v))):
+        raise ValueError("the canonical face is not left-right symmetric: no mirror partners")
+    return partners
+
+
+def _swapped_side(name: str) -> str:
+    for a, b in (("Left", "Right"), ("Right", "Left")):
+        if name.endswith(a):
+            return name[:-len(a)] + b
+    return name
+
+
+BLENDSHAPE_PARTNERS = np.array([BLENDSHAPE_NAMES.index(_swapped_side(n)) for n in BLENDSHAPE_NAMES])
+
+
+def unmirrored(output: LandmarkerOutput) -> LandmarkerOutput:
+    """The landmarker's reading of a mirrored image, as a reading of the image itself."""
+    normalized = output.normalized[landmark_partners()].copy()
+    normalized[:, 0] = 1.0 - normalized[:, 0]  # pixel centres: column i <-> W - 1 - i
+    shapes = None if output.blendshapes is None else output.blendshapes[BLENDSHAPE_PARTNERS]
+    transform = None
+    if output.transform is not None:  # canonical -> camera, both frames mirrored in x
+        flip = np.diag([-1.0, 1.0, 1.0, 1.0])
+        transform = flip @ output.transform @ flip
+    return LandmarkerOutput(normalized, shapes, transform)
+
+
+def averaged(plain: LandmarkerOutput | None, mirrored: LandmarkerOutput | None) -> LandmarkerOutput | None:
+    """The mean of the two readings (`mirrored` already mapped back); either alone when the other found no face."""
+    if plain is None or mirrored is None:
+        return plain if mirrored is None else mirrored
+    shapes = (None if plain.blendshapes is None or mirrored.blendshapes is None
+              else ((plain.blendshapes + mirrored.blendshapes) / 2).astype(plain.blendshapes.dtype))
+    return LandmarkerOutput((plain.normalized + mirrored.normalized) / 2, shapes, plain.transform)
+
+
+@dataclass(frozen=True)
+class MirroredInput:
+    """A still and its mirror image, both ready for the landmarker."""
+
+    plain: TrackerInput
+    mirrored: TrackerInput
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.plain.size
+
+
+class MirroringTracker:
+    """A `FaceTracker` (IMAGE mode) for stills whose every reading is the mean of the image's and
+    its mirror image's; the same surface (`prepare`, `landmark`, `detection`, `track`, `close`)."""
+
+    def __init__(self, tracker: FaceTracker):
+        if tracker.video:
+            raise ValueError("mirrored readings are for stills (an IMAGE-mode tracker)")
+        self.tracker = tracker
+        self.video = False
+
+    def prepare(self, bgr: np.ndarray) -> MirroredInput:
+        return MirroredInput(self.tracker.prepare(bgr), self.tracker.prepare(cv2.flip(bgr, 1)))
+
+    def landmark(self, prepared: MirroredInput, timestamp_s: float = 0.0) -> LandmarkerOutput | None:
+        plain = self.tracker.landmark(prepared.plain, timestamp_s)
+        mirrored = self.tracker.landmark(prepared.mirrored, timestamp_s)
+        return averaged(plain, None if mirrored is None else unmirrored(mirrored))
+
+    detection = staticmethod(FaceTracker.detection)
+
+    def detect(self, prepared: MirroredInput, timestamp_s: float = 0.0) -> Detection | None:
+        return self.detection(self.landmark(prepared, timestamp_s), prepared.size)
+
+    def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
+        return self.detect(self.prepare(bgr), timestamp_s)
+
+    def close(self) -> None:
+        self.tracker.close()
+
+    def __enter__(self) -> "MirroringTracker":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
