@@ -88,9 +88,9 @@ def _source_flags(p: argparse.ArgumentParser) -> None:
     src.add_argument("--max-frames", type=int, metavar="N", help="stop after N frames")
     src.add_argument("--stills", action="store_true",
                      help="each image of a folder is its own session (DBN from its prior); CSV gets a source column")
-    src.add_argument("--no-mirror", action="store_true",
-                     help="stills: read each photo once, not also mirrored and averaged (half the landmarker's time; "
-                          "the model's figures are with the mirror)")
+    src.add_argument("--mirror", action="store_true",
+                     help="stills: read each photo (and calm photo) twice, as it is and mirrored, and average the two "
+                          "readings (twice the landmarker's time; the model was learned without it: lab/model/README.md)")
 
 
 def _neutral_flags(p: argparse.ArgumentParser) -> None:
@@ -147,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
 
     config = AnalyzerConfig(
         source=args.source, connect=args.connect, publish=args.publish, record=args.record, csv=args.csv, stats_json=args.stats_json,
-        stills=args.stills, mirror=not args.no_mirror, neutral=args.neutral, neutral_frames=args.neutral_frames,
+        stills=args.stills, mirror=args.mirror, neutral=args.neutral, neutral_frames=args.neutral_frames,
         neutral_from_labels=args.neutral_from_labels, neutral_map=args.neutral_map, max_frames=args.max_frames,
         realtime=args.realtime, fps=args.fps, width=args.width, height=args.height,
         session_name=args.session_name, use_model=not args.no_model, residual=args.residual, pose_points=args.pose_points, quiet=args.quiet,

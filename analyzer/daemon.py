@@ -60,7 +60,7 @@ class AnalyzerConfig:
     csv: str | None = None
     stats_json: str | None = None
     stills: bool = False
-    mirror: bool = True  # stills: each photo read as it is and mirrored, averaged (`analyzer.mirror`)
+    mirror: bool = False  # stills: each photo read as it is and mirrored, averaged (`analyzer.mirror`)
     neutral: str | None = None  # None/"session": learned over the session (stills: generic); "first-frames"; "generic"; a file
     neutral_frames: int = 5
     neutral_from_labels: str | None = None

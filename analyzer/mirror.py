@@ -4,13 +4,17 @@ Why: on a photo the landmarker's errors are its own for that image, and its mirr
 second, partly independent look at the same face (test-time augmentation).  Mapped back - x to
 1 - x, each landmark to its mirror partner on the canonical mesh (`protocol.canonical_face`, whose
 left and right halves are exact mirror images), each left blendshape to its right one - the two
-readings are averaged.  Between the two readings of a tcce_dev or CK+ photo, the brow and mouth
-FAPs differ by a fifth to a half of their spread over the set (brow squeeze 37: r 0.79 between the
-two on CK+'s 128-pixel crops), so averaging halves that part of the noise; held-out accuracy and
-the measurements behind it are in lab/model/README.md ("A still read twice").
+readings are averaged.  Between the two readings of a tcce_dev or CK+ photo a FAP differs by a
+fifth to two thirds of its spread over the set (the brow squeeze, FAP 37, the least alike: r 0.79
+on CK+'s 128-pixel crops), and averaging halves the part of that the two do not share.
 
-Only stills (``--stills``, their calm photos included): a video frame has its neighbours (the
-filter in time), and a second landmarker call per frame would halve the analyzer's frame rate.
+Opt-in (``--stills --mirror``), not the default: held out, it lifts CK+ (own neutral, LOSO 84.3 ->
+86.9%) and every generic-neutral row, but lowers tcce_dev's own-neutral rows (LOSO 70.4 -> 69.3%,
+CK+ -> tcce 54.7 -> 53.0%) and puts tcce_dev's calm photos at 0.351 against the generic face, and
+the model was learned from photos read once (lab/model/README.md, "A still read twice";
+``python -m lab.model.trials mirror``).  Only stills, their calm photos included: a video frame
+has its neighbours (the filter in time), and a second landmarker call a frame would halve the
+analyzer's frame rate.
 The facial transformation matrix, when asked for, is the plain reading's: the pose is measured
 from the averaged landmarks (`analyzer.pose`), and rotation matrices do not average.
 """

@@ -337,13 +337,13 @@ def analyze_stills(source: Source | str, *, expression_filter=None, neutral: Neu
                    neutral_from_labels: str | Path | None = None, neutral_map: str | Path | None = None,
                    max_frames: int | None = None, stop: threading.Event | None = None,
                    measurer: FrameMeasurer | None = None, blendshapes: bool = True,
-                   mirror: bool = True) -> Iterator[FrameResult]:
+                   mirror: bool = False) -> Iterator[FrameResult]:
     """Each image its own short session (IMAGE-mode tracking, DBN from its prior).
 
     The landmarker gives its blendshape scores by default: an image measured against the generic
     face (no calm photo of the person) is read with them (`ExpressionModel.likelihood_many`).
-    With ``mirror`` (the default) each image and each calm photo is read twice, as it is and
-    mirrored, and the two readings averaged (`analyzer.mirror`).
+    With ``mirror`` each image and each calm photo is read twice, as it is and mirrored, and the
+    two readings averaged (`analyzer.mirror`).
 
     Neutral per image: from the labels TSV (its performer's neutral photos), from the
     map TSV, or the given fixed one (a `NeutralFace`, "generic" or a file).

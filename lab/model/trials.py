@@ -28,9 +28,8 @@ figures and why the variant was left out.
   "before" of the own rows in this revision).
 * ``generic-extras``: the generic stills' direct reading also reads the extra measures (taken against
   the generic face), between the FAPs and the blendshapes, as the own one does.
-* ``no-mirror``: every photo read once (``python -m analyzer --stills --no-mirror``), not also
-  mirrored and averaged (`analyzer.mirror`; what shipped at 7cda776: the "before" of every row in
-  this revision).
+* ``mirror``: every photo and calm photo read twice, as it is and mirrored, the two readings
+  averaged (``python -m analyzer --stills --mirror``, `analyzer.mirror`).
 """
 
 from __future__ import annotations
@@ -66,7 +65,7 @@ def _without_extras(labelled):
 
 
 TRANSFORMS = {"no-opposites": _without_opposites, "no-extras": _without_extras}
-MEASUREMENTS = {"no-mirror": ("--no-mirror",)}  # trial -> the analyzer's flags for the photos
+MEASUREMENTS = {"mirror": ("--mirror",)}  # trial -> the analyzer's flags for the photos
 
 
 def _own_estimate_alone(fit):

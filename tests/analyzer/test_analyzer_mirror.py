@@ -83,14 +83,14 @@ def test_mirroring_needs_an_image_mode_tracker():
             MirroringTracker(video)
 
 
-def test_stills_are_read_mirrored_unless_told_not_to(tmp_path):
+def test_stills_are_read_mirrored_when_asked(tmp_path):
     from test_analyzer_cli import run_cli
 
     folder = tmp_path / "photos"
     folder.mkdir()
     (folder / "face.jpg").write_bytes(asset("single_face.jpg").read_bytes())
     rows = {}
-    for name, extra in (("mirrored", ()), ("plain", ("--no-mirror",))):
+    for name, extra in (("mirrored", ("--mirror",)), ("plain", ())):
         proc = run_cli(str(folder), "--stills", "--csv", str(tmp_path / f"{name}.csv"), "--quiet", *extra)
         assert proc.returncode == 0, proc.stderr
         [rows[name]] = list(csv.DictReader((tmp_path / f"{name}.csv").open()))
