@@ -6,7 +6,7 @@ second, partly independent look at the same face (test-time augmentation).  Mapp
 left and right halves are exact mirror images), each left blendshape to its right one - the two
 readings are averaged.  Between the two readings of a tcce_dev or CK+ photo a FAP differs by a
 fifth to two thirds of its spread over the set (the brow squeeze, FAP 37, the least alike: r 0.79
-on CK+'s 128-pixel crops), and averaging halves the part of that the two do not share.
+on CK+'s 128-pixel crops); averaging halves the variance of what the two do not share.
 
 Opt-in (``--stills --mirror``), not the default: held out, it lifts CK+ (own neutral, LOSO 84.3 ->
 86.9%) and every generic-neutral row, but lowers tcce_dev's own-neutral rows (LOSO 70.4 -> 69.3%,
@@ -15,6 +15,7 @@ the model was learned from photos read once (lab/model/README.md, "A still read 
 ``python -m lab.model.trials mirror``).  Only stills, their calm photos included: a video frame
 has its neighbours (the filter in time), and a second landmarker call a frame would halve the
 analyzer's frame rate.
+
 The facial transformation matrix, when asked for, is the plain reading's: the pose is measured
 from the averaged landmarks (`analyzer.pose`), and rotation matrices do not average.
 """
