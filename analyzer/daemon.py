@@ -168,6 +168,8 @@ class Analyzer:
         cfg = self.config
         if cfg.stills and not source.still:
             raise ConfigError(f"--stills needs an image or a folder of images, got {cfg.source}")
+        if cfg.mirror and not cfg.stills:
+            raise ConfigError("--mirror reads each still twice: it needs --stills (video frames are read once)")
         filt, fingerprint = load_expression_filter() if cfg.use_model else (None, None)
         header = None if fingerprint is None else _session_header(cfg, source, fingerprint)
         control, weights = control_set(cfg.pose_points)

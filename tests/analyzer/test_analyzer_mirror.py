@@ -97,3 +97,11 @@ def test_stills_are_read_mirrored_when_asked(tmp_path):
     assert rows["mirrored"].keys() == rows["plain"].keys()
     assert rows["mirrored"]["fap_53"] != rows["plain"]["fap_53"]
     assert float(rows["mirrored"]["p_happiness"]) > 0.5 and float(rows["plain"]["p_happiness"]) > 0.5  # a smile both ways
+
+
+def test_mirror_without_stills_is_refused_in_one_line():
+    from test_analyzer_cli import assert_one_line_error, run_cli
+
+    proc = run_cli(str(asset("single_face.mp4")), "--mirror", "--max-frames", "2")
+    assert proc.returncode == 2
+    assert_one_line_error(proc, "--mirror", "needs --stills")
