@@ -29,7 +29,7 @@ import cv2
 import numpy as np
 
 from analyzer.landmarker_output import LandmarkerOutput
-from analyzer.tracker import BLENDSHAPE_NAMES, Detection, FaceTracker, TrackerInput
+from analyzer.tracker import BLENDSHAPE_NAMES, FaceTracker, TrackerInput
 
 
 @lru_cache(maxsize=1)
@@ -107,19 +107,12 @@ class MirroringTracker:
         mirrored = self.tracker.landmark(prepared.mirrored, timestamp_s)
         return averaged(plain, None if mirrored is None else unmirrored(mirrored))
 
-    detection = staticmethod(FaceTracker.detection)
-
-    def detect(self, prepared: MirroredInput, timestamp_s: float = 0.0) -> Detection | None:
-        return self.detection(self.landmark(prepared, timestamp_s), prepared.size)
-
-    def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
-        return self.detect(self.prepare(bgr), timestamp_s)
-
     def close(self) -> None:
         self.tracker.close()
 
-    def __enter__(self) -> "MirroringTracker":
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    # FaceTracker's own composition of the steps above, on this tracker's steps.
+    detection = staticmethod(FaceTracker.detection)
+    detect = FaceTracker.detect
+    track = FaceTracker.track
+    __enter__ = FaceTracker.__enter__
+    __exit__ = FaceTracker.__exit__

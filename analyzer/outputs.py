@@ -66,7 +66,7 @@ class CsvSink:
         self.path = Path(path)
         self.stills = stills
         self.blendshapes = blendshapes
-        with _naming(self.path):
+        with _naming(self.path, opening=True):
             self._rows = RowFile(self.path, csv_columns(stills, blendshapes))
 
     def write(self, r) -> None:
@@ -100,7 +100,7 @@ class RecordingSink:
         from protocol.recording import RecordingWriter
 
         self.path = Path(path)
-        with _naming(self.path):  # the header is written here
+        with _naming(self.path, opening=True):  # the header is written here
             self._writer = RecordingWriter(path, header, overwrite=overwrite)
 
     def submit(self, frame_bytes: bytes, captured: float | None = None) -> None:
@@ -113,13 +113,17 @@ class RecordingSink:
 
 
 @contextlib.contextmanager
-def _naming(path: Path):
-    """A failed write says which output and that what came before it is kept (an OSError from
-    ``write`` names no file: "[Errno 28] No space left on device" alone)."""
+def _naming(path: Path, opening: bool = False):
+    """A failed write says which output and, past its opening, that what came before it is kept (an
+    OSError from ``write`` names no file: "[Errno 28] No space left on device" alone).  An existing
+    recording under --no-overwrite is not a failed write: it goes on to the CLI's own line (exit 2)."""
     try:
         yield
+    except FileExistsError:
+        raise
     except OSError as exc:
-        raise OutputError(f"cannot write {path}: {exc.strerror or exc} (the frames before are in it)") from None
+        kept = "" if opening else " (the frames before are in it)"
+        raise OutputError(f"cannot write {path}: {exc.strerror or exc}{kept}") from None
 
 
 class ProgressBar:

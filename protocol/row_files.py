@@ -34,7 +34,8 @@ class RowFile:
         self._line.seek(0)
         self._line.truncate()
         self._csv.writerow(row)
-        data = memoryview(self._line.getvalue().encode())
+        line = self._line.getvalue().encode()
+        data = memoryview(line)
         try:
             while data:  # a raw write may be short
                 data = data[self._file.write(data):]
@@ -42,7 +43,7 @@ class RowFile:
             with contextlib.suppress(OSError):  # a device (/dev/full) cannot be truncated: nothing to cut
                 os.truncate(self._file.fileno(), self._size)
             raise OSError(exc.errno, exc.strerror, str(self.path)) from None
-        self._size = self._file.tell()
+        self._size += len(line)
 
     def close(self) -> None:
         if not self._file.closed:

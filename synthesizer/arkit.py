@@ -171,10 +171,11 @@ class ArkitCsvSink:
 
     def write(self, index: int, frame, rendered) -> None:
         weights = self.mapping(rendered.fap_values)
+        # to the OS per row: a crash of this process loses no row
         self._rows.write([timecode(index, self.fps), len(SHAPES) + len(ROTATIONS),
                           *(f"{w:.6f}" for w in weights),
                           *(f"{r:.6f}" for r in rotations(frame, rendered.fap_values))])
-        self.rows += 1  # to the OS per row: a crash of this process loses no row
+        self.rows += 1
 
     def close(self) -> None:
         self._rows.close()

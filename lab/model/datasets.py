@@ -189,14 +189,14 @@ def stage_photos(photo_set: PhotoSet, folder: Path) -> tuple[Path, Path, str]:
 def analysed_csv(photo_set: PhotoSet, mode: str, cache: Path, version: str | None = None,
                  flags: tuple[str, ...] = ()) -> Path:
     """The analyzer's CSV of the set in a neutral mode ("own" or "generic"), cached; ``flags``: more
-    of the analyzer's options (a trial's measurement, e.g. ``--no-mirror``), cached apart."""
+    of the analyzer's options (a trial's measurement, e.g. ``--mirror``), cached apart."""
     from lab.evaluation.clips import run_analyzer_to_csv  # the one way the lab runs the analyzer
 
     if mode not in MODES:
         raise ValueError(f"neutral mode must be one of {MODES}")
     folder = cache / photo_set.name
     photos_dir, map_path, data_hash = stage_photos(photo_set, folder)
-    kind = mode + "".join(f"+{f.lstrip('-')}" for f in flags)  # "own", "own+no-mirror", ...
+    kind = mode + "".join(f"+{f.lstrip('-')}" for f in flags)  # "own", "own+mirror", ...
     path = folder / f"{kind}-{data_hash}-{version or fap_code_version()}.csv"
     if not path.is_file():
         neutral = ["--neutral-map", str(map_path)] if mode == "own" else ["--neutral", "generic"]

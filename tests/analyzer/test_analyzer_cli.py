@@ -71,6 +71,22 @@ def test_a_full_disk_is_one_line_naming_the_output(flag):
     assert_one_line_error(proc, "cannot write /dev/full", "No space left on device")
 
 
+def test_an_existing_recording_under_no_overwrite_is_refused_and_kept(tmp_path):
+    kept = tmp_path / "kept.nb"
+    kept.write_bytes(b"someone's recording")
+    proc = run_cli(str(asset("single_face.mp4")), "--record", str(kept), "--no-overwrite", "--max-frames", "2")
+    assert proc.returncode == 2
+    assert_one_line_error(proc, "kept.nb: already exists (drop --no-overwrite)")
+    assert kept.read_bytes() == b"someone's recording"
+
+
+def test_an_output_folder_that_is_not_there_is_one_line_naming_the_file(tmp_path):
+    proc = run_cli(str(asset("single_face.mp4")), "--csv", str(tmp_path / "nowhere" / "a.csv"), "--max-frames", "2")
+    assert proc.returncode == 1
+    assert_one_line_error(proc, "cannot write", "a.csv: No such file or directory")
+    assert "frames before" not in proc.stderr  # nothing was written: no frames to keep
+
+
 def test_missing_camera():
     assert_one_line_error(run_cli("/dev/video9"), "/dev/video9")
 
