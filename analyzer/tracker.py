@@ -1,7 +1,8 @@
 """Face and feature tracking: MediaPipe Tasks FaceLandmarker, one face, 478 landmarks (iris included).
 
 VIDEO running mode for frame sequences (the landmarker tracks between frames; timestamps
-must increase, which `FaceTracker.track` enforces), IMAGE mode for unrelated stills.
+must increase, which `FaceTracker.track` enforces), IMAGE mode for unrelated stills (a still
+where no face is found is read again inside a border: `analyzer.tight_crops`).
 "No face" is said explicitly: `track` returns None, never an empty array.
 
 The blendshapes and the facial transformation matrix are kept on each `Detection` when asked
@@ -22,6 +23,7 @@ import cv2
 import numpy as np
 
 from analyzer.landmarker_output import CResultReader, LandmarkerOutput, from_result
+from analyzer.tight_crops import with_border, without_border
 
 log = logging.getLogger(__name__)
 
@@ -117,10 +119,13 @@ class TrackerInput:
 
     image: the mediapipe.Image (SRGB, at most `MAX_TRACK_PIXELS`).
     size: (W, H) of the original frame, in whose pixels the landmarks are reported.
+    still: the BGR picture `image` was made from, kept for a still (IMAGE mode) to be read
+    again inside a border when no face is found (`analyzer.tight_crops`); None in video.
     """
 
     image: object
     size: tuple[int, int]
+    still: np.ndarray | None = None
 
 
 class FaceTracker:
@@ -171,8 +176,11 @@ class FaceTracker:
     def prepare(self, bgr: np.ndarray) -> TrackerInput:
         """A BGR uint8 image as the landmarker takes it (RGB, within `MAX_TRACK_PIXELS`)."""
         h, w = bgr.shape[:2]
-        rgb = cv2.cvtColor(_within_track_size(bgr), cv2.COLOR_BGR2RGB)
-        return TrackerInput(self._mp_image(image_format=self._srgb, data=rgb), (w, h))
+        within = _within_track_size(bgr)
+        return TrackerInput(self._image(within), (w, h), None if self.video else within)
+
+    def _image(self, bgr: np.ndarray):
+        return self._mp_image(image_format=self._srgb, data=cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB))
 
     def track(self, bgr: np.ndarray, timestamp_s: float = 0.0) -> Detection | None:
         """Landmarks of the face in a BGR uint8 image, or None when there is no face."""
@@ -184,21 +192,31 @@ class FaceTracker:
 
     def landmark(self, prepared: TrackerInput, timestamp_s: float = 0.0) -> LandmarkerOutput | None:
         """The landmarker's output for a prepared frame as arrays (`detection` makes the
-        `Detection`), None when it found no face."""
+        `Detection`), None when it found no face (a still: not even inside a border)."""
         if self._closed:
             raise RuntimeError("the face tracker is closed")
+        ms = 0
+        if self.video:
+            ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
+            self._last_ms = ms
+        output = self._read(prepared.image, ms)
+        if output is None and prepared.still is not None:
+            bordered, border = with_border(prepared.still)
+            found = self._read(self._image(bordered), ms)
+            if found is not None:
+                h, w = prepared.still.shape[:2]
+                output = without_border(found, (w, h), border)
+        return output
+
+    def _read(self, image, ms: int) -> LandmarkerOutput | None:
         # The first inference prints one more native line; silence that one too.
         with _native_stderr_silenced(self._first and self._silence):
-            ms = 0
-            if self.video:
-                ms = max(int(round(timestamp_s * 1000.0)), self._last_ms + 1)  # strictly increasing
-                self._last_ms = ms
             if self._reader is not None:
-                output = self._reader(prepared.image, ms)
+                output = self._reader(image, ms)
             elif self.video:
-                output = from_result(self.landmarker.detect_for_video(prepared.image, ms))
+                output = from_result(self.landmarker.detect_for_video(image, ms))
             else:
-                output = from_result(self.landmarker.detect(prepared.image))
+                output = from_result(self.landmarker.detect(image))
         self._first = False
         return output
 

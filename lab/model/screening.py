@@ -3,7 +3,7 @@
     python -m lab.model.screening dump [--out out/screening]       # landmarks of every photo, once
     python -m lab.model.screening measures [--mode own|generic]     # one more landmark distance each
     python -m lab.model.screening resting-offsets                   # a person's resting shape from the photo
-    python -m lab.model.screening padding                           # tight crops padded before the landmarker
+    python -m lab.model.screening padding                           # faces found with the retry inside a border
     python -m lab.model.screening blendshapes                       # the landmarker's blendshapes beside the FAPs
 
 ``dump`` runs the shipped analyzer's stages in-process on the photo sets (`lab.model.datasets`) and
@@ -176,30 +176,43 @@ def resting_offsets(folder: Path, strengths: tuple[float, ...] = (10.0, 100.0, 1
                   f"offsets removed {loso(corrected[sel], y[sel], people[sel]):.3f}", flush=True)
 
 
-def padding(root: Path, margin: float = 0.25, limit: int = 200) -> None:
-    """Faces found and how far the landmarks move when a tight crop is padded by `margin` of its
-    size on every side (edge pixels repeated) before the landmarker: the issue's "pad tight crops"."""
+# The photo folders `padding` reads: every set's pictures, and the two sets only ever scored.
+PADDING_FOLDERS = ("tcce_dev", "ckplus_dev", "yalefaces", "wild_stills", "aflw2000_sample")
+
+
+def padding(root: Path) -> None:
+    """Faces found in each photo folder as they are and with the analyzer's retry inside a border
+    (`analyzer.tight_crops`, the issue's "pad tight crops"), and how far the landmarks of a photo
+    found as it is move when it is read inside the border instead."""
     import cv2
 
-    from analyzer.tracker import FaceTracker
+    from analyzer.sources import IMAGE_EXTENSIONS
+    from analyzer.tight_crops import with_border, without_border
+    from analyzer.tracker import FaceTracker, TrackerInput
 
-    for folder in (root / "ckplus_dev" / "faces128", root / "wild_stills" / "images"):
-        files = sorted(p for p in folder.rglob("*") if p.suffix in {".png", ".jpg"})[:limit]
-        found, shifts = [0, 0], []
-        with FaceTracker(video=False, blendshapes=False, transform=False) as tracker:
-            for f in files:
-                img = cv2.imread(str(f))
-                m = int(margin * max(img.shape[:2]))
-                plain = tracker.track(img)
-                padded = tracker.track(cv2.copyMakeBorder(img, m, m, m, m, cv2.BORDER_REPLICATE))
-                found[0] += plain is not None
-                found[1] += padded is not None
+    with FaceTracker(video=False, blendshapes=False, transform=False) as tracker:
+        def once(bgr):  # the landmarker's one reading, without the retry
+            return tracker.landmark(TrackerInput(tracker.prepare(bgr).image, (0, 0)))
+
+        for name in PADDING_FOLDERS:
+            files = sorted(p for p in (root / name).rglob("*") if p.suffix.lower() in IMAGE_EXTENSIONS)
+            images = [img for img in map(lambda f: cv2.imread(str(f)), files) if img is not None]
+            found, retried, shifts = 0, 0, []
+            for img in images:
+                plain = once(img)
+                bordered, border = with_border(img)
+                padded = once(bordered)
+                padded = None if padded is None else without_border(padded, (img.shape[1], img.shape[0]), border)
+                found += plain is not None
+                retried += plain is None and padded is not None
                 if plain is not None and padded is not None:
-                    eyes = np.linalg.norm(plain.pixels[33, :2] - plain.pixels[263, :2])
-                    shifts.append(np.median(np.linalg.norm(plain.pixels[:, :2] - (padded.pixels[:, :2] - m), axis=1)) / eyes)
-        print(f"{folder.relative_to(root)}: {len(files)} photos, faces found {found[0]} as they are, {found[1]} padded; "
-              f"landmarks move {np.median(shifts):.2%} of the eye distance (median; 90th percentile "
-              f"{np.percentile(shifts, 90):.2%})", flush=True)
+                    xy = lambda o: o.normalized[:, :2] * img.shape[1::-1]  # noqa: E731
+                    eyes = np.linalg.norm(xy(plain)[33] - xy(plain)[263])
+                    shifts.append(np.median(np.linalg.norm(xy(plain) - xy(padded), axis=1)) / eyes)
+            moved = (f"the landmarks of a face found both ways move {np.median(shifts):.2%} of the eye distance "
+                     f"(median; 90th percentile {np.percentile(shifts, 90):.2%})" if shifts else "")
+            print(f"{name}: {len(images)} photos, faces found {found} as they are, {found + retried} with the "
+                  f"retry inside a border; {moved}", flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:
