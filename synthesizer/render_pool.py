@@ -79,6 +79,10 @@ class WorkerHandle:
         self._ready: asyncio.Future | None = None
         self._loop: asyncio.AbstractEventLoop | None = None
         self._process = None
+        # One thread at a time waits for the worker process: the reader (after the pipe ends) and
+        # `stop` both do, and of two concurrent waits one may find the process reaped by the
+        # other and take it for still running (a clean stop then logged as a hang, and killed).
+        self._reaping = threading.Lock()
         self._threads: list[threading.Thread] = []
 
     # ---- start and stop ---------------------------------------------------------------
@@ -128,11 +132,16 @@ class WorkerHandle:
             except (EOFError, OSError):
                 break
             self._deliver(message)
-        self._process.join(5)
-        code = self._process.exitcode
+        code = self._reap(5)
         self._outbox.put(None)  # stop the sender
         how = f"signal {signal.Signals(-code).name}" if code is not None and code < 0 else f"exit code {code}"
         self._deliver(("exited", f"render worker {self.pid} died ({how})"))
+
+    def _reap(self, timeout: float | None) -> int | None:
+        """Wait up to `timeout` s for the worker process to end: its exit code, None while it runs."""
+        with self._reaping:
+            self._process.join(timeout)
+            return self._process.exitcode
 
     def _deliver(self, message: tuple) -> None:
         try:
@@ -152,11 +161,10 @@ class WorkerHandle:
 
     def _join(self) -> None:
         if self._process is not None:  # its pipe threads are daemons and end with the pipe
-            self._process.join(STOP_TIMEOUT)
-            if self._process.is_alive():
+            if self._reap(STOP_TIMEOUT) is None:
                 log.error("render worker %s did not stop in %.0f s; killed", self.pid, STOP_TIMEOUT)
                 self._process.kill()
-                self._process.join()
+                self._reap(None)
             return
         for thread in self._threads:
             thread.join(STOP_TIMEOUT)

@@ -1,0 +1,30 @@
+"""synthesizer.render_pool: render worker processes start and stop as told."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+
+from synthesizer.render_pool import RenderPool
+
+# Pool starts and stops: before the reaping was serialised, about one worker stop in five was
+# logged as a hang and the (already reaped) process "killed", so ten stops showed it about nine
+# times in ten (two runs of this test in three).
+ROUNDS = 5
+WORKERS = 2
+
+
+async def _start_and_stop() -> list[int | None]:
+    pool = RenderPool((64, 48, "fxaa"), WORKERS, "process")
+    await pool.start()
+    handles = list(pool.workers)
+    await pool.close()
+    return [h._process.exitcode for h in handles]
+
+
+def test_stopped_worker_processes_end_cleanly_and_are_not_taken_for_hung(caplog):
+    caplog.set_level(logging.INFO, logger="synthesizer")
+    codes = [code for _ in range(ROUNDS) for code in asyncio.run(_start_and_stop())]
+    assert codes == [0] * (ROUNDS * WORKERS)  # each ended by itself: none killed
+    errors = [r.getMessage() for r in caplog.records if r.levelno >= logging.ERROR]
+    assert errors == []
