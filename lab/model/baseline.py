@@ -20,25 +20,27 @@ from lab.model.data import DataError, FapTable
 from lab.model.heldout import concat, plan, row_name
 
 
-def softmax_regression(x: np.ndarray, y: np.ndarray, c: float) -> np.ndarray:
+def softmax_regression(x: np.ndarray, y: np.ndarray, c: float, sample_weight: np.ndarray | None = None) -> np.ndarray:
     """(d + 1, k) weights minimising sum -log softmax + |W|^2 / (2c) (the bias unpenalised),
     scikit-learn's multinomial LogisticRegression(C=c), by L-BFGS (scipy, a runtime dependency).
     ``y``: (n,) label indices of the six expressions, or (n, k) target distributions over k classes
-    (soft labels: the cross-entropy to them)."""
+    (soft labels: the cross-entropy to them); ``sample_weight``: (n,) each row's weight in the sum
+    (scikit-learn's ``sample_weight``), None: 1 each."""
     from scipy.optimize import minimize
     from scipy.special import log_softmax
 
     xb = np.hstack([x, np.ones((len(x), 1))])
     target = np.eye(6)[y] if np.ndim(y) == 1 else np.asarray(y, dtype=np.float64)
     k = target.shape[1]
+    weight = np.ones((len(x), 1)) if sample_weight is None else np.asarray(sample_weight, dtype=np.float64)[:, None]
 
     def loss(w_flat):
         w = w_flat.reshape(xb.shape[1], k)
         logp = log_softmax(xb @ w, axis=1)
         reg = np.sum(w[:-1] ** 2) / (2 * c)
-        grad = xb.T @ (np.exp(logp) - target)
+        grad = xb.T @ (weight * (np.exp(logp) - target))
         grad[:-1] += w[:-1] / c
-        return -np.sum(target * logp) + reg, grad.ravel()
+        return -np.sum(weight * target * logp) + reg, grad.ravel()
 
     return minimize(loss, np.zeros(xb.shape[1] * k), jac=True, method="L-BFGS-B").x.reshape(xb.shape[1], k)
 

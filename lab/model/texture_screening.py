@@ -111,9 +111,10 @@ def columns(name: str, root: Path, cache: Path, tex: dict) -> tuple[np.ndarray, 
     return np.hstack([table.values, table.extra_columns()])[keep], np.array(rows)[keep], y[keep], people[keep]
 
 
-def predicted(x: np.ndarray, y: np.ndarray, xt: np.ndarray) -> np.ndarray:
+def predicted(x: np.ndarray, y: np.ndarray, xt: np.ndarray, sample_weight: np.ndarray | None = None) -> np.ndarray:
+    """The regression's labels for ``xt`` (`lab.model.baseline`'s, C = 0.1), fitted on ``x``, ``y``."""
     z, zt = standardised(x, xt)
-    return (zt @ softmax_regression(z, y, 0.1)).argmax(1)
+    return (zt @ softmax_regression(z, y, 0.1, sample_weight)).argmax(1)
 
 
 def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray) -> float:

@@ -34,6 +34,15 @@ def test_soft_one_hot_targets_fit_the_same_regression_as_labels():
     np.testing.assert_allclose(softmax_regression(x, y, 0.1), softmax_regression(x, np.eye(6)[y], 0.1), atol=1e-6)
 
 
+def test_a_row_of_weight_two_fits_as_that_row_twice():
+    rng = np.random.default_rng(2)
+    x, y = rng.normal(size=(30, 3)), rng.integers(0, 6, 30)
+    weights = np.where(np.arange(30) < 10, 2.0, 1.0)
+    doubled = softmax_regression(np.vstack([x, x[:10]]), np.concatenate([y, y[:10]]), 0.1)
+    np.testing.assert_allclose(softmax_regression(x, y, 0.1, weights), doubled, atol=1e-5)
+    assert not np.allclose(softmax_regression(x, y, 0.1), doubled, atol=1e-3)
+
+
 def test_standardised_uses_the_training_columns_and_drops_never_measured_ones():
     x = np.array([[1.0, np.nan, 2.0], [3.0, np.nan, np.nan]])
     z, zt = standardised(x, np.array([[2.0, 5.0, np.nan]]))
