@@ -20,7 +20,7 @@ from lab.evaluation import plots
 from lab.evaluation.context import Context, Unavailable
 from lab.evaluation.heldout_rows import MODEL_CACHE, REGENERATE, Row, held_out_rows
 from lab.evaluation.report import Section
-from lab.shared_data import shared_data_root
+from lab.shared_data import ABSENT, shared_data_root
 from protocol.vocabulary import EXPRESSIONS
 
 TITLE = "5. Accuracy on real faces, held out: per dataset (issue 10)"
@@ -101,7 +101,7 @@ def accuracy(ctx: Context) -> Section:
     s = Section(TITLE)
     root = shared_data_root()
     if root is None:
-        raise Unavailable("../shared/data is absent (the photo sets live there)")
+        raise Unavailable(ABSENT)
     rows, folder = held_out_rows(root, ctx.cache)
     s.text("Every figure in the next two tables is held out (`lab.model.heldout`): the model is learned with the "
            "shipped recipe (EM from the expert prior, the generic FAP nodes then refined for the labels' "

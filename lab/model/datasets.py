@@ -244,14 +244,12 @@ def cached_loader(cache: str | Path, prog: str, transform=None, flags: tuple[str
     (set, mode) read once and passed through ``transform(LabelledTable) -> LabelledTable`` if given;
     None, after one line on stderr naming `prog`, when ../shared/data is absent.  The lab commands'
     one way to read the photo sets."""
-    import sys
     from functools import lru_cache
 
-    from lab.shared_data import shared_data_root
+    from lab.shared_data import shared_data_or_say
 
-    root = shared_data_root()
+    root = shared_data_or_say(prog)
     if root is None:
-        print(f"{prog}: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return None
 
     def read(name: str, mode: str) -> LabelledTable:

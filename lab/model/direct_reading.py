@@ -127,13 +127,12 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     from lab.model.build import ITERATIONS, _tables
     from lab.model.learn import PRIOR_STRENGTH
-    from lab.shared_data import shared_data_root
+    from lab.shared_data import shared_data_or_say
     from protocol.model.model import DEFAULT_DIR, ExpressionModel, ModelError
 
     logging.basicConfig(level=logging.INFO, format="%(message)s")
-    root = shared_data_root()
+    root = shared_data_or_say("direct_reading")
     if root is None:
-        print("direct_reading: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 2
     directory = args.model or DEFAULT_DIR
     try:

@@ -216,7 +216,7 @@ def padding(root: Path) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lab.shared_data import shared_data_root
+    from lab.shared_data import ABSENT, shared_data_root
 
     ap = argparse.ArgumentParser(prog="python -m lab.model.screening", description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=("dump", "measures", "resting-offsets", "padding", "blendshapes"))
@@ -227,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     folder = Path(args.out)
     root = shared_data_root()
     if args.what in ("dump", "padding") and root is None:
-        print("screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
+        print(f"screening: {ABSENT}", file=sys.stderr)
         return 2
     if args.what == "padding":
         padding(root)

@@ -50,14 +50,13 @@ def left_out_set(sets: dict, target: str, power: float) -> float:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lab.shared_data import shared_data_root
+    from lab.shared_data import shared_data_or_say
 
     parser = argparse.ArgumentParser(prog="python -m lab.model.set_weight_screening", description=__doc__.split("\n")[0])
     parser.add_argument("--cache", default="out/model_cache", help="where the analyzer's CSVs of the sets are kept")
     args = parser.parse_args(argv)
-    root = shared_data_root()
+    root = shared_data_or_say("set_weight_screening")
     if root is None:
-        print("set_weight_screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 1
     sets = {}
     for name in SETS:

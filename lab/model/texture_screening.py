@@ -139,15 +139,14 @@ def report(sets: dict, picks: list[tuple[str, list[int]]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from lab.shared_data import shared_data_root
+    from lab.shared_data import shared_data_or_say
 
     parser = argparse.ArgumentParser(prog="python -m lab.model.texture_screening", description=__doc__.split("\n")[0])
     parser.add_argument("--eye-distance", type=float, default=64.0, help="px between the eye centres once aligned")
     parser.add_argument("--cache", default="out/model_cache", help="where the analyzer's CSVs of the sets are kept")
     args = parser.parse_args(argv)
-    root = shared_data_root()
+    root = shared_data_or_say("texture_screening")
     if root is None:
-        print("texture_screening: ../shared/data is absent (the photo sets live there)", file=sys.stderr)
         return 1
     tex = textures(root, args.eye_distance)
     sets = {n: columns(n, root, Path(args.cache), tex) for n in SETS}
