@@ -18,9 +18,10 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
    jaw plate with the lower teeth that the jaw FAP rotates;
 6. the eyes are opened a little (the canonical mean face is half-lidded) with the
    model's own eyelid tables, and the FAPUs (Table II) are measured on the result;
-7. a coarse level for small pictures (`FaceModel.detail_for`): the cut canonical mesh's own
-   triangles over the same first 468 vertices, eyes and mouth as they are, its lip and brow
-   outlines painted, so a gallery thumbnail costs half the rasterizer's work.
+7. two lighter levels for smaller pictures (`FaceModel.detail_for`), both over the same vertices:
+   up to 240 rows the first Loop round's own triangles (the second round's cover under a pixel
+   there), colours as painted; up to 160 rows the cut canonical mesh's own triangles, its lip
+   and brow outlines painted, so a gallery thumbnail costs half the rasterizer's work.
 
 The head pose pivots about `FaceModel.head_centre`; everything (eyes, cavity) turns with it.
 
@@ -64,6 +65,9 @@ RIGHT_BROW = (70, 63, 105, 66, 107, 55, 65, 52, 53, 46)  # upper edge out->in, l
 LEFT_BROW = (300, 293, 334, 296, 336, 285, 295, 282, 283, 276)
 
 COARSE_MAX_HEIGHT = 160  # px: pictures this tall or smaller are drawn with the coarse level (FaceModel.detail_for)
+# px: up to this tall, the medium level (no second Loop round): at 320x240 it draws within 0.3 of 255
+# of the fine level, per pixel on average, for about 60% of the triangles
+MEDIUM_MAX_HEIGHT = 240
 COARSE_BROW = 0.75  # brow weight on the coarse level's brow outline (1 looked twice as heavy as the fine level, 0.6 washed out)
 
 SKIN = (0.86, 0.66, 0.55)
@@ -109,17 +113,22 @@ class FaceModel:
     feature_vertices: dict[str, int]  # MPEG-4 feature point "2.1" -> vertex index
     fapu: dict[str, float] = field(default_factory=dict)  # FAPU name -> centimetres per unit
     head_centre: np.ndarray = field(default_factory=lambda: np.zeros(3))  # pose rotation pivot
-    # The coarse level for small pictures (`detail_for`): the canonical mesh's own skin triangles over
-    # the same vertices (so every deformation is the fine level's), with colours painted for them.
+    # The lighter levels for smaller pictures (`detail_for`), over the same vertices (so every
+    # deformation is the fine level's): the first Loop round's skin triangles (the fine colours serve),
+    # and the canonical mesh's own with colours painted for them.
     coarse_faces: np.ndarray | None = None
     coarse_colors: np.ndarray | None = None
+    medium_faces: np.ndarray | None = None
 
     def detail_for(self, height: int) -> tuple[np.ndarray, np.ndarray]:
-        """(faces, colors) to draw a picture ``height`` pixels tall: the refined skin's triangles are
-        under about two pixels at `COARSE_MAX_HEIGHT` rows and below, where llvmpipe's work per
-        triangle, not per pixel, is most of a frame; the coarse level then halves it."""
+        """(faces, colors) to draw a picture ``height`` pixels tall.  In small pictures llvmpipe's work
+        per triangle, not per pixel, is most of a frame: the second Loop round's skin triangles cover
+        under a pixel at `MEDIUM_MAX_HEIGHT` rows (median 0.7 px), the first round's about two at
+        `COARSE_MAX_HEIGHT`, so each level leaves out triangles the picture cannot show."""
         if height <= COARSE_MAX_HEIGHT and self.coarse_faces is not None:
             return self.coarse_faces, self.coarse_colors
+        if height <= MEDIUM_MAX_HEIGHT and self.medium_faces is not None:
+            return self.medium_faces, self.colors
         return self.faces, self.colors
 
     @property
@@ -192,7 +201,7 @@ def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray,
 
 def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
     """The face model of the module docstring, step by step (1-7)."""
-    skin_v, skin_f, coarse_skin_f = _skin_mesh(canonical or load_canonical_face())
+    skin_v, skin_f, medium_skin_f, coarse_skin_f = _skin_mesh(canonical or load_canonical_face())
     n_skin = len(skin_v)
     parts = _MeshParts(skin_v, skin_f, _skin_colors(skin_v, skin_f))
     left, right = _add_eyes(parts, skin_v)
@@ -203,17 +212,19 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
     # the face mask, so a nod or a turn keeps the face in the picture.
     head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
     coarse_faces = np.concatenate([coarse_skin_f, faces[len(skin_f):]])  # the skin's faces come first
+    medium_faces = np.concatenate([medium_skin_f, faces[len(skin_f):]])
     coarse_colors = colors.copy()
     coarse_colors[:N_MESH] = _coarse_skin_colors(skin_v[:N_MESH])
     model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
                       feature_vertices, measure_fapus(vertices, feature_vertices), head_centre,
-                      coarse_faces, coarse_colors)
+                      coarse_faces, coarse_colors, medium_faces)
     return _with_eyes_opened(model) if open_eyes else model
 
 
-def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Steps 1-2: the canonical mesh with its openings cut, refined; (n, 3) float64 and (m, 3) int64,
-    and the cut mesh's own triangles (over its vertices, the refined mesh's first `N_MESH`)."""
+    then the first Loop round's triangles and the cut mesh's own (each over the refined mesh's first
+    vertices: refinement keeps the old vertices first)."""
     base = np.array(canonical.vertices[:N_MESH])  # the mesh proper; the iris points are the analyzer's
     tri = remove_filling(canonical.triangles, [
         INNER_LIP_UPPER + INNER_LIP_LOWER, RIGHT_EYE_UPPER + RIGHT_EYE_LOWER, LEFT_EYE_UPPER + LEFT_EYE_LOWER])
@@ -226,7 +237,7 @@ def _skin_mesh(canonical: CanonicalFace) -> tuple[np.ndarray, np.ndarray, np.nda
                              + RIGHT_EYE_UPPER + RIGHT_EYE_LOWER + LEFT_EYE_UPPER + LEFT_EYE_LOWER
                              + RIGHT_BROW + LEFT_BROW))]
     near = cKDTree(points).query(skin_v[skin_f].mean(axis=1))[0] < REFINE_RADIUS
-    return (*refine_faces(skin_v, skin_f, near), np.asarray(tri, np.int64))
+    return (*refine_faces(skin_v, skin_f, near), skin_f, np.asarray(tri, np.int64))
 
 
 def _skin_colors(skin_v: np.ndarray, skin_f: np.ndarray) -> np.ndarray:

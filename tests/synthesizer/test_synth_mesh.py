@@ -106,10 +106,10 @@ def test_partial_refinement_splits_only_what_it_must():
 
 def test_small_pictures_draw_the_coarse_level_over_the_same_vertices():
     from protocol.canonical_face import N_MESH
-    from synthesizer.face_model import COARSE_MAX_HEIGHT, LEFT_BROW, RIGHT_BROW
+    from synthesizer.face_model import COARSE_MAX_HEIGHT, LEFT_BROW, RIGHT_BROW, MEDIUM_MAX_HEIGHT
 
     face = default_face_model()
-    assert face.detail_for(COARSE_MAX_HEIGHT + 1) == (face.faces, face.colors)
+    assert face.detail_for(MEDIUM_MAX_HEIGHT + 1) == (face.faces, face.colors)
     faces, colors = face.detail_for(COARSE_MAX_HEIGHT)
     assert len(faces) < len(face.faces) / 2
     n_skin = face.face_vertices.stop
@@ -120,6 +120,24 @@ def test_small_pictures_draw_the_coarse_level_over_the_same_vertices():
     brow = list(RIGHT_BROW + LEFT_BROW)
     assert colors[brow, :3].sum(axis=1).max() < colors[10, :3].sum() - 0.5  # darker than the forehead (landmark 10)
     assert face.colors[brow, :3].sum(axis=1).mean() > colors[brow, :3].sum(axis=1).mean()
+
+
+def test_mid_size_pictures_draw_the_first_loop_round_over_the_same_vertices():
+    from synthesizer.face_model import COARSE_MAX_HEIGHT, MEDIUM_MAX_HEIGHT
+
+    face = default_face_model()
+    faces, colors = face.detail_for(MEDIUM_MAX_HEIGHT)
+    assert face.detail_for(COARSE_MAX_HEIGHT + 1)[0] is faces
+    assert colors is face.colors  # the fine level's painting serves its vertices
+    n_skin = face.face_vertices.stop
+    skin = (faces < n_skin).all(axis=1)
+    fine_skin = (face.faces < n_skin).all(axis=1)
+    assert len(face.coarse_faces) < len(faces) < 0.7 * len(face.faces)
+    assert skin.sum() > 3 * (face.coarse_faces < n_skin).all(axis=1).sum()  # one Loop round: four to one
+    assert faces[skin].max() < face.faces[fine_skin].max()  # over the first vertices only: refinement adds the rest
+    np.testing.assert_array_equal(faces[~skin], face.faces[~fine_skin])  # eyes, mouth as they are
+    # the same surface: every skin vertex it uses is a vertex of the fine level's skin triangles
+    assert np.isin(np.unique(faces[skin]), np.unique(face.faces[fine_skin])).all()
 
 
 def test_the_coarse_level_draws_nearly_the_fine_picture():
@@ -140,3 +158,26 @@ def test_the_coarse_level_draws_nearly_the_fine_picture():
     fine, coarse = draw(face.faces, face.colors), draw(*face.detail_for(120))
     assert np.abs(coarse - fine).mean() < 4.0  # of 255: the same face, eyes and open mouth in place
     assert np.abs(coarse - fine).mean() > 0.0  # and it is another mesh
+
+
+def test_the_medium_level_draws_the_fine_picture_at_its_size():
+    from synthesizer.face_model import MEDIUM_MAX_HEIGHT
+    from synthesizer.pipeline import FaceAnimator
+    from synthesizer.renderer import Renderer
+
+    animator = FaceAnimator()
+    face = animator.face
+    vertices, normals = animator.pose({3: 400.0, 59: 200.0, 60: 200.0, 31: 100.0}, -15.0, 5.0, 3.0)
+    width = MEDIUM_MAX_HEIGHT * 4 // 3
+
+    def draw(faces, colors):
+        r = Renderer(faces, colors, face.n_vertices, width, MEDIUM_MAX_HEIGHT)
+        try:
+            return r.render(vertices, normals).astype(float)
+        finally:
+            r.release()
+
+    fine, medium, coarse = (draw(face.faces, face.colors), draw(*face.detail_for(MEDIUM_MAX_HEIGHT)),
+                            draw(face.coarse_faces, face.coarse_colors))
+    assert 0.0 < np.abs(medium - fine).mean() < 1.0  # another mesh, the same picture to within a level of 255
+    assert np.abs(medium - fine).mean() < 0.25 * np.abs(coarse - fine).mean()  # the coarse level would show
