@@ -11,17 +11,18 @@ MPEG-4 feature points sit on the same landmark indices the analyzer reads
    triangles (the paper's model: 3000 vertices); both keep the original vertices first,
    so landmark i < 468 is still vertex i;
 3. colour regions (lips, brows) are painted from the landmark contours;
-4. two eyeballs (icospheres with an iris and a pupil) sit behind the eye openings,
+4. two eyeballs (`eyeball`: caps of rings with an iris and a pupil) sit behind the eye openings,
    their fronts are feature points 3.5/3.6 (MediaPipe's iris centres 473/468), each
    with a dark socket behind it for the corners the ball does not fill;
 5. a mouth cavity behind the lips: a static dark back with the upper teeth, and a
    jaw plate with the lower teeth that the jaw FAP rotates;
 6. the eyes are opened a little (the canonical mean face is half-lidded) with the
    model's own eyelid tables, and the FAPUs (Table II) are measured on the result;
-7. two lighter levels for smaller pictures (`FaceModel.detail_for`), both over the same vertices:
-   up to 240 rows the first Loop round's own triangles (the second round's cover under a pixel
-   there), colours as painted; up to 160 rows the cut canonical mesh's own triangles, its lip
-   and brow outlines painted, so a gallery thumbnail costs half the rasterizer's work.
+7. two lighter levels for smaller pictures (`FaceModel.detail_for`), both over the same vertices
+   and with the eyeballs' light caps: up to 240 rows the first Loop round's own triangles (the
+   second round's cover under a pixel there), colours as painted; up to 160 rows the cut
+   canonical mesh's own triangles, its lip and brow outlines painted, so a gallery thumbnail
+   costs a third of the fine level's rasterizer work.
 
 The head pose pivots about `FaceModel.head_centre`; everything (eyes, cavity) turns with it.
 
@@ -47,6 +48,7 @@ from protocol.canonical_face import N_MESH, CanonicalFace, load_canonical_face
 from protocol.feature_points import FEATURE_POINTS
 from protocol.vocabulary import FAPU_POINTS, fapus_from_points
 
+from .eyeball import eyeball
 from .mesh_ops import behind_surface, flat_grid, inside_polygon, refine_faces, remove_filling, smooth_field
 
 # Landmark contours of the canonical mesh (MediaPipe's FACEMESH_* connection sets), ordered
@@ -65,28 +67,18 @@ RIGHT_BROW = (70, 63, 105, 66, 107, 55, 65, 52, 53, 46)  # upper edge out->in, l
 LEFT_BROW = (300, 293, 334, 296, 336, 285, 295, 282, 283, 276)
 
 COARSE_MAX_HEIGHT = 160  # px: pictures this tall or smaller are drawn with the coarse level (FaceModel.detail_for)
-# px: up to this tall, the medium level (no second Loop round): at 320x240 it draws within 0.3 of 255
-# of the fine level, per pixel on average, for about 60% of the triangles
+# px: up to this tall, the medium level (no second Loop round, light eyeballs): at 320x240 it draws within 0.3 of 255
+# of the fine level, per pixel on average, with under half the triangles
 MEDIUM_MAX_HEIGHT = 240
 COARSE_BROW = 0.75  # brow weight on the coarse level's brow outline (1 looked twice as heavy as the fine level, 0.6 washed out)
 
 SKIN = (0.86, 0.66, 0.55)
 LIP = (0.70, 0.33, 0.33)
 BROW = (0.24, 0.16, 0.12)
-SCLERA = (0.93, 0.92, 0.89)
-IRIS = (0.40, 0.28, 0.16)
-PUPIL = (0.03, 0.03, 0.03)
 CAVITY = (0.22, 0.06, 0.07)
 SOCKET = (0.42, 0.24, 0.22)
 TEETH = (0.90, 0.88, 0.82)
 
-IRIS_ANGLE = np.radians(34.0)  # iris radius as seen from the eyeball centre
-PUPIL_ANGLE = np.radians(14.0)
-# Rings of the eyeball cap, degrees from the gaze axis: on the pupil (14) and iris (34) edges,
-# a pair either side of each edge to keep the colour step sharp, sparse past the iris.
-EYE_RINGS_DEG = (5.0, 10.0, 13.0, 14.0, 15.5, 21.0, 27.0, 32.0, 34.0, 36.0, 42.0, 55.0, 72.0, 90.0, 112.0,
-                 137.0, 162.0)
-EYE_SEGMENTS = 28
 REFINE_RADIUS = 0.9  # cm around the lip, eye and brow contours where the mesh gets a second Loop round
 OPEN_UPPER_LIDS = 380.0  # IRISD of the canonical face: how much wider the generic face's eyes are
 OPEN_LOWER_LIDS = 120.0
@@ -159,44 +151,6 @@ def smoothstep(edge0: float | np.ndarray, edge1: float | np.ndarray, x: np.ndarr
     return t * t * (3.0 - 2.0 * t)
 
 
-def _eyeball(centre: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """An eyeball of rings about the gaze axis (+z); vertex 0 is the pupil centre.
-
-    Rings sit exactly on the pupil and iris edges (round, crisp borders from vertex colours)
-    and are dense only where the iris is, sparse toward the back (seen only through the lid
-    corners of a turned head; a small hole at the back pole is never seen).  About 900
-    triangles a ball instead of a comparable icosphere's 1280.
-    """
-    angles = np.radians(EYE_RINGS_DEG)
-    around = np.linspace(0, 2 * np.pi, EYE_SEGMENTS, endpoint=False)
-    ring_v = np.stack([np.sin(angles)[:, None] * np.cos(around)[None], np.sin(angles)[:, None] * np.sin(around)[None],
-                       np.repeat(np.cos(angles)[:, None], EYE_SEGMENTS, axis=1)], axis=-1).reshape(-1, 3)
-    v = np.vstack([[0.0, 0.0, 1.0], ring_v])
-    angle = np.r_[0.0, np.repeat(angles, EYE_SEGMENTS)]
-    seg = np.arange(EYE_SEGMENTS)
-    nxt = (seg + 1) % EYE_SEGMENTS
-    faces = [np.c_[np.zeros(EYE_SEGMENTS, np.int64), 1 + seg, 1 + nxt]]  # the fan around the pupil centre
-    for r in range(len(angles) - 1):
-        a, b = 1 + r * EYE_SEGMENTS, 1 + (r + 1) * EYE_SEGMENTS
-        faces.append(np.c_[a + seg, b + seg, b + nxt])
-        faces.append(np.c_[a + seg, b + nxt, a + nxt])
-    faces = np.concatenate(faces)
-    colors = np.empty((len(v), 4), np.float32)
-    colors[:, 3] = 0.9
-    iris = (angle <= IRIS_ANGLE + 1e-9)[:, None].astype(float)
-    pupil = (angle <= PUPIL_ANGLE + 1e-9)[:, None].astype(float)
-    rgb = (1 - iris) * np.asarray(SCLERA) + iris * np.asarray(IRIS)
-    rgb = (1 - pupil) * rgb + pupil * np.asarray(PUPIL)
-    # a limbal ring: the iris darkens toward its edge, which makes the eye read as an eye
-    ring = np.exp(-((angle - IRIS_ANGLE + 0.03) / 0.05) ** 2)[:, None]
-    colors[:, :3] = rgb * (1 - 0.5 * ring)
-    # Outward winding (counter-clockwise seen from outside), like the skin.
-    tri = v[faces]
-    outward = np.einsum("ij,ij->i", np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), tri.mean(axis=1)) > 0
-    faces[~outward] = faces[~outward][:, ::-1]
-    return centre + radius * v, faces, colors, 0
-
-
 # --- building ----------------------------------------------------------------------------
 
 def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = True) -> FaceModel:
@@ -211,8 +165,8 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
     # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
     # the face mask, so a nod or a turn keeps the face in the picture.
     head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
-    coarse_faces = np.concatenate([coarse_skin_f, faces[len(skin_f):]])  # the skin's faces come first
-    medium_faces = np.concatenate([medium_skin_f, faces[len(skin_f):]])
+    coarse_faces = np.concatenate([coarse_skin_f, parts.light_faces_after_skin()])  # the skin's faces come first
+    medium_faces = np.concatenate([medium_skin_f, parts.light_faces_after_skin()])
     coarse_colors = colors.copy()
     coarse_colors[:N_MESH] = _coarse_skin_colors(skin_v[:N_MESH])
     model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,
@@ -272,18 +226,24 @@ class _MeshParts:
     """The model's parts, appended one after the other (the skin first, so vertex i < 468 is landmark i)."""
 
     def __init__(self, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray):
-        self._vertices, self._faces, self._colors = [], [], []
+        self._vertices, self._faces, self._colors, self._light = [], [], [], []
         self._offset = 0
         self.add(vertices, faces, colors)
 
-    def add(self, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> slice:
-        """Append a part (its faces index its own vertices); returns its vertex range in the model."""
+    def add(self, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray, light: np.ndarray | None = None) -> slice:
+        """Append a part (its faces, and ``light`` ones for small pictures if it has them, index its own
+        vertices); returns its vertex range in the model."""
         part = slice(self._offset, self._offset + len(vertices))
         self._vertices.append(vertices)
         self._faces.append(faces + self._offset)
+        self._light.append((faces if light is None else light) + self._offset)
         self._colors.append(colors)
         self._offset = part.stop
         return part
+
+    def light_faces_after_skin(self) -> np.ndarray:
+        """Every part's faces but the skin's, light ones where a part has them (the lighter levels' rest)."""
+        return np.concatenate(self._light[1:])
 
     def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(vertices, faces, colors) of all parts."""
@@ -302,8 +262,8 @@ def _add_eyes(parts: _MeshParts, skin_v: np.ndarray) -> tuple[Eye, Eye]:
         mid_top, mid_bottom = skin_v[upper[len(upper) // 2]], skin_v[lower[len(lower) // 2]]
         centre = np.array([contour[:, 0].mean(), 0.5 * (mid_top[1] + mid_bottom[1]),
                            0.5 * (mid_top[2] + mid_bottom[2]) - 0.10 - radius])
-        v, f, c, front = _eyeball(centre, radius)
-        ball = parts.add(v, f, c)
+        v, f, light, c, front = eyeball(centre, radius)
+        ball = parts.add(v, f, c, light)
         eyes.append(Eye(side, centre, radius, ball.start + front, ball))
         # A dark socket behind the ball: where the lids open wider than the ball is round (the
         # corners), the opening shows flesh in shadow instead of the empty back of the mask.

@@ -115,11 +115,29 @@ def test_small_pictures_draw_the_coarse_level_over_the_same_vertices():
     n_skin = face.face_vertices.stop
     skin = (faces < n_skin).all(axis=1)
     assert faces[skin].max() < N_MESH  # the coarse skin is the canonical mesh's own triangles
-    np.testing.assert_array_equal(faces[~skin], face.faces[(face.faces >= n_skin).any(axis=1)])  # eyes, mouth as they are
+    _assert_light_eyes_and_the_rest_as_fine(face, faces[~skin])
     # the brows are outlines of landmarks with none inside: the coarse level paints the outlines
     brow = list(RIGHT_BROW + LEFT_BROW)
     assert colors[brow, :3].sum(axis=1).max() < colors[10, :3].sum() - 0.5  # darker than the forehead (landmark 10)
     assert face.colors[brow, :3].sum(axis=1).mean() > colors[brow, :3].sum(axis=1).mean()
+
+
+def skin_of(face, faces):
+    return (faces < face.face_vertices.stop).all(axis=1)
+
+
+def _assert_light_eyes_and_the_rest_as_fine(face, rest):
+    """A lighter level's faces beyond the skin: each eyeball a light cap over its own vertices, the
+    sockets and the mouth as the fine level has them."""
+    fine_rest = face.faces[~skin_of(face, face.faces)]
+    in_ball = lambda f, eye: ((f >= eye.vertices.start) & (f < eye.vertices.stop)).all(axis=1)
+    for eye in face.eyes:
+        light, full = rest[in_ball(rest, eye)], fine_rest[in_ball(fine_rest, eye)]
+        assert 0 < len(light) < len(full) / 3
+        assert eye.front_vertex in light  # the pupil's centre is drawn
+        assert np.isin(light, full).all()  # the same vertices, fewer of them
+    balls = lambda f: in_ball(f, face.eyes[0]) | in_ball(f, face.eyes[1])
+    np.testing.assert_array_equal(rest[~balls(rest)], fine_rest[~balls(fine_rest)])
 
 
 def test_mid_size_pictures_draw_the_first_loop_round_over_the_same_vertices():
@@ -135,7 +153,7 @@ def test_mid_size_pictures_draw_the_first_loop_round_over_the_same_vertices():
     assert len(face.coarse_faces) < len(faces) < 0.7 * len(face.faces)
     assert skin.sum() > 3 * (face.coarse_faces < n_skin).all(axis=1).sum()  # one Loop round: four to one
     assert faces[skin].max() < face.faces[fine_skin].max()  # over the first vertices only: refinement adds the rest
-    np.testing.assert_array_equal(faces[~skin], face.faces[~fine_skin])  # eyes, mouth as they are
+    _assert_light_eyes_and_the_rest_as_fine(face, faces[~skin])
     # the same surface: every skin vertex it uses is a vertex of the fine level's skin triangles
     assert np.isin(np.unique(faces[skin]), np.unique(face.faces[fine_skin])).all()
 
