@@ -1,8 +1,8 @@
 """The server's render workers: a fixed pool, started with the server, serving every session.
 
 Each worker (`worker.serve`) holds one GL context and renders the frames of the
-sessions assigned to it (the least loaded worker gets a new session), in the order
-they were handed in.  A worker is a process (the default: one per core, since moderngl
+sessions assigned to it (the least loaded worker gets a new session), each session's
+in the order they were handed in, the sessions in turn (`fair_queue`).  A worker is a process (the default: one per core, since moderngl
 holds the GIL while GL works) or, for tests and small machines, a thread of the
 server.  The event loop never blocks on a worker: messages go out through a queue
 drained by a sender thread and come back through a reader thread that hands them to

@@ -1,6 +1,7 @@
 """A render worker: one `RenderEngine` (one GL context) serving the sessions assigned to it.
 
-The worker runs `serve`: it takes messages in order and answers each::
+The worker runs `serve`: it takes each session's messages in order, the sessions in turn
+(`fair_queue`: a session's burst does not hold up the others), and answers each::
 
     ("open", sid, OutputSpec)        -> ("opened", sid, error or None)
     ("frame", sid, index, Frame)     -> ("done", sid, index, image or None, error or None)
@@ -27,6 +28,7 @@ import threading
 from collections.abc import Callable
 
 from .engine import RenderEngine, SessionFailed
+from .fair_queue import SessionQueue
 from .sinks import warm_up_video
 
 log = logging.getLogger(__name__)
@@ -48,13 +50,31 @@ def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], en
             send(message)
 
     answer(("ready", None))
+    inbox = _in_turn(receive)
     try:
-        while (message := receive()) is not None and message[0] != "stop":
+        while (message := inbox()) is not None and message[0] != "stop":
             reply = _handle(engine, message, answer)
             if reply is not None:
                 answer(reply)
     finally:
         engine.release()  # closes every session still open: their videos stay playable
+
+
+def _in_turn(receive: Callable[[], tuple | None]) -> Callable[[], tuple | None]:
+    """``receive`` read ahead by a thread of its own into a `SessionQueue`; what to take the next message from."""
+    inbox = SessionQueue()
+
+    def pump() -> None:
+        try:
+            while (message := receive()) is not None:
+                inbox.put(message)
+                if message[0] == "stop":
+                    return
+        finally:
+            inbox.end()
+
+    threading.Thread(target=pump, name="render-inbox", daemon=True).start()
+    return inbox.get
 
 
 def _handle(engine: RenderEngine, message: tuple, answer: Callable[[tuple], None]) -> tuple | None:

@@ -18,7 +18,8 @@ from lab.evaluation.__main__ import _git_head
 from lab.evaluation.report import Section, write_report
 
 from .verdicts import (
-    bad_input_rows, burst_rows, flood_rows, fuzz_rows, hard_stop_rows, lockout_rows, names_rows, server_fuzz_rows,
+    bad_input_rows, beside_flat_out_rows, burst_rows, flood_rows, fuzz_rows, hard_stop_rows, lockout_rows, names_rows,
+    server_fuzz_rows,
 )
 
 PROBES = ("fuzz", "flood", "lockout", "hard_stops", "bad_inputs")
@@ -36,10 +37,11 @@ def run_probe(name: str, args, raw: dict) -> list:
         raw["names"] = run_names()
         return fuzz_rows(result, args.fuzz_cases) + server_fuzz_rows(raw["server_fuzz"]) + names_rows(raw["names"])
     if name == "flood":
-        from .flood import run_flood, run_session_burst
+        from .flood import run_beside_flat_out, run_flood, run_session_burst
         raw["flood"] = run_flood(work / "flood", connections=args.flood_connections)
         raw["session_burst"] = run_session_burst(work / "burst")
-        return flood_rows(raw["flood"]) + burst_rows(raw["session_burst"])
+        raw["beside_flat_out"] = run_beside_flat_out(work / "flat_out")
+        return flood_rows(raw["flood"]) + burst_rows(raw["session_burst"]) + beside_flat_out_rows(raw["beside_flat_out"])
     if name == "lockout":
         from .lockout import run_lockout
         raw["lockout"] = [run_lockout(work / "lockout", kind, reconnect)

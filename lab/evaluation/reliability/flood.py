@@ -7,7 +7,9 @@ header with the wrong model fingerprint; a whole valid header, three frames, clo
 paced session (30 fps) runs through it; its frames' write times (one PNG each) give the
 largest gap between rendered frames.  Memory (PSS) and file descriptors are those of the
 server's whole process group.  `run_session_burst` is the gentler case of issue 12's item 6:
-fifteen honest sessions starting at once beside the paced one.
+fifteen honest sessions starting at once beside the paced one; `run_beside_flat_out` the case
+of a recording pushed to the server as fast as its socket takes it, beside a live session on
+the same render worker.
 """
 
 from __future__ import annotations
@@ -137,36 +139,70 @@ def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: flo
     return result
 
 
-def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> dict:
-    """Issue 12's item 6 case: ``sessions`` honest paced sessions start at once while one paced
-    session renders; its largest gap between rendered frames during their start."""
+def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int | str]:
+    """A server (with ``flags``) and a paced 30-fps session "paced" rendering; then ``one(server, fp, i)``
+    for ``i < count``, all at once.  (The stopped server, how many returned True), or (it, why not)."""
     fp = fingerprint()
-    server = Server.start(out)
+    server = Server.start(out, *flags)
     try:
         time.sleep(1.0)
         sock, reply = open_session(server.port, fp, "paced")
         if not isinstance(reply, Accept):
-            return {"error": f"the paced session was not accepted: {reply}"}
+            return server, f"the paced session was not accepted: {reply}"
         stop = threading.Event()
         paced = threading.Thread(target=stream_paced, args=(sock, 30 * 600), kwargs={"stop": stop}, daemon=True)
         paced.start()
         _wait_frames(server, 60, 120)
-
-        def one(i: int) -> bool:
-            s, r = open_session(server.port, fp, f"burst{i}")
-            try:
-                return isinstance(r, Accept) and stream_paced(s, int(seconds * 30)) == int(seconds * 30)
-            finally:
-                s.close()
-
-        with ThreadPoolExecutor(sessions) as pool:
-            accepted = sum(pool.map(one, range(sessions)))
+        with ThreadPoolExecutor(count) as pool:
+            accepted = sum(pool.map(lambda i: one(server, fp, i), range(count)))
         time.sleep(1.0)
         stop.set()
         paced.join(30)
         sock.close()
     finally:
         server.stop()
-    paced_stats = server.session_stats("paced") or {}
-    return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": paced_stats.get("max_gap_ms"),
-            "seconds": seconds}
+    return server, accepted
+
+
+def _gap(server: Server) -> float | None:
+    return (server.session_stats("paced") or {}).get("max_gap_ms")
+
+
+def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> dict:
+    """Issue 12's item 6 case: ``sessions`` honest paced sessions start at once while one paced
+    session renders; its largest gap between rendered frames during their start."""
+    def one(server: Server, fp: bytes, i: int) -> bool:
+        s, r = open_session(server.port, fp, f"burst{i}")
+        try:
+            return isinstance(r, Accept) and stream_paced(s, int(seconds * 30)) == int(seconds * 30)
+        finally:
+            s.close()
+
+    server, accepted = _beside_paced(out, sessions, one)
+    if isinstance(accepted, str):
+        return {"error": accepted}
+    return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": _gap(server), "seconds": seconds}
+
+
+def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
+    """One paced session and ``flat`` sessions that send ``frames`` frames each at once (only the
+    server's window holds them back), all on one render worker: the paced session's largest gap."""
+    def one(server: Server, fp: bytes, i: int) -> bool:
+        s, r = open_session(server.port, fp, f"flat{i}")
+        try:
+            if not isinstance(r, Accept):
+                return False
+            s.sendall(b"".join(frame_bytes(k) for k in range(frames)))
+            s.shutdown(socket.SHUT_WR)
+            s.settimeout(120)
+            s.recv(1024)  # the server ends the session once every frame is rendered
+            return True
+        finally:
+            s.close()
+
+    server, accepted = _beside_paced(out, flat, one, "--render-workers", "1")
+    if isinstance(accepted, str):
+        return {"error": accepted}
+    rendered = [(server.session_stats(f"flat{i}") or {}).get("frames") for i in range(flat)]
+    return {"flat": flat, "frames": frames, "accepted": accepted, "flat_rendered": rendered,
+            "largest_gap_ms": _gap(server)}

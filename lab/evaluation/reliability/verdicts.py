@@ -96,6 +96,20 @@ def burst_rows(r: dict) -> list[Row]:
                 gap is not None and gap <= GAP_TARGET_MS)]
 
 
+def beside_flat_out_rows(r: dict) -> list[Row]:
+    if "error" in r:
+        return [Row("flood", "paced session beside flat-out ones", "accepted", r["error"], False)]
+    gap, n = r["largest_gap_ms"], r["flat"]
+    return [
+        Row("flood", f"paced 30-fps session beside {n} sessions sent flat out ({r['frames']} frames each at once), "
+            "one render worker: largest gap between rendered frames", f"<= {GAP_TARGET_MS:.0f} ms",
+            "n/a" if gap is None else f"{gap:.0f} ms", gap is not None and gap <= GAP_TARGET_MS),
+        Row("flood", "the flat-out sessions: frames rendered of those sent", "all",
+            ", ".join(f"{x} / {r['frames']}" for x in r["flat_rendered"]) + f" ({r['accepted']} of {n} accepted)",
+            r["accepted"] == n and all(x == r["frames"] for x in r["flat_rendered"])),
+    ]
+
+
 def lockout_rows(results: list[dict]) -> list[Row]:
     rows = []
     for r in results:

@@ -9,7 +9,7 @@ import pytest
 from lab.evaluation.reliability import fuzz
 from lab.evaluation.reliability.bad_inputs import Case, Outcome, error_lines, huge_png
 from lab.evaluation.reliability.processes import playable_frames
-from lab.evaluation.reliability.verdicts import flood_rows, hard_stop_rows
+from lab.evaluation.reliability.verdicts import beside_flat_out_rows, flood_rows, hard_stop_rows
 from protocol.asset_dir import asset_path
 from protocol.decoder import StreamDecoder
 from protocol.errors import RemoteProtocolError
@@ -105,3 +105,13 @@ def test_rows_fail_when_the_figures_miss_their_targets():
     verdicts = {r.figure.split(":")[0]: r.ok for r in flood_rows(flood)}
     assert not verdicts["server memory, PSS of its process group (MiB)"]
     assert not verdicts["open file descriptors (processes) of the group"]
+
+
+def test_the_flat_out_rows_fail_on_a_long_gap_or_a_lost_frame():
+    ok = {"flat": 3, "frames": 300, "accepted": 3, "flat_rendered": [300, 300, 300], "largest_gap_ms": 45.0}
+    assert all(r.ok for r in beside_flat_out_rows(ok))
+    gap, frames = beside_flat_out_rows(dict(ok, largest_gap_ms=75.0))
+    assert not gap.ok and frames.ok
+    gap, frames = beside_flat_out_rows(dict(ok, flat_rendered=[300, 299, 300]))
+    assert gap.ok and not frames.ok
+    assert not beside_flat_out_rows({"error": "not accepted"})[0].ok
