@@ -165,8 +165,9 @@ def build_face_model(canonical: CanonicalFace | None = None, open_eyes: bool = T
     # Pivot of the head pose ("rotation around its center", Sec. VI): mid-height, at the back of
     # the face mask, so a nod or a turn keeps the face in the picture.
     head_centre = np.array([0.0, 0.5 * (skin_v[10][1] + skin_v[152][1]), skin_v[:, 2].min()])
-    coarse_faces = np.concatenate([coarse_skin_f, parts.light_faces_after_skin()])  # the skin's faces come first
-    medium_faces = np.concatenate([medium_skin_f, parts.light_faces_after_skin()])
+    light_rest = parts.light_faces_after_skin()  # eyes with light caps, sockets, mouth
+    coarse_faces = np.concatenate([coarse_skin_f, light_rest])  # the skin's faces come first
+    medium_faces = np.concatenate([medium_skin_f, light_rest])
     coarse_colors = colors.copy()
     coarse_colors[:N_MESH] = _coarse_skin_colors(skin_v[:N_MESH])
     model = FaceModel(vertices, faces, colors, slice(0, n_skin), (left, right), cavity_back, cavity_jaw,

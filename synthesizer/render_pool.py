@@ -2,9 +2,9 @@
 
 Each worker (`worker.serve`) holds one GL context and renders the frames of the
 sessions assigned to it (the least loaded worker gets a new session), each session's
-in the order they were handed in, the sessions in turn (`fair_queue`).  A worker is a process (the default: one per core, since moderngl
-holds the GIL while GL works) or, for tests and small machines, a thread of the
-server.  The event loop never blocks on a worker: messages go out through a queue
+in the order they were handed in, the sessions in turn (`fair_queue`).  A worker is a
+process (the default: one per core, since moderngl holds the GIL while GL works) or,
+for tests and small machines, a thread of the server.  The event loop never blocks on a worker: messages go out through a queue
 drained by a sender thread and come back through a reader thread that hands them to
 the loop.  Every request is an `asyncio.Future` that the answer resolves.
 
