@@ -10,6 +10,7 @@
 
 `threaded_frames(source)` picks the right one.  `Prefetcher` runs any iterator ahead in a
 thread of its own: the pipeline also runs the landmarker that way (`analyzer.pipeline`).
+`opencv_on_one_thread()` keeps OpenCV's own thread pool out of it (the daemon calls it).
 """
 
 from __future__ import annotations
@@ -20,11 +21,23 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import replace
 
+import cv2
 import numpy as np
 
 from analyzer.sources import Frame, Source
 
 _END = object()
+
+
+def opencv_on_one_thread() -> None:
+    """OpenCV's own thread pool off for this process (decoding keeps FFmpeg's threads).
+
+    Why: the analyzer's only OpenCV work per frame is the colour conversion for the landmarker,
+    in the decode thread, 0.15 ms at 640x480 on one thread and no faster on two; split over the
+    pool, whose workers then spin waiting for more, it cost 1.2-1.8 CPU-ms a frame (measured
+    here: threads named "python" in `lab.bench.analyzer`'s CPU accounting) on the two cores
+    MediaPipe's graph also needs.  Process-wide, so called once, before the threads start."""
+    cv2.setNumThreads(1)
 
 
 class _Worker:

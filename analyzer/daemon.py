@@ -32,6 +32,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from analyzer.capture import opencv_on_one_thread
 from analyzer.client import BACKOFF_MAX_S, QUEUE_SIZE
 from analyzer.errors import ConfigError
 from analyzer.fapu import NeutralFace
@@ -152,6 +153,7 @@ class Analyzer:
     def run(self) -> dict:
         cfg = self.config
         cfg.check()
+        opencv_on_one_thread()
         endpoint = _endpoint(cfg.connect) or _broker(cfg.publish)
         self._token, self._tls = _credentials(cfg)
         source = open_source(cfg.source, realtime=cfg.realtime, fps=cfg.fps, width=cfg.width, height=cfg.height)

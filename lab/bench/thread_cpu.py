@@ -2,7 +2,7 @@
 
 On a machine that other processes keep busy, wall-clock rates say more about the neighbours
 than about the code; the CPU time each thread spent barely depends on them.  `ThreadCpu`
-samples every thread's user+system time from ``/proc/self/task`` while the block runs (a
+samples every thread's CPU time from ``/proc/self/task`` while the block runs (a
 thread's count is lost when it ends, so it is read every `period_s` and at the end) and sums
 it by role: the Python thread's name (``MainThread``, ``decode``, ``track``, ...), else the
 OS thread's name (MediaPipe's graph threads are ``drishti``).
@@ -24,25 +24,33 @@ _TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
 _TASKS = Path("/proc/self/task")
 
 
-def _runqueue_wait_s(task: Path) -> float:
-    """Seconds the thread spent runnable but waiting for a core; 0.0 where the kernel does not say."""
+def _schedstat_s(task: Path) -> tuple[float, float] | None:
+    """(seconds on a core, seconds runnable but waiting for one) from the kernel's scheduler
+    accounting (nanoseconds); None where the kernel does not keep it."""
     try:
-        return int((task / "schedstat").read_text().split()[1]) / 1e9
-    except (OSError, IndexError, ValueError):
-        return 0.0
+        on_cpu, waited = (task / "schedstat").read_text().split()[:2]
+        return int(on_cpu) / 1e9, int(waited) / 1e9
+    except (OSError, ValueError):
+        return None
 
 
 def _thread_cpu_s() -> dict[int, tuple[str, float, float]]:
-    """tid -> (OS thread name, user+system seconds, runqueue-wait seconds) for every live thread."""
+    """tid -> (OS thread name, CPU seconds, runqueue-wait seconds) for every live thread.
+
+    The CPU time is the scheduler's, in nanoseconds: the user+system ticks of ``stat`` count in
+    10 ms steps, as coarse as a whole landmarker call, and a thread's share of a short run came
+    out in multiples of them.  Without schedstat, the ticks (and no wait)."""
     out = {}
     for task in _TASKS.iterdir() if _TASKS.is_dir() else ():
         try:
-            stat = (task / "stat").read_text()
             comm = (task / "comm").read_text().strip()
+            sched = _schedstat_s(task)
+            if sched is None:
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()  # after "pid (comm)"
+                sched = ((int(fields[11]) + int(fields[12])) * _TICK_S, 0.0)
         except OSError:  # the thread ended meanwhile
             continue
-        fields = stat.rsplit(")", 1)[1].split()  # after "pid (comm)": state is fields[0]
-        out[int(task.name)] = (comm, (int(fields[11]) + int(fields[12])) * _TICK_S, _runqueue_wait_s(task))
+        out[int(task.name)] = (comm, *sched)
     return out
 
 

@@ -112,3 +112,16 @@ def test_an_output_failing_mid_run_stops_the_decode_thread_before_the_source_clo
         Analyzer(cfg).run()
     assert written == [0, 1]
     assert decoding_at_close == [False]  # the source was released after its reader threads ended
+
+
+def test_the_daemon_runs_opencv_without_its_thread_pool(tmp_path):
+    """A fresh process (OpenCV's pool is process-wide): the pool is on until the daemon runs."""
+    import subprocess
+    import sys
+
+    code = ("import cv2; from analyzer.daemon import Analyzer, AnalyzerConfig; before = cv2.getNumThreads(); "
+            f"Analyzer(AnalyzerConfig(source={str(asset('single_face.mp4'))!r}, csv={str(tmp_path / 's.csv')!r}, "
+            "max_frames=2, quiet=True, use_model=False)).run(); print(before, cv2.getNumThreads())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    before, after = map(int, out.stdout.split())
+    assert after == 1 and (before > 1 or __import__("os").cpu_count() == 1)
