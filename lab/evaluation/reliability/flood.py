@@ -139,16 +139,21 @@ def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: flo
     return result
 
 
-def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int | str]:
+class PacedSessionRefused(Exception):
+    """The paced session a probe runs beside was not accepted (the message says what the server answered)."""
+
+
+def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int]:
     """A server (with ``flags``) and a paced 30-fps session "paced" rendering; then ``one(server, fp, i)``
-    for ``i < count``, all at once.  (The stopped server, how many returned True), or (it, why not)."""
+    for ``i < count``, all at once.  (The stopped server, how many returned True); `PacedSessionRefused`
+    when the paced session is not accepted."""
     fp = fingerprint()
     server = Server.start(out, *flags)
     try:
         time.sleep(1.0)
         sock, reply = open_session(server.port, fp, "paced")
         if not isinstance(reply, Accept):
-            return server, f"the paced session was not accepted: {reply}"
+            raise PacedSessionRefused(f"the paced session was not accepted: {reply}")
         stop = threading.Event()
         paced = threading.Thread(target=stream_paced, args=(sock, 30 * 600), kwargs={"stop": stop}, daemon=True)
         paced.start()
@@ -178,9 +183,10 @@ def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> di
         finally:
             s.close()
 
-    server, accepted = _beside_paced(out, sessions, one)
-    if isinstance(accepted, str):
-        return {"error": accepted}
+    try:
+        server, accepted = _beside_paced(out, sessions, one)
+    except PacedSessionRefused as exc:
+        return {"error": str(exc)}
     return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": _gap(server), "seconds": seconds}
 
 
@@ -200,9 +206,10 @@ def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
         finally:
             s.close()
 
-    server, accepted = _beside_paced(out, flat, one, "--render-workers", "1")
-    if isinstance(accepted, str):
-        return {"error": accepted}
+    try:
+        server, accepted = _beside_paced(out, flat, one, "--render-workers", "1")
+    except PacedSessionRefused as exc:
+        return {"error": str(exc)}
     rendered = [(server.session_stats(f"flat{i}") or {}).get("frames") for i in range(flat)]
     return {"flat": flat, "frames": frames, "accepted": accepted, "flat_rendered": rendered,
             "largest_gap_ms": _gap(server)}

@@ -115,3 +115,22 @@ def test_the_flat_out_rows_fail_on_a_long_gap_or_a_lost_frame():
     gap, frames = beside_flat_out_rows(dict(ok, flat_rendered=[300, 299, 300]))
     assert gap.ok and not frames.ok
     assert not beside_flat_out_rows({"error": "not accepted"})[0].ok
+
+
+def test_a_refused_paced_session_is_the_probes_error_and_the_server_is_stopped(monkeypatch, tmp_path):
+    from lab.evaluation.reliability import flood
+
+    class FakeServer:
+        port, stopped = 1, 0
+
+        def stop(self):
+            self.stopped += 1
+
+    server = FakeServer()
+    monkeypatch.setattr(flood.Server, "start", staticmethod(lambda out, *flags: server))
+    monkeypatch.setattr(flood, "fingerprint", lambda: bytes(32))
+    monkeypatch.setattr(flood, "open_session", lambda port, fp, name: (None, "Refuse(busy)"))
+    monkeypatch.setattr(flood.time, "sleep", lambda s: None)
+    assert flood.run_session_burst(tmp_path) == {"error": "the paced session was not accepted: Refuse(busy)"}
+    assert flood.run_beside_flat_out(tmp_path)["error"].endswith("Refuse(busy)")
+    assert server.stopped == 2
