@@ -66,13 +66,27 @@ def standardise(v: np.ndarray, keep: np.ndarray, mean: np.ndarray, sd: np.ndarra
     return (np.where(np.isnan(v[:, keep]), mean, v[:, keep]) - mean) / sd
 
 
+def predicted(x: np.ndarray, y: np.ndarray, xt: np.ndarray, *, c: float = 0.1,
+              sample_weight: np.ndarray | None = None) -> np.ndarray:
+    """The regression's labels for rows ``xt``, fitted on ``x``, ``y`` (columns standardised on ``x``:
+    `standardised`; NaN = the training mean; never-measured columns dropped)."""
+    z, zt = standardised(x, xt)
+    return (zt @ softmax_regression(z, y, c, sample_weight)).argmax(axis=1)
+
+
+def loso_accuracy(x: np.ndarray, y: np.ndarray, people: np.ndarray, c: float = 0.1) -> float:
+    """Top-1 of the regression with each person's rows held out in turn, fitted on everyone else's."""
+    hits = np.zeros(len(y), dtype=bool)
+    for p in sorted(set(people)):
+        held = people == p
+        hits[held] = predicted(x[~held], y[~held], x[held], c=c) == y[held]
+    return float(hits.mean())
+
+
 def fit_predict(train: FapTable, test: FapTable, c: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """(labels, predictions) of `test`'s expression photos from a regression fitted on `train`'s
-    (columns standardised on `train`; NaN = the training mean; never-measured columns dropped)."""
+    """(labels, predictions) of `test`'s expression photos from a regression fitted on `train`'s."""
     tr, te = train.theta_index(), test.theta_index()
-    z, zt = standardised(train.values[tr >= 0], test.values[te >= 0])
-    w = softmax_regression(z, tr[tr >= 0], c)
-    return te[te >= 0], (zt @ w).argmax(axis=1)
+    return te[te >= 0], predicted(train.values[tr >= 0], tr[tr >= 0], test.values[te >= 0], c=c)
 
 
 def score_row(kind: str, test: FapTable, others: list[FapTable]) -> float:

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.model.baseline import softmax_regression
+from lab.model.baseline import loso_accuracy, predicted
 from protocol.facs import EXTRA_MEASURES, MEASURED_KEYS, MEASURES
 from protocol.feature_points import landmark
 from protocol.vocabulary import AXIS_INDEX, EXPRESSIONS
@@ -86,21 +86,6 @@ def committed(z) -> np.ndarray:
     return np.nan_to_num(np.stack([distance(z, x.point, x.reference, x.axis, x.sign, x.fapu) for x in m], axis=1))
 
 
-def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray, c: float = 0.1) -> float:
-    hits = []
-    for p in sorted(set(people)):
-        tr, te = people != p, people == p
-        hits.append(_predict(x[tr], y[tr], x[te], c) == y[te])
-    return float(np.concatenate(hits).mean())
-
-
-def _predict(x_train: np.ndarray, y_train: np.ndarray, x_test: np.ndarray, c: float = 0.1) -> np.ndarray:
-    """The regression's labels for x_test, fitted on standardised x_train."""
-    mean, sd = x_train.mean(0), x_train.std(0) + 1e-9
-    w = softmax_regression((x_train - mean) / sd, y_train, c)
-    return (np.hstack([(x_test - mean) / sd, np.ones((len(x_test), 1))]) @ w).argmax(1)
-
-
 def _expressions(z):
     e = np.isin(z["labels"], EXPRESSIONS)
     y = np.array([EXPRESSIONS.index(lb) if lb in EXPRESSIONS else -1 for lb in z["labels"]])
@@ -113,10 +98,10 @@ def measures(folder: Path, mode: str) -> None:
         e, y = _expressions(z)
         base, s = committed(z)[e], z["subjects"][e]
         extra = {k: np.nan_to_num(distance(z, *v))[e][:, None] for k, v in CANDIDATES.items()}
-        print(f"{name} ({mode}, {e.sum()} photos): committed measures {loso(base, y[e], s):.3f}; "
-              f"all candidates {loso(np.hstack([base, *extra.values()]), y[e], s):.3f}", flush=True)
+        print(f"{name} ({mode}, {e.sum()} photos): committed measures {loso_accuracy(base, y[e], s):.3f}; "
+              f"all candidates {loso_accuracy(np.hstack([base, *extra.values()]), y[e], s):.3f}", flush=True)
         for k, col in extra.items():
-            print(f"  + {k:<18} {loso(np.hstack([base, col]), y[e], s):.3f}", flush=True)
+            print(f"  + {k:<18} {loso_accuracy(np.hstack([base, col]), y[e], s):.3f}", flush=True)
 
 
 def blendshapes(folder: Path) -> None:
@@ -134,10 +119,10 @@ def blendshapes(folder: Path) -> None:
             scores = []
             for name, z in zs.items():
                 e, y = _expressions(z)
-                scores.append(f"{name} {loso(cols(z)[e], y[e], z['subjects'][e]):.3f}")
+                scores.append(f"{name} {loso_accuracy(cols(z)[e], y[e], z['subjects'][e]):.3f}")
             for a, b in (("tcce", "ckplus"), ("ckplus", "tcce")):
                 (ea, ya), (eb, yb) = _expressions(zs[a]), _expressions(zs[b])
-                scores.append(f"{a}->{b} {np.mean(_predict(cols(zs[a])[ea], ya[ea], cols(zs[b])[eb]) == yb[eb]):.3f}")
+                scores.append(f"{a}->{b} {np.mean(predicted(cols(zs[a])[ea], ya[ea], cols(zs[b])[eb]) == yb[eb]):.3f}")
             print(f"{mode} neutral, {what:<16} LOSO " + ", ".join(scores), flush=True)
 
 
@@ -172,8 +157,8 @@ def resting_offsets(folder: Path, strengths: tuple[float, ...] = (10.0, 100.0, 1
         y = np.array([EXPRESSIONS.index(lb) if lb in EXPRESSIONS else -1 for lb in labels])
         for name in ("tcce", "ckplus"):
             sel = e & (set_of == name)
-            print(f"  {name}, generic neutral, LOSO: as measured {loso(x[sel], y[sel], people[sel]):.3f}, "
-                  f"offsets removed {loso(corrected[sel], y[sel], people[sel]):.3f}", flush=True)
+            print(f"  {name}, generic neutral, LOSO: as measured {loso_accuracy(x[sel], y[sel], people[sel]):.3f}, "
+                  f"offsets removed {loso_accuracy(corrected[sel], y[sel], people[sel]):.3f}", flush=True)
 
 
 # The photo folders `padding` reads: every set's pictures, and the two sets only ever scored.

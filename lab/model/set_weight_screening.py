@@ -19,7 +19,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lab.model.texture_screening import SETS, columns, predicted
+from lab.model.baseline import predicted
+from lab.model.texture_screening import SETS, columns
 
 POWERS = (1.0, 0.5, 0.0)
 
@@ -39,14 +40,15 @@ def pooled_loso(sets: dict, target: str, power: float) -> float:
         held = people == p
         xs, ys = [x[~held]] + [o[0] for o in others], [y[~held]] + [o[1] for o in others]
         hits[held] = predicted(np.vstack(xs), np.concatenate(ys), x[held],
-                               set_weights([len(v) for v in ys], power)) == y[held]
+                               sample_weight=set_weights([len(v) for v in ys], power)) == y[held]
     return float(hits.mean())
 
 
 def left_out_set(sets: dict, target: str, power: float) -> float:
     xs, ys = [sets[n][0] for n in SETS if n != target], [sets[n][1] for n in SETS if n != target]
     x, y, _ = sets[target]
-    return float(np.mean(predicted(np.vstack(xs), np.concatenate(ys), x, set_weights([len(v) for v in ys], power)) == y))
+    weights = set_weights([len(v) for v in ys], power)
+    return float(np.mean(predicted(np.vstack(xs), np.concatenate(ys), x, sample_weight=weights) == y))
 
 
 def main(argv: list[str] | None = None) -> int:

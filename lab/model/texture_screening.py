@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from lab.model.baseline import softmax_regression, standardised
+from lab.model.baseline import loso_accuracy, predicted
 from lab.model.datasets import PHOTO_SETS, load_set
 
 # (name, anchor landmarks (the box's centre is their mean plus the offset), offset and half-size in eye
@@ -111,20 +111,6 @@ def columns(name: str, root: Path, cache: Path, tex: dict) -> tuple[np.ndarray, 
     return np.hstack([table.values, table.extra_columns()])[keep], np.array(rows)[keep], y[keep], people[keep]
 
 
-def predicted(x: np.ndarray, y: np.ndarray, xt: np.ndarray, sample_weight: np.ndarray | None = None) -> np.ndarray:
-    """The regression's labels for ``xt`` (`lab.model.baseline`'s, C = 0.1), fitted on ``x``, ``y``."""
-    z, zt = standardised(x, xt)
-    return (zt @ softmax_regression(z, y, 0.1, sample_weight)).argmax(1)
-
-
-def loso(x: np.ndarray, y: np.ndarray, people: np.ndarray) -> float:
-    hits = np.zeros(len(y), dtype=bool)
-    for p in sorted(set(people)):
-        held = people == p
-        hits[held] = predicted(x[~held], y[~held], x[held]) == y[held]
-    return float(hits.mean())
-
-
 def report(sets: dict, picks: list[tuple[str, list[int]]]) -> None:
     """One line per choice of texture columns: LOSO within tcce and CK+, and across sets."""
     def x(name, cols):
@@ -134,7 +120,7 @@ def report(sets: dict, picks: list[tuple[str, list[int]]]) -> None:
     for label, cols in picks:
         (xt, yt, pt), (xc, yc, pc), (xy, yy, _) = x("tcce", cols), x("ckplus", cols), x("yale", cols)
         both = predicted(np.vstack([xt, xc]), np.concatenate([yt, yc]), xy)
-        print(f"{label} | {loso(xt, yt, pt):.3f} | {loso(xc, yc, pc):.3f} | {np.mean(predicted(xt, yt, xc) == yc):.3f} | "
+        print(f"{label} | {loso_accuracy(xt, yt, pt):.3f} | {loso_accuracy(xc, yc, pc):.3f} | {np.mean(predicted(xt, yt, xc) == yc):.3f} | "
               f"{np.mean(predicted(xc, yc, xt) == yt):.3f} | {np.mean(both == yy):.3f}", flush=True)
 
 
