@@ -25,6 +25,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .pipeline import FaceAnimator, FrameRenderer, RenderedFrame, StageTimer
 from .sinks import close_sinks, open_sinks
 from .writer import SinkWriter
@@ -76,6 +78,17 @@ class RenderEngine:
         self.renderer = FrameRenderer(width, height, channel_order="bgr", antialias=antialias, animator=animator)
         self.sessions: dict[str, _Served] = {}
         self.writer = SinkWriter()
+
+    def warm_up(self) -> None:
+        """Draw one neutral frame and drop it, before any session: llvmpipe compiles the shaders at
+        the first draw (21 ms for that first 160x120 frame against 3-4 ms for the next, measured
+        here), which would otherwise fall on the first session's first frame and on every session
+        queued behind it on this worker.  Leaves no trace in any session's timings."""
+        timer, self.renderer.timer = self.renderer.timer, StageTimer()
+        try:
+            self.renderer.render(np.full(6, 1.0 / 6.0))
+        finally:
+            self.renderer.timer = timer
 
     def open(self, sid: str, spec: OutputSpec) -> None:
         """Open the session's outputs; `SessionFailed` (nothing left open) if they cannot be."""

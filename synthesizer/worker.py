@@ -39,7 +39,8 @@ def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], en
     """The worker loop: messages from ``receive`` (None: the input ended) until stopped."""
     try:
         engine = RenderEngine(*engine_args, animator=animator)
-        warm_up_video()  # the first session's video must not wait for FFmpeg to load
+        engine.warm_up()  # the first session's first frame must not wait for the shaders' compilation
+        warm_up_video()  # nor its video for FFmpeg to load
     except Exception as exc:
         send(("failed", f"{type(exc).__name__}: {exc}"))
         return

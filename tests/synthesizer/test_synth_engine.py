@@ -107,3 +107,21 @@ def test_the_writer_runs_jobs_in_order_and_survives_a_failing_one():
 
 def test_the_rasterizer_is_waited_for_without_the_gil():
     assert _gl_finish() is not None  # glFinish through ctypes: the writer thread runs meanwhile
+
+
+def test_a_warmed_up_engine_draws_and_times_its_sessions_as_a_cold_one(tmp_path):
+    stream = [decode_frame(raw) for raw in frames(3)]
+    results = {}
+    for warm in (False, True):
+        e = RenderEngine(160, 120)
+        try:
+            if warm:
+                e.warm_up()
+            e.open("s", OutputSpec(tmp_path / f"{warm}.mp4", 30.0))
+            images = [e.render("s", i, f).image for i, f in enumerate(stream)]
+            results[warm] = (images, e.close("s"))
+        finally:
+            e.release()
+    (cold, cold_stats), (warmed, warm_stats) = results[False], results[True]
+    assert all(np.array_equal(a, b) for a, b in zip(cold, warmed))
+    assert warm_stats["frames"] == 3 and warm_stats["count"] == cold_stats["count"]  # the warm-up is no session's
