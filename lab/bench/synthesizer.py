@@ -74,6 +74,33 @@ def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str
         r.close()
 
 
+def bench_first_frame(animator: FaceAnimator, width: int = 160, height: int = 120) -> dict:
+    """A new render engine's first frame (ms): drawn cold and after `RenderEngine.warm_up`, which every
+    render worker does before it takes sessions; and the median of the five frames after it (the floor)."""
+    from protocol.frame import decode_frame, encode_frame
+    from synthesizer.engine import RenderEngine
+
+    p, pose = _inputs(6)
+    frames = [decode_frame(encode_frame(p[i], *pose[i])) for i in range(6)]
+    out, later = {}, []
+    for warm in (False, True):
+        engine = RenderEngine(width, height, animator=animator)
+        try:
+            if warm:
+                engine.warm_up()
+            times = []
+            for frame in frames:
+                t0 = time.perf_counter()
+                engine.renderer.render_frame(frame)
+                times.append(1000 * (time.perf_counter() - t0))
+        finally:
+            engine.release()
+        out["warm" if warm else "cold"] = times[0]
+        later += times[1:]
+    out["later"] = statistics.median(later)
+    return out
+
+
 def bench_replay(animator: FaceAnimator, frames: int, fingerprint: bytes, folder: Path) -> dict:
     """``replay`` of a ``frames``-long recording at 640x480 (default FXAA), encoding included."""
     from protocol.frame import encode_frame
@@ -164,6 +191,10 @@ def _bench_renderer(animator: FaceAnimator, out: dict, args) -> None:
     print(f"BN (Eqs. 10-11): {cpu['bn']:.3f} ms/frame; deformation (B @ f): {cpu['deform']:.3f} ms; "
           f"BN + deformation: {cpu['bn'] + cpu['deform']:.3f} ms (target <= 1); "
           f"head rotation + normals: {cpu['rotate+normals']:.3f} ms")
+    first = bench_first_frame(animator)
+    out["first_frame_ms"] = first
+    print(f"a new render engine's first 160x120 frame: {first['cold']:.1f} ms cold, {first['warm']:.1f} ms after its "
+          f"warm-up (what a render worker does before it takes sessions) vs {first['later']:.1f} ms a frame after it (floor)")
     for w, h in ((640, 480), (320, 240)):
         for aa in ("fxaa", "none", "msaa") if w == 640 else ("fxaa",):
             fps, cpu_ms = bench_single(animator, w, h, aa, args.seconds)
