@@ -334,6 +334,14 @@ class FaceRig:
         """(n, 3) float64 vertices of the face with these FAP values (FAPU), frontal pose."""
         return (self._neutral_flat + self.B @ self.piece_vector(fap_values)).reshape(self.n, 3)
 
+    def deformer_for(self, vertices: np.ndarray):
+        """`deform` for these vertices alone: ``f(fap_values) -> (len(vertices), 3)``, bit for bit the
+        same rows as ``deform(fap_values)[vertices]`` (the same rows of the same sparse map, summed
+        in the same order)."""
+        rows = (3 * np.asarray(vertices)[:, None] + np.arange(3)[None]).ravel()
+        neutral, b = self._neutral_flat[rows], self.B[rows]
+        return lambda fap_values: (neutral + b @ self.piece_vector(fap_values)).reshape(-1, 3)
+
     def columns(self) -> list[tuple[int, float, float]]:
         """(FAP number, lo, hi) of each column of B: ``piece_vector`` holds, per column,
         clip(value, lo, hi) - clip(0, lo, hi) (lo may be -inf, hi +inf: the end pieces run on)."""

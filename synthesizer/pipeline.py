@@ -33,6 +33,7 @@ from . import defaults
 from .deformation import FaceRig, rotate_head
 from .face_model import FaceModel, default_face_model
 from .interpretation import FapInterpreter
+from .level_pose import LevelPoser
 from .renderer import NormalEstimator, Renderer
 
 STAGES = ("decode", "bn", "deform", "render", "write")
@@ -137,15 +138,16 @@ class FrameRenderer:
         self.animator = animator or FaceAnimator()
         face = self.animator.face
         faces, colors = face.detail_for(height)
-        self.renderer = Renderer(faces, colors, face.n_vertices, width, height,
-                                 antialias=antialias, channel_order=channel_order)
+        self.pose = LevelPoser(self.animator, faces)  # what this level draws, not the whole mesh
+        self.renderer = Renderer(self.pose.faces, np.asarray(colors)[self.pose.drawn], len(self.pose.drawn),
+                                 width, height, antialias=antialias, channel_order=channel_order)
         self.timer = timer or StageTimer()
         self.width, self.height = width, height
 
     def render_faps(self, fap_values: Mapping[int, float], yaw: float = 0.0, pitch: float = 0.0,
                     roll: float = 0.0) -> np.ndarray:
         t0 = time.perf_counter()
-        vertices, normals = self.animator.pose(fap_values, yaw, pitch, roll)
+        vertices, normals = self.pose(fap_values, yaw, pitch, roll)
         t1 = time.perf_counter()
         image = self.renderer.render(vertices, normals)
         t2 = time.perf_counter()
