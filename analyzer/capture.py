@@ -34,7 +34,7 @@ def opencv_on_one_thread() -> None:
 
     Why: the analyzer's only OpenCV work per frame is the colour conversion for the landmarker,
     in the decode thread, 0.15 ms at 640x480 on one thread and no faster on two; split over the
-    pool, whose workers then spin waiting for more, it cost 1.2-1.8 CPU-ms a frame (measured
+    pool, whose workers then spin waiting for more, it cost 1.0-1.9 CPU-ms a frame (measured
     here: threads named "python" in `lab.bench.analyzer`'s CPU accounting) on the two cores
     MediaPipe's graph also needs.  Process-wide, so called once, before the threads start."""
     cv2.setNumThreads(1)

@@ -4,7 +4,7 @@ A lighter level's triangles use part of the mesh: at 120 rows the coarse level d
 5,665 vertices.  Their normals are still the fine surface's (a level's own normals light the face
 differently: README, "Performance (synthesizer)"), so a drawn vertex needs its fine neighbours too:
 4,932 of the 10,890 fine faces touch a drawn vertex, and they use 3,985 vertices.  `LevelPoser`
-deforms and turns those alone, makes the normals from those fine faces, and hands the renderer
+deforms and turns those alone (`FaceAnimator.turn`, as the whole mesh is turned), makes the normals from those fine faces, and hands the renderer
 the drawn vertices only, with the level's triangles numbered over them (`faces`, `drawn`).  The
 picture is bit for bit the one drawn from the whole posed mesh (tested): each deformed vertex is
 the same rows of the same sparse map, each normal the same sum over the same fine faces in the
@@ -17,9 +17,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from protocol.pose_convention import rotation_matrix
-
-from .deformation import rotate_head
 from .renderer import NormalEstimator
 
 
@@ -47,7 +44,6 @@ class LevelPoser:
         self._deform = animator.rig.deformer_for(needed)
         self._normals = NormalEstimator(local[touching], len(needed))
         self._drawn_rows = local[self.drawn]
-        self._centre = mesh.head_centre.astype(np.float32)
         numbered = np.full(mesh.n_vertices, -1, dtype=np.int64)
         numbered[self.drawn] = np.arange(len(self.drawn))
         self.faces = numbered[faces]
@@ -56,8 +52,6 @@ class LevelPoser:
                  roll: float) -> tuple[np.ndarray, np.ndarray]:
         if self.whole:
             return self.animator.pose(fap_values, yaw, pitch, roll)
-        frontal = self._deform(self.animator.interpret(fap_values)).astype(np.float32)
-        rotation = np.asarray(rotation_matrix(yaw, pitch, roll), dtype=np.float32)
-        posed = rotate_head(frontal, rotation, self._centre)
+        posed = self.animator.turn(self._deform(self.animator.interpret(fap_values)), yaw, pitch, roll)
         normals = self._normals(posed)
         return np.take(posed, self._drawn_rows, axis=0), np.take(normals, self._drawn_rows, axis=0)

@@ -120,10 +120,13 @@ class FaceAnimator:
     def pose(self, fap_values: Mapping[int, float], yaw: float, pitch: float, roll: float) -> tuple[np.ndarray, np.ndarray]:
         """Step 6: deform the frontal face (FAP values read as the analyzer measures them,
         `interpretation`), then turn the head; (vertices, normals), each (n, 3)."""
-        frontal = self.rig.deform(self.interpret(fap_values)).astype(np.float32)  # float32 from here: half the work
-        rotation = np.asarray(rotation_matrix(yaw, pitch, roll), dtype=np.float32)
-        posed = rotate_head(frontal, rotation, self._centre)
+        posed = self.turn(self.rig.deform(self.interpret(fap_values)), yaw, pitch, roll)
         return posed, self.normals(posed)
+
+    def turn(self, frontal: np.ndarray, yaw: float, pitch: float, roll: float) -> np.ndarray:
+        """Frontal vertices (any subset of the mesh's) turned about the head centre: (k, 3) float32."""
+        rotation = np.asarray(rotation_matrix(yaw, pitch, roll), dtype=np.float32)
+        return rotate_head(frontal.astype(np.float32), rotation, self._centre)  # float32 from here: half the work
 
 
 class FrameRenderer:

@@ -21,8 +21,10 @@ import sys
 import threading
 from pathlib import Path
 
+from lab.bench.analyzer import GRAPH_THREADS
+from lab.bench.analyzer import main as analyzer_bench
+
 TRIALS = ("default", "opencv-pool", "graph-alone", "rest-on-one")
-GRAPH_THREADS = "drishti"  # MediaPipe's graph threads' OS name
 
 
 def _graph_thread_ids() -> list[int]:
@@ -72,10 +74,8 @@ def main(argv: list[str] | None = None) -> int:
               file=sys.stderr)
         return 2
     apply(argv[0])
-    from lab.bench.analyzer import main as bench
-
     print(f"trial: {argv[0]}")
-    return bench(argv[1:])
+    return analyzer_bench(argv[1:])
 
 
 if __name__ == "__main__":
