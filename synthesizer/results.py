@@ -21,6 +21,7 @@ class SessionResult:
     first_frame_at: float | None = None  # perf_counter when the first frame started rendering
     last_frame_at: float | None = None  # ... and when the last one finished
     max_gap_ms: float = 0.0  # live sessions: the longest wait between two rendered frames
+    start_ms: float | None = None  # live sessions: from opening the outputs to the first frame written
 
     @property
     def fps(self) -> float:
@@ -33,6 +34,7 @@ class SessionResult:
         return {"session": self.session_id, "peer": self.peer, "frames": self.frames, "reason": self.reason,
                 "ok": self.ok, "fps": round(self.fps, 2), "mp4": str(self.mp4) if self.mp4 else None,
                 "csv": str(self.csv) if self.csv else None, "max_gap_ms": round(self.max_gap_ms, 1),
+                "start_ms": None if self.start_ms is None else round(self.start_ms, 1),
                 "stage_ms": {k: round(v, 4) for k, v in self.timer.mean_ms().items()}}
 
 

@@ -40,11 +40,14 @@ class SessionRendering:
         self.failure: BaseException | None = None
         self.written = 0  # frames the worker confirmed (what the video holds if its stats are lost)
         self.max_gap = 0.0  # s: the longest wait between two confirmed frames (a stall others caused)
+        self._asked: float | None = None  # when the worker was asked to open the outputs
+        self.start: float | None = None  # s: from then to the first frame written (what a new caller waits for)
         self._first: float | None = None
         self._last: float | None = None
 
     async def open(self) -> None:
         """Open the outputs on the worker; `engine.SessionFailed` / `WorkerDied` if they cannot be."""
+        self._asked = time.perf_counter()
         try:
             await asyncio.wait_for(self.worker.open(self.sid, self.spec), OPEN_TIMEOUT)
         except (TimeoutError, asyncio.TimeoutError):
@@ -82,6 +85,8 @@ class SessionRendering:
         now = time.perf_counter()
         if self._last is not None:
             self.max_gap = max(self.max_gap, now - self._last)
+        elif self._asked is not None:
+            self.start = now - self._asked
         self._last = now
         if self.preview is not None and done.result() is not None:
             self.preview.publish(self.sid, index, done.result())
@@ -95,6 +100,7 @@ class SessionRendering:
                     stats = {"frames": self.written, "first": self._first, "last": self._last}
                 merge_stats(result, stats)
                 result.max_gap_ms = 1000.0 * self.max_gap
+                result.start_ms = None if self.start is None else 1000.0 * self.start
                 if self._first is None and not result.frames:  # no frame ever reached the worker
                     self._remove_outputs()
                     result.mp4 = result.csv = None

@@ -138,5 +138,7 @@ def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, second
     finally:
         stats = server.stop()
     mine = [s for s in stats["sessions"] if s["session"].endswith("paced0")]
+    starts = sorted(s["start_ms"] for s in stats["sessions"] if "burst" in s["session"] and s["start_ms"] is not None)
     return {"size": size, "burst": burst, "largest_gap_ms": mine[0]["max_gap_ms"] if mine else None,
+            "start_ms_median": starts[len(starts) // 2] if starts else None, "start_ms_max": starts[-1] if starts else None,
             "errors": [c.error for c in paced + crowd if c.error]}

@@ -1,29 +1,104 @@
-"""The render worker's inbox: each session in order, the sessions in turn, stop and end last."""
+"""The render worker's inbox: each session in order, the running sessions in turn, starts in the
+spare time but never starved, stop and end last."""
 
 import threading
 
 from synthesizer.fair_queue import STOP, SessionQueue
 
 
+class Clock:
+    """A clock the test moves by hand."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
 def _drain(q: SessionQueue, n: int) -> list[tuple]:
     return [q.get() for _ in range(n)]
 
 
+def _running(q: SessionQueue, *sids: str) -> None:
+    """Each of ``sids`` opened and had its first frame handed out: it is running."""
+    for sid in sids:
+        q.put(("open", sid, None))
+        q.put(("frame", sid, -1, None))
+        assert _drain(q, 2) == [("open", sid, None), ("frame", sid, -1, None)]
+
+
 def test_a_burst_does_not_hold_up_a_session_that_sends_after_it():
     q = SessionQueue()
-    q.put(("open", "burst", None))
+    _running(q, "paced", "burst")
     for i in range(6):
         q.put(("frame", "burst", i, None))
     q.put(("close", "burst"))
     q.put(("frame", "paced", 0, None))  # arrives behind the whole burst
-    got = _drain(q, 9)
-    assert got.index(("frame", "paced", 0, None)) == 1  # after one of the burst's, not all eight
+    got = _drain(q, 8)
+    assert got.index(("frame", "paced", 0, None)) == 1  # after one of the burst's, not all seven
     burst = [m for m in got if m[1] == "burst"]
-    assert burst == [("open", "burst", None)] + [("frame", "burst", i, None) for i in range(6)] + [("close", "burst")]
+    assert burst == [("frame", "burst", i, None) for i in range(6)] + [("close", "burst")]
+
+
+def test_sessions_that_start_wait_for_the_running_ones():
+    clock = Clock()
+    q = SessionQueue(patience=0.1, clock=clock)
+    _running(q, "paced")
+    for message in (("open", "new1", None), ("open", "new2", None), ("frame", "new1", 0, None),
+                    ("frame", "new2", 0, None)):  # two callers start at once ...
+        q.put(message)
+        clock.now += 0.001
+    q.put(("frame", "paced", 0, None))  # ... before the running session's next frame
+    got = _drain(q, 5)
+    assert got[0] == ("frame", "paced", 0, None)  # it does not wait for their starts
+    assert got[1:] == [("open", "new1", None), ("open", "new2", None),  # the longest-waiting start first,
+                       ("frame", "new1", 0, None), ("frame", "new2", 0, None)]  # each in its own order
+
+
+def test_a_session_is_running_once_its_first_frame_is_handed_out():
+    clock = Clock()
+    q = SessionQueue(patience=0.1, clock=clock)
+    _running(q, "paced")
+    q.put(("open", "new", None))
+    q.put(("frame", "new", 0, None))
+    q.put(("frame", "new", 1, None))
+    assert _drain(q, 2) == [("open", "new", None), ("frame", "new", 0, None)]  # the worker had time
+    q.put(("frame", "paced", 0, None))
+    assert _drain(q, 2) == [("frame", "new", 1, None), ("frame", "paced", 0, None)]  # now they take turns
+
+
+def test_a_start_is_not_starved_by_busy_running_sessions():
+    clock = Clock()
+    q = SessionQueue(patience=0.1, clock=clock)
+    _running(q, "a", "b")
+    q.put(("open", "new", None))
+    got = []
+    for i in range(6):  # the running sessions always have something queued
+        q.put(("frame", "a", i, None))
+        q.put(("frame", "b", i, None))
+        got.append(q.get())
+        clock.now += 0.03
+    got += _drain(q, 7)
+    # it had waited 0.12 s at the fifth take and joined the round there, behind a and b (without
+    # the patience it would come last, after all twelve frames) ...
+    assert got.index(("open", "new", None)) == 6
+    assert [m[1] for m in got[4:9]] == ["a", "b", "new", "a", "b"]  # ... in turn with them, not ahead of all
+
+
+def test_a_closed_session_that_comes_back_starts_again():
+    q = SessionQueue(clock=Clock())
+    _running(q, "paced", "gone")
+    q.put(("close", "gone"))
+    assert q.get() == ("close", "gone")
+    q.put(("open", "gone", None))  # the same id again (a new session)
+    q.put(("frame", "paced", 0, None))
+    assert _drain(q, 2) == [("frame", "paced", 0, None), ("open", "gone", None)]
 
 
 def test_sessions_with_backlogs_take_turns_one_message_each():
     q = SessionQueue()
+    _running(q, *"abc")
     for i in range(3):
         for sid in "abc":
             q.put(("frame", sid, i, None))

@@ -50,6 +50,8 @@ def test_a_session_renders_one_video_frame_per_received_frame(server, fingerprin
     assert float(rows[-1]["p_happiness"]) == pytest.approx(1.0, abs=0.01)
     stats = stop()
     assert stats["frames"] == 12 and stats["fps"] > 0
+    # the start a caller waits for: opening the outputs, then the first frame drawn and written
+    assert 0 < result.start_ms and stats["sessions"][0]["start_ms"] == round(result.start_ms, 1)
     assert set(stats["stage_ms"]) == {"decode", "bn", "deform", "render", "write"}
     assert all(v > 0 for v in stats["stage_ms"].values())
 
