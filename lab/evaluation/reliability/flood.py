@@ -4,8 +4,9 @@ The flood is ``connections`` connections opened as fast as the client can (about
 for 1,000 on loopback), of six kinds in turn: connect and close; 4 KiB of garbage; an HTTP
 request; 20 bytes of a header and then silence (held until the server drops it); a whole
 header with the wrong model fingerprint; a whole valid header, three frames, close.  The
-paced session (30 fps) runs through it; its frames' write times (one PNG each) give the
-largest gap between rendered frames.  Memory (PSS) and file descriptors are those of the
+paced session (30 fps, streamed by a process of its own: `paced_sender`) runs through it; the
+server's ``max_gap_ms`` gives its largest gap between rendered frames, reported beside its
+sender's own largest gap between sends.  Memory (PSS) and file descriptors are those of the
 server's whole process group.  `run_session_burst` is the gentler case of issue 12's item 6:
 fifteen honest sessions starting at once beside the paced one; `run_beside_flat_out` the case
 of a recording pushed to the server as fast as its socket takes it, beside a live session on
@@ -25,6 +26,7 @@ from pathlib import Path
 from protocol.header import SessionHeader
 from protocol.reply import Accept
 
+from .paced_sender import PacedSender
 from .processes import Server, fingerprint, frame_bytes, open_session, stream_paced
 
 KINDS = ("close", "garbage", "http", "partial-header", "wrong-model", "valid-then-close")
@@ -105,31 +107,26 @@ def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: flo
     try:
         time.sleep(1.0)  # let the server's start-up finish
         idle = _snapshot(server)
-        sock, reply = open_session(server.port, fp, "paced")
+        sender = PacedSender(server.port, fp)
+        reply = sender.start()
         if not isinstance(reply, Accept):
+            sender.stop()
             return {"error": f"the paced session was not accepted: {reply}"}
-        stop = threading.Event()
-        sent: list[int] = []
-        paced = threading.Thread(target=lambda: sent.append(stream_paced(sock, 30 * 600, stop=stop)), daemon=True)
-        paced.start()
         # "before" once the paced session renders (its render process up, its files open): under
         # load a render process takes seconds to start, and its descriptors are not the flood's.
         _wait_frames(server, int(warmup_s * 30), 120)
         before = _snapshot(server)
         bursts = [_one_flood(server, fp, connections, settle_s, before) for _ in range(rounds)]
         time.sleep(1.0)  # a last second of frames after the flood
-        stop.set()
-        paced.join(30)
-        sock.close()
-        if sent:
-            _wait_frames(server, sent[0], 30)  # the frames still in flight get rendered
+        sent, send_gap = sender.stop()
+        _wait_frames(server, sent, 30)  # the frames still in flight get rendered
         alive = server.proc.poll() is None
         probe, probe_reply = open_session(server.port, fp, "after-flood")
         probe.close()
         result = {
             "connections": connections, "rounds": rounds, "kinds": list(KINDS), "idle": idle, "before": before,
             "bursts": bursts, "server_alive": alive, "accepted_after": isinstance(probe_reply, Accept),
-            "paced_frames_sent": sent[0] if sent else None,
+            "paced_frames_sent": sent, "paced_send_gap_ms": send_gap,
         }
     finally:
         server.stop()
@@ -143,30 +140,27 @@ class PacedSessionRefused(Exception):
     """The paced session a probe runs beside was not accepted (the message says what the server answered)."""
 
 
-def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int]:
+def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int, float]:
     """A server (with ``flags``) and a paced 30-fps session "paced" rendering; then ``one(server, fp, i)``
-    for ``i < count``, all at once.  (The stopped server, how many returned True); `PacedSessionRefused`
-    when the paced session is not accepted."""
+    for ``i < count``, all at once.  (The stopped server, how many returned True, the paced sender's
+    own largest gap between sends in ms); `PacedSessionRefused` when the paced session is not accepted."""
     fp = fingerprint()
     server = Server.start(out, *flags)
     try:
         time.sleep(1.0)
-        sock, reply = open_session(server.port, fp, "paced")
+        sender = PacedSender(server.port, fp)
+        reply = sender.start()
         if not isinstance(reply, Accept):
+            sender.stop()
             raise PacedSessionRefused(f"the paced session was not accepted: {reply}")
-        stop = threading.Event()
-        paced = threading.Thread(target=stream_paced, args=(sock, 30 * 600), kwargs={"stop": stop}, daemon=True)
-        paced.start()
         _wait_frames(server, 60, 120)
         with ThreadPoolExecutor(count) as pool:
             accepted = sum(pool.map(lambda i: one(server, fp, i), range(count)))
         time.sleep(1.0)
-        stop.set()
-        paced.join(30)
-        sock.close()
+        _, send_gap = sender.stop()
     finally:
         server.stop()
-    return server, accepted
+    return server, accepted, send_gap
 
 
 def _gap(server: Server) -> float | None:
@@ -184,10 +178,11 @@ def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> di
             s.close()
 
     try:
-        server, accepted = _beside_paced(out, sessions, one)
+        server, accepted, send_gap = _beside_paced(out, sessions, one)
     except PacedSessionRefused as exc:
         return {"error": str(exc)}
-    return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": _gap(server), "seconds": seconds}
+    return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": _gap(server), "seconds": seconds,
+            "paced_send_gap_ms": send_gap}
 
 
 def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
@@ -207,9 +202,9 @@ def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
             s.close()
 
     try:
-        server, accepted = _beside_paced(out, flat, one, "--render-workers", "1")
+        server, accepted, send_gap = _beside_paced(out, flat, one, "--render-workers", "1")
     except PacedSessionRefused as exc:
         return {"error": str(exc)}
     rendered = [(server.session_stats(f"flat{i}") or {}).get("frames") for i in range(flat)]
     return {"flat": flat, "frames": frames, "accepted": accepted, "flat_rendered": rendered,
-            "largest_gap_ms": _gap(server)}
+            "largest_gap_ms": _gap(server), "paced_send_gap_ms": send_gap}

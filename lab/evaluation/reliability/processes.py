@@ -165,8 +165,10 @@ def open_session(port: int, fp: bytes, name: str, fps: float = 30.0, timeout: fl
     return sock, None if isinstance(reply, StreamEnded) else reply
 
 
-def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: threading.Event | None = None) -> int:
-    """Send ``frames`` frames at ``fps`` (on a schedule, not sleep-after-send); frames sent."""
+def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: threading.Event | None = None,
+                 sent_at: list[float] | None = None) -> int:
+    """Send ``frames`` frames at ``fps`` (on a schedule, not sleep-after-send); frames sent.
+    ``sent_at`` gets each frame's send time (perf_counter)."""
     t0 = time.perf_counter()
     for i in range(frames):
         if stop is not None and stop.is_set():
@@ -178,6 +180,8 @@ def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: thre
             sock.sendall(frame_bytes(i))
         except OSError:
             return i
+        if sent_at is not None:
+            sent_at.append(time.perf_counter())
     return frames
 
 

@@ -53,6 +53,12 @@ def names_rows(r: dict) -> list[Row]:
                 "outside the output folder", "0", f"{r['escapes']} in {r['cases']:,}", r["escapes"] == 0)]
 
 
+def _gap_text(gap: float | None, r: dict) -> str:
+    """The server's largest gap, and its paced sender's own largest gap between sends (the floor the client sets)."""
+    send = r.get("paced_send_gap_ms")
+    return ("n/a" if gap is None else f"{gap:.0f} ms") + ("" if send is None else f" (sent with gaps up to {send:.0f} ms)")
+
+
 def flood_rows(f: dict) -> list[Row]:
     if "error" in f:
         return [Row("flood", "paced session", "accepted", f["error"], False)]
@@ -79,7 +85,7 @@ def flood_rows(f: dict) -> list[Row]:
             + ", ".join(f"{x['after']['fds']} ({x['after']['processes']}) settled in {x['settle_seconds']:.0f} s"
                         for x in bursts), last["fds"] <= b["fds"] + FD_SLACK),
         Row("flood", "paced 30-fps session through both bursts: largest gap between rendered frames "
-            "(the server's max_gap_ms)", f"<= {GAP_TARGET_MS:.0f} ms", "n/a" if gap is None else f"{gap:.0f} ms",
+            "(the server's max_gap_ms)", f"<= {GAP_TARGET_MS:.0f} ms", _gap_text(gap, f),
             gap is not None and gap <= GAP_TARGET_MS),
         Row("flood", "paced session: frames rendered / sent", "all",
             f"{f['paced_frames_rendered']} / {f['paced_frames_sent']}", f["paced_frames_rendered"] == f["paced_frames_sent"]),
@@ -92,7 +98,7 @@ def burst_rows(r: dict) -> list[Row]:
     gap = r["largest_gap_ms"]
     return [Row("flood", f"paced 30-fps session: largest gap between rendered frames while {r['sessions']} honest "
                 "sessions start at once (issue 12, item 6; the server's max_gap_ms)", f"<= {GAP_TARGET_MS:.0f} ms",
-                ("n/a" if gap is None else f"{gap:.0f} ms") + f" ({r['accepted']} of {r['sessions']} accepted)",
+                _gap_text(gap, r) + f" ({r['accepted']} of {r['sessions']} accepted)",
                 gap is not None and gap <= GAP_TARGET_MS)]
 
 
@@ -103,7 +109,7 @@ def beside_flat_out_rows(r: dict) -> list[Row]:
     return [
         Row("flood", f"paced 30-fps session beside {n} sessions sent flat out ({r['frames']} frames each at once), "
             "one render worker: largest gap between rendered frames", f"<= {GAP_TARGET_MS:.0f} ms",
-            "n/a" if gap is None else f"{gap:.0f} ms", gap is not None and gap <= GAP_TARGET_MS),
+            _gap_text(gap, r), gap is not None and gap <= GAP_TARGET_MS),
         Row("flood", "the flat-out sessions: frames rendered of those sent", "all",
             ", ".join(f"{x} / {r['frames']}" for x in r["flat_rendered"]) + f" ({r['accepted']} of {n} accepted)",
             r["accepted"] == n and all(x == r["frames"] for x in r["flat_rendered"])),

@@ -126,10 +126,20 @@ def test_a_refused_paced_session_is_the_probes_error_and_the_server_is_stopped(m
         def stop(self):
             self.stopped += 1
 
+    class RefusedSender:
+        def __init__(self, port, fp):
+            pass
+
+        def start(self):
+            return "Refuse(busy)"
+
+        def stop(self):
+            return 0, 0.0
+
     server = FakeServer()
     monkeypatch.setattr(flood.Server, "start", staticmethod(lambda out, *flags: server))
     monkeypatch.setattr(flood, "fingerprint", lambda: bytes(32))
-    monkeypatch.setattr(flood, "open_session", lambda port, fp, name: (None, "Refuse(busy)"))
+    monkeypatch.setattr(flood, "PacedSender", RefusedSender)
     monkeypatch.setattr(flood.time, "sleep", lambda s: None)
     assert flood.run_session_burst(tmp_path) == {"error": "the paced session was not accepted: Refuse(busy)"}
     assert flood.run_beside_flat_out(tmp_path)["error"].endswith("Refuse(busy)")
