@@ -215,6 +215,24 @@ class ImageSource(Source):
             yield Frame(image, i, i / self.fps, time.perf_counter(), p.name, spent)
 
 
+# Pixels a frame up to which FFmpeg decodes a file on one thread (1080p).  The pipeline already
+# decodes on a thread of its own beside the landmarker, and one decoding thread keeps ahead of
+# it there: a 1080p H.264 frame 5.7-6.0 ms, 720p 1.6-1.7 ms, against the landmarker's 9-12.
+# FFmpeg's own two frame threads cost 0.4-0.6 CPU-ms more a frame (measured here, decoding
+# alone) on the two cores MediaPipe's graph also needs.  Larger frames keep FFmpeg's threads.
+ONE_DECODING_THREAD_UP_TO = 1920 * 1080
+
+
+def _open_video(path: Path) -> cv2.VideoCapture:
+    """The file opened for decoding: on one FFmpeg thread up to `ONE_DECODING_THREAD_UP_TO` pixels."""
+    cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+    if cap.isOpened() and 0 < cap.get(cv2.CAP_PROP_FRAME_WIDTH) * cap.get(cv2.CAP_PROP_FRAME_HEIGHT) \
+            <= ONE_DECODING_THREAD_UP_TO:
+        cap.release()  # the thread count is set as the decoder opens
+        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG, [cv2.CAP_PROP_N_THREADS, 1])
+    return cap
+
+
 class VideoFileSource(Source):
     """A video file anything OpenCV's FFmpeg backend reads."""
 
@@ -224,7 +242,7 @@ class VideoFileSource(Source):
             raise SourceError(f"{path}: no such file")
         if not path.is_file():
             raise SourceError(f"{path}: not a regular file")
-        cap = cv2.VideoCapture(str(path), cv2.CAP_FFMPEG)
+        cap = _open_video(path)
         t0 = time.perf_counter()
         ok, first = cap.read() if cap.isOpened() else (False, None)
         self._first_ms = (time.perf_counter() - t0) * 1000.0

@@ -149,6 +149,8 @@ def measure_clip(label: str, clip: Path, sink: SinkServer, rounds: int, max_fram
     landmarker's median call over the analyzer's median interval between results (the pace
     without the stalls other processes cause).  On a quiet machine the three agree."""
     frames = read_video_frames(clip)[:max_frames]
+    if not frames:
+        raise SystemExit(f"{clip}: no video frames OpenCV can read")
     h, w = frames[0].shape[:2]
     cap = cv2.VideoCapture(str(clip))
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0

@@ -105,6 +105,29 @@ def test_video_file_reports_its_properties():
     assert frames[10].timestamp_s == pytest.approx(10 / src.fps)
 
 
+def _video(path, size, frames=3):
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), 30.0, size)
+    for i in range(frames):
+        writer.write(np.full((size[1], size[0], 3), 40 * i, np.uint8))
+    writer.release()
+    return path
+
+
+def test_a_file_up_to_1080p_decodes_on_one_thread_and_a_larger_one_on_ffmpegs(tmp_path):
+    small = VideoFileSource(_video(tmp_path / "small.mp4", (640, 480)))
+    large_path = _video(tmp_path / "large.mp4", (2048, 1152))
+    large = VideoFileSource(large_path)
+    plain = cv2.VideoCapture(str(large_path), cv2.CAP_FFMPEG)  # what FFmpeg chooses by itself
+    try:
+        assert small._cap.get(cv2.CAP_PROP_N_THREADS) == 1
+        assert large._cap.get(cv2.CAP_PROP_N_THREADS) == plain.get(cv2.CAP_PROP_N_THREADS)
+        assert len(list(small.frames())) == 3 and len(list(large.frames())) == 3  # every frame, either way
+    finally:
+        plain.release()
+        small.close()
+        large.close()
+
+
 def _slow_producer(n, period):
     for i in range(n):
         time.sleep(period)
