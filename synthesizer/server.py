@@ -27,6 +27,7 @@ from . import defaults
 from .access import Access, OpenDoorRefused, clear_text_warning, is_loopback, refusal
 from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
+from .refusal_log import RefusalLog
 from .render_pool import RenderPool
 from .preview import PreviewServer
 from .results import SessionResult, aggregate_stats
@@ -67,6 +68,7 @@ class SynthesizerServer:
         self.preview = PreviewServer(self.preview_hub, preview_host, preview_port, token=_beyond(preview_host, access),
                                      tls=access.tls) if self.preview_hub is not None else None
         self.results: list[SessionResult] = []
+        self.refusals = RefusalLog(log)  # refused connections, one line per address and kind a second
         self._tasks: set[asyncio.Task] = set()
         self._server: asyncio.base_events.Server | None = None
         self._counter = 0
@@ -156,13 +158,15 @@ class SynthesizerServer:
         slot = _Slot(self, address)
         try:
             if self._pending[address] > self.max_pending_per_address:
-                log.warning("%s: more than %d handshakes pending from this address; closing",
-                            address, self.max_pending_per_address)
+                self.refusals.log(logging.WARNING, (address, "pending"),
+                                  "%s: more than %d handshakes pending from this address; closing",
+                                  address, self.max_pending_per_address)
                 return
             await run_session(reader, writer, self.config, self.fingerprint, self._counter, self.pool,
                               self.preview_hub, reserve=slot.reserve, on_result=self.results.append,
                               stopping=self._stopping, events=self.events,
-                              token=None if authenticated else self.access.token, session_id=session_id)
+                              token=None if authenticated else self.access.token, session_id=session_id,
+                              refusals=self.refusals)
         except asyncio.CancelledError:
             pass
         except Exception:  # contain it: this session is over, the server is not
@@ -195,6 +199,7 @@ class SynthesizerServer:
             await self.preview.close()
         if self.web is not None:
             await self.web.close()
+        self.refusals.flush()
         log.info("synthesizer closed after %d session(s)", len(self.results))
 
     async def wait_idle(self, timeout: float) -> bool:

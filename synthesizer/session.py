@@ -35,6 +35,7 @@ from .pipeline import StageTimer
 from . import defaults
 from .engine import OutputSpec
 from .events import SessionEvents, SessionInfo
+from .refusal_log import RefusalLog
 from .render_pool import RenderPool, WorkerDied
 from .session_rendering import SessionRendering
 from .results import SessionResult
@@ -95,13 +96,15 @@ class LiveSession:
     def __init__(self, reader: asyncio.StreamReader, writer: asyncio.StreamWriter, config: SessionConfig,
                  fingerprint: bytes, counter: int, pool: RenderPool, preview: PreviewHub | None = None,
                  reserve: Callable[[], bool] = lambda: True, stopping: asyncio.Event | None = None,
-                 events: SessionEvents | None = None, token: str | None = None, session_id: str | None = None):
+                 events: SessionEvents | None = None, token: str | None = None, session_id: str | None = None,
+                 refusals: RefusalLog | None = None):
         self.reader, self.writer, self.config = reader, writer, config
         self._token = token  # the header must carry it (None: no token required)
         self.session_id = session_id  # None: named by `session_id_for` when accepted
         self.events = events or SessionEvents()  # who watches: opened, each frame's bytes, closed
         self.fingerprint, self.counter, self.pool, self.preview = fingerprint, counter, pool, preview
         self.reserve = reserve  # takes a session slot for an accepted header (False: none free)
+        self.refusals = refusals or RefusalLog(log, interval=0.0)  # (interval 0: every line)
         self.stopping = stopping or asyncio.Event()
         self.peer = "%s:%s" % (writer.get_extra_info("peername") or ("?", "?"))[:2]
         self.lifecycle = SessionLifecycle()
@@ -148,7 +151,8 @@ class LiveSession:
 
     async def _refuse(self, reply: Reject | None, message: str, level: int) -> None:
         self.lifecycle.advance(State.REFUSED)
-        log.log(level, "%s: %s", self.peer, message)
+        kind = reply.code if reply is not None else "no reply"
+        self.refusals.log(level, (self.peer.rsplit(":", 1)[0], kind), "%s: %s", self.peer, message)
         if reply is not None:
             try:
                 await answer(self.writer, reply)
@@ -351,8 +355,9 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
                       reserve: Callable[[], bool] = lambda: True, on_result=None,
                       stopping: asyncio.Event | None = None,
                       events: SessionEvents | None = None, token: str | None = None,
-                      session_id: str | None = None) -> SessionResult | None:
+                      session_id: str | None = None, refusals: RefusalLog | None = None) -> SessionResult | None:
     """Serve one connection to its end; returns what happened (None if it was never accepted).
+    A refusal is logged through ``refusals`` (the server's: a flood is not logged line by line).
 
     When ``stopping`` is set (the server shuts down) the session waits for no new bytes: it
     renders what has already arrived (a pause of ``DRAIN_WAIT``, or ``DRAIN_LIMIT`` after the
@@ -360,6 +365,6 @@ async def run_session(reader: asyncio.StreamReader, writer: asyncio.StreamWriter
     outputs are open), every frame's wire bytes as they are decoded, and its end (`synthesizer.events`).
     """
     session = LiveSession(reader, writer, config, fingerprint, counter, pool, preview, reserve, stopping, events,
-                          token, session_id)
+                          token, session_id, refusals)
     return await session.run(on_result)
 

@@ -4,6 +4,8 @@ frame, FAP CSVs, rejections with reasons, malformed and vanished peers, concurre
 from __future__ import annotations
 
 import csv
+import logging
+import re
 import socket
 import struct
 
@@ -75,6 +77,21 @@ def test_garbage_instead_of_a_header_is_rejected(server):
     reply = read_reply(sock)
     assert isinstance(reply, Reject) and reply.code == RejectCode.BAD_MAGIC
     sock.close()
+
+
+def test_a_burst_of_bad_headers_is_each_rejected_but_logged_once_with_a_count(server, caplog):
+    port, stop, out = server
+    with caplog.at_level(logging.WARNING, "synthesizer"):
+        for _ in range(20):
+            sock = socket.create_connection(("127.0.0.1", port), timeout=10)
+            sock.sendall(b"GET / HTTP/1.1\r\n\r\n")
+            reply = read_reply(sock)
+            assert isinstance(reply, Reject) and reply.code == RejectCode.BAD_MAGIC  # each one answered
+            sock.close()
+        stop()  # the server's close reports what it held back
+    lines = [r.getMessage() for r in caplog.records if "bad magic" in r.getMessage() or "more refusals" in r.getMessage()]
+    held = sum(int(n) for line in lines for n in re.findall(r"(\d+) more (?:like it|refusals)", line))
+    assert 2 <= len(lines) <= 4 and sum("bad magic" in line for line in lines) + held == 20, lines
 
 
 @pytest.mark.parametrize("server", ["thread", "process"], indirect=True)
