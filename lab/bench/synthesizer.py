@@ -163,6 +163,7 @@ def _burst_figure(fp: bytes, tmp: Path, args) -> dict:
     gap = g["largest_gap_ms"]
     print(f"a paced 30-fps session (160x120) while 15 sessions start: largest gap between rendered frames "
           f"{gap} ms vs the pace's own 33.3 ms (floor)" + (f": {gap / (1000 / 30):.2f} x" if gap else "")
+          + f" (its sender's own largest gap between sends {g['paced_send_gap_ms']} ms)"
           + " (target <= 60 ms); the 15 sessions' starts, opening to first frame written: median "
           f"{g['start_ms_median']} ms, slowest {g['start_ms_max']} ms"
           + (f"; errors {g['errors']}" if g["errors"] else "") + f" [load {_load()}]")

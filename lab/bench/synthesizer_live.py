@@ -53,6 +53,7 @@ class PacedClient(threading.Thread):
         self.frames = [encode_frame(p, *pose) for p, pose in
                        zip(rng.dirichlet(np.ones(6) * 0.5, 90), rng.uniform(-25, 25, (90, 3)))]
         self.sent, self.error = 0, None
+        self.largest_send_gap = 0.0  # s: its own longest wait between two sends (the floor of any gap it sees)
 
     def run(self) -> None:
         import socket
@@ -62,12 +63,16 @@ class PacedClient(threading.Thread):
                 reply = decode_reply(sock.recv(4096))
                 if reply != Accept():
                     raise RuntimeError(f"{self.name}: {reply}")
-                t0 = time.perf_counter()
+                t0 = last = time.perf_counter()
                 while (n := self.sent) < self.fps * self.seconds:
                     delay = t0 + n / self.fps - time.perf_counter()
                     if delay > 0:
                         time.sleep(delay)  # the client's pace
                     sock.sendall(self.frames[n % len(self.frames)])
+                    now = time.perf_counter()
+                    if n:
+                        self.largest_send_gap = max(self.largest_send_gap, now - last)
+                    last = now
                     self.sent += 1
         except Exception as exc:  # reported with the figures
             self.error = repr(exc)
@@ -140,5 +145,6 @@ def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, second
     mine = [s for s in stats["sessions"] if s["session"].endswith("paced0")]
     starts = sorted(s["start_ms"] for s in stats["sessions"] if "burst" in s["session"] and s["start_ms"] is not None)
     return {"size": size, "burst": burst, "largest_gap_ms": mine[0]["max_gap_ms"] if mine else None,
+            "paced_send_gap_ms": round(1000.0 * paced[0].largest_send_gap, 1),
             "start_ms_median": starts[len(starts) // 2] if starts else None, "start_ms_max": starts[-1] if starts else None,
             "errors": [c.error for c in paced + crowd if c.error]}
