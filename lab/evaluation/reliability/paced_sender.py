@@ -23,8 +23,13 @@ SECONDS_MAX = 600  # the sender stops by itself after this long (a probe that fo
 
 
 def _send(port: int, fp: bytes, name: str, fps: float, conn) -> None:
-    """The child: open the session, tell the parent the reply, stream until told to stop."""
-    sock, reply = open_session(port, fp, name, fps=fps)
+    """The child: open the session, tell the parent the reply (or why there is none), stream until told to stop."""
+    try:
+        sock, reply = open_session(port, fp, name, fps=fps)
+    except OSError as exc:  # no server there, or it hung up: the parent hears why, at once
+        conn.send(("reply", f"no session: {type(exc).__name__}: {exc}"))
+        conn.send(("done", 0, 0.0))
+        return
     conn.send(("reply", reply))
     sent, sent_at = 0, []
     if isinstance(reply, Accept):
@@ -46,17 +51,24 @@ class PacedSender:
         self._proc = context.Process(target=_send, args=(port, fp, name, fps, child), daemon=True)
 
     def start(self, timeout: float = 60.0):
+        """The server's reply (`Accept`, a `Reject`, None if it hung up), or a line saying why there is none."""
         self._proc.start()
         if not self._conn.poll(timeout):
             self._proc.kill()
             raise TimeoutError("the paced sender did not get a reply")
-        return self._conn.recv()[1]
+        try:
+            return self._conn.recv()[1]
+        except EOFError:
+            return f"the paced sender died (exit code {self._proc.exitcode})"
 
     def stop(self, timeout: float = 30.0) -> tuple[int, float]:
         try:
             self._conn.send("stop")
         except (BrokenPipeError, OSError):
             pass  # it has already ended (not accepted)
-        done = self._conn.recv() if self._conn.poll(timeout) else ("done", 0, float("nan"))
+        try:
+            done = self._conn.recv() if self._conn.poll(timeout) else ("done", 0, float("nan"))
+        except EOFError:  # it died
+            done = ("done", 0, float("nan"))
         self._proc.join(timeout)
         return done[1], done[2]

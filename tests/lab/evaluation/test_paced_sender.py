@@ -65,3 +65,14 @@ def test_a_refused_paced_session_is_reported_and_nothing_is_sent():
     sender = PacedSender(listener.port, bytes(32))
     assert sender.start() == Reject(RejectCode.BUSY, "full")
     assert sender.stop() == (0, 0.0)
+
+
+def test_no_server_is_said_at_once():
+    free = socket.create_server(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()  # nothing listens there now
+    sender = PacedSender(port, bytes(32))
+    t0 = time.monotonic()
+    reply = sender.start()
+    assert isinstance(reply, str) and "ConnectionRefusedError" in reply and time.monotonic() - t0 < 30
+    assert sender.stop() == (0, 0.0)
