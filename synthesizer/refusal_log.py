@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Hashable
+from collections.abc import Callable
 
 INTERVAL_S = 1.0  # s: one line per address and kind this often, at most
 MAX_KEYS = 4096  # addresses and kinds remembered; beyond, those quiet for an interval are forgotten
@@ -24,11 +24,11 @@ MAX_KEYS = 4096  # addresses and kinds remembered; beyond, those quiet for an in
 class RefusalLog:
     def __init__(self, logger: logging.Logger, interval: float = INTERVAL_S, clock: Callable[[], float] = time.monotonic):
         self.logger, self.interval, self._clock = logger, interval, clock
-        self._keys: dict[Hashable, list] = {}  # (address, kind) -> [when its last line was written, lines held back]
+        self._keys: dict[tuple, list] = {}  # (address, kind) -> [when its last line was written, lines held back]
 
-    def log(self, level: int, key: Hashable, message: str, *args) -> bool:
+    def log(self, level: int, key: tuple, message: str, *args) -> bool:
         """``logger.log(level, message, *args)`` unless a line of ``key`` was written less than
-        ``interval`` ago (then it is counted); True if written."""
+        ``interval`` ago (then it is counted); True if written.  ``key``: (address, kind of refusal)."""
         now = self._clock()
         state = self._keys.get(key)
         if state is not None and now - state[0] < self.interval:
@@ -46,10 +46,10 @@ class RefusalLog:
 
     def flush(self) -> None:
         """One line for each address and kind with refusals still held back (the server is closing)."""
-        for key, (_, held) in self._keys.items():
+        for (address, _), (_, held) in self._keys.items():
             if held:
                 self.logger.warning("%s: %d more refusals like the last one logged, not logged one by one",
-                                    key[0] if isinstance(key, tuple) else key, held)
+                                    address, held)
         self._keys.clear()
 
     def _forget_quiet(self, now: float) -> None:

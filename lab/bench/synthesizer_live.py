@@ -143,8 +143,8 @@ def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, second
     finally:
         stats = server.stop()
     mine = [s for s in stats["sessions"] if s["session"].endswith("paced0")]
-    starts = sorted(s["start_ms"] for s in stats["sessions"] if "burst" in s["session"] and s["start_ms"] is not None)
+    starts = [s["start_ms"] for s in stats["sessions"] if "burst" in s["session"] and s["start_ms"] is not None]
     return {"size": size, "burst": burst, "largest_gap_ms": mine[0]["max_gap_ms"] if mine else None,
             "paced_send_gap_ms": round(1000.0 * paced[0].largest_send_gap, 1),
-            "start_ms_median": starts[len(starts) // 2] if starts else None, "start_ms_max": starts[-1] if starts else None,
+            "start_ms_median": float(np.median(starts)) if starts else None, "start_ms_max": max(starts, default=None),
             "errors": [c.error for c in paced + crowd if c.error]}
