@@ -69,6 +69,11 @@ class SessionQueue:
             self._ended = True
             self._ready.notify()
 
+    def has_message(self) -> bool:
+        """Whether `get` would return at once."""
+        with self._ready:
+            return bool(self._turns or self._starting or self._stopped or self._ended)
+
     def get(self) -> tuple | None:
         """The next message, waiting for one: the next running session's oldest message, else the
         longest-waiting start's; then ``("stop",)`` once nothing is queued, then None once the input ended."""

@@ -12,9 +12,10 @@ The six steps at the end of the paper's Section VI, steps 4-6 here:
 
 `FaceAnimator` is the CPU part (no GL, safe to share between threads: read-only
 arrays).  `FrameRenderer` adds a `Renderer`, so it belongs to the one thread that
-made it.  The live server and ``replay`` both call `FrameRenderer.render_frame`: one code
-path for every output.  Its `RenderedFrame` carries the image and the FAPs and amplitudes
-it was drawn with forward to the sinks, which never recompute them.
+made it.  The live server and ``replay`` both draw through `FrameRenderer.pose_frame`, `draw`
+and `finish` (`render_frame` is the three at once): one code path for every output.  Its
+`RenderedFrame` carries the image and the FAPs and amplitudes it was drawn with forward to
+the sinks, which never recompute them.
 """
 
 from __future__ import annotations
@@ -90,6 +91,16 @@ class RenderedFrame:
     amplitudes: Mapping[str, float]  # Eq. 11 amplitude of every FAP measure, by MEASURES key
 
 
+@dataclass(frozen=True)
+class PosedFrame:
+    """A frame's CPU half, ready to draw: the mesh posed for it and what its sinks get besides the image."""
+
+    vertices: np.ndarray  # (n, 3) float32, the drawn level's vertices
+    normals: np.ndarray  # (n, 3) float32
+    fap_values: Mapping[int, float]
+    amplitudes: Mapping[str, float]
+
+
 class FaceAnimator:
     """P(Theta) and pose to a posed, shaded-ready mesh.  No GL."""
 
@@ -146,6 +157,7 @@ class FrameRenderer:
                                  width, height, antialias=antialias, channel_order=channel_order)
         self.timer = timer or StageTimer()
         self.width, self.height = width, height
+        self._drawing_s = 0.0  # the frame in flight's time in `draw`, counted with its `finish`
 
     def render_faps(self, fap_values: Mapping[int, float], yaw: float = 0.0, pitch: float = 0.0,
                     roll: float = 0.0) -> np.ndarray:
@@ -167,11 +179,33 @@ class FrameRenderer:
 
     def render_frame(self, frame) -> RenderedFrame:
         """A `protocol.frame.Frame` -> its image with the FAPs and amplitudes it was drawn with."""
+        posed = self.pose_frame(frame)
+        self.draw(posed)
+        return self.finish(posed)
+
+    def pose_frame(self, frame) -> PosedFrame:
+        """A `protocol.frame.Frame`'s CPU half: its FAPs and amplitudes (steps 4-5), the posed mesh (step 6)."""
         t0 = time.perf_counter()
         faps = self.animator.frame_fap_values(frame)
         amplitudes = self.animator.amplitudes(frame.probabilities)
-        self.timer.add("bn", time.perf_counter() - t0)
-        return RenderedFrame(self.render_faps(faps, frame.yaw, frame.pitch, frame.roll), faps, amplitudes)
+        t1 = time.perf_counter()
+        vertices, normals = self.pose(faps, frame.yaw, frame.pitch, frame.roll)
+        self.timer.add("bn", t1 - t0)
+        self.timer.add("deform", time.perf_counter() - t1)
+        return PosedFrame(vertices, normals, faps, amplitudes)
+
+    def draw(self, posed: PosedFrame) -> None:
+        """Start drawing ``posed`` and return: the rasterizer draws it while the caller poses the next."""
+        t0 = time.perf_counter()
+        self.renderer.draw(posed.vertices, posed.normals)
+        self._drawing_s = time.perf_counter() - t0
+
+    def finish(self, posed: PosedFrame) -> RenderedFrame:
+        """The frame `draw` started, read back (the "render" stage: this thread's time in both)."""
+        t0 = time.perf_counter()
+        image = self.renderer.finish()
+        self.timer.add("render", self._drawing_s + time.perf_counter() - t0)
+        return RenderedFrame(image, posed.fap_values, posed.amplitudes)
 
     def close(self) -> None:
         self.renderer.release()

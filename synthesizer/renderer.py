@@ -16,6 +16,12 @@ Waiting for the rasterizer: on llvmpipe the "GPU" is threads of this process, an
 holds the GIL in every call, also while a call waits for them.  A frame therefore waits in
 `gl_finish` (glFinish through ctypes, which lets go of the GIL) before the calls that would
 wait: other threads of the process (the video encoder, `engine`) run meanwhile.
+
+A frame in flight: `Renderer.draw` flushes the scene to the rasterizer and returns, `Renderer.finish`
+waits for it, runs the FXAA pass and reads the image back. A caller with the next frame at hand
+poses it in between (`engine.RenderEngine.submit`), so the CPU's half of a frame overlaps the
+rasterizer's half of the one before: 95-103 -> 127-135 fps at 640x480 with FXAA, one frame after
+another, on this machine's 2 cores.
 """
 
 from __future__ import annotations
@@ -163,23 +169,32 @@ def look_at_perspective(eye: np.ndarray, target: np.ndarray, fov_y_deg: float, a
     return (proj @ view).astype(np.float32)
 
 
-@functools.lru_cache(maxsize=1)
-def _gl_finish():
-    """glFinish of the GL library moderngl's EGL context uses, called through ctypes (which
-    releases the GIL for the call); None where it cannot be loaded (the calls then wait inside moderngl)."""
+@functools.lru_cache(maxsize=2)
+def _gl_call(name: str):
+    """``name`` (glFinish, glFlush) of the GL library moderngl's EGL context uses, called through ctypes
+    (which releases the GIL for the call); None where it cannot be loaded."""
     try:
-        finish = ctypes.CDLL(ctypes.util.find_library("GL") or "libGL.so.1").glFinish
+        call = getattr(ctypes.CDLL(ctypes.util.find_library("GL") or "libGL.so.1"), name)
     except (OSError, AttributeError):
         return None
-    finish.restype, finish.argtypes = None, []
-    return finish
+    call.restype, call.argtypes = None, []
+    return call
 
 
 def gl_finish() -> None:
-    """Wait until the current context has drawn everything asked of it, without holding the GIL."""
-    finish = _gl_finish()
+    """Wait until the current context has drawn everything asked of it, without holding the GIL
+    (where glFinish cannot be loaded, the calls that need the drawing wait inside moderngl)."""
+    finish = _gl_call("glFinish")
     if finish is not None:
         finish()
+
+
+def gl_flush() -> None:
+    """Hand what the current context was asked to draw to the rasterizer now, without waiting for it
+    (where glFlush cannot be loaded, the drawing starts when it is next waited for)."""
+    flush = _gl_call("glFlush")
+    if flush is not None:
+        flush()
 
 
 def incidence_matrix(faces: np.ndarray, n_vertices: int) -> sp.csr_matrix:
@@ -273,6 +288,7 @@ class Renderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
         self._interleaved = np.empty((n_vertices, 6), np.float32)
+        self._box: tuple[int, int, int, int] | None = None  # the frame in flight's FXAA box; None: none in flight
         # The clear colour is not shaded, so it is put in the output's channel order here: the
         # scene FXAA reads stays RGB (FXAA swaps as it writes), every other target is the output.
         self._background = BACKGROUND[::-1] if bgr else BACKGROUND
@@ -280,34 +296,47 @@ class Renderer:
 
     def render(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Draw with these (n, 3) positions and normals; return a new (h, w, 3) uint8 image, top row first."""
-        with self.ctx:  # make this context current: a thread may own several renderers
-            return self._draw(vertices, normals)
+        self.draw(vertices, normals)
+        return self.finish()
 
-    def _draw(self, vertices: np.ndarray, normals: np.ndarray) -> np.ndarray:
-        self._interleaved[:, :3] = vertices
-        self._interleaved[:, 3:] = normals
-        self.dynamic.write(self._interleaved)
-        self.draw_fbo.use()
-        self.draw_fbo.clear(*self._scene_background, 1.0, depth=1.0)
-        self.ctx.enable(moderngl.DEPTH_TEST)
-        self.vao.render(moderngl.TRIANGLES)
-        if self.msaa:
-            self.ctx.copy_framebuffer(self.target, self.msaa)
-        elif self.fxaa_vao:
-            # A full-screen pass is most of FXAA's cost on llvmpipe: run it only over the face's
-            # screen box; the rest of the frame is plain background.
-            box = self.screen_box(vertices)  # while the rasterizer draws the face
-            gl_finish()  # the pass reads the drawn scene: wait for it here, not inside moderngl
-            self.target.use()
-            self.target.scissor = None
-            self.target.clear(*self._background, 1.0)
-            self.target.scissor = box
-            self.ctx.disable(moderngl.DEPTH_TEST)
-            self.scene.use(0)
-            self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
-            self.target.scissor = None
-        gl_finish()
-        data = self.target.read(components=3, alignment=1)
+    def draw(self, vertices: np.ndarray, normals: np.ndarray) -> None:
+        """Start drawing a frame and return at once: the rasterizer's threads draw it while the caller
+        prepares the next one. `finish` reads it back; a renderer holds one frame in flight at a time."""
+        if self._box is not None:
+            raise RuntimeError("a frame is already in flight: finish it before drawing the next")
+        with self.ctx:  # make this context current: a thread may own several renderers
+            self._interleaved[:, :3] = vertices
+            self._interleaved[:, 3:] = normals
+            self.dynamic.write(self._interleaved)
+            self.draw_fbo.use()
+            self.draw_fbo.clear(*self._scene_background, 1.0, depth=1.0)
+            self.ctx.enable(moderngl.DEPTH_TEST)
+            self.vao.render(moderngl.TRIANGLES)
+            gl_flush()  # llvmpipe rasterizes only once the frame is flushed: start it now
+        # A full-screen pass is most of FXAA's cost on llvmpipe: it runs only over the face's
+        # screen box; the rest of the frame is plain background.
+        self._box = self.screen_box(vertices) if self.fxaa_vao else (0, 0, self.width, self.height)
+
+    def finish(self) -> np.ndarray:
+        """The frame `draw` started: a new (h, w, 3) uint8 image, top row first."""
+        if self._box is None:
+            raise RuntimeError("no frame in flight: draw one first")
+        box, self._box = self._box, None
+        with self.ctx:
+            if self.msaa:
+                self.ctx.copy_framebuffer(self.target, self.msaa)
+            elif self.fxaa_vao:
+                gl_finish()  # the pass reads the drawn scene: wait for it here, not inside moderngl
+                self.target.use()
+                self.target.scissor = None
+                self.target.clear(*self._background, 1.0)
+                self.target.scissor = box
+                self.ctx.disable(moderngl.DEPTH_TEST)
+                self.scene.use(0)
+                self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
+                self.target.scissor = None
+            gl_finish()
+            data = self.target.read(components=3, alignment=1)
         return np.frombuffer(data, np.uint8).reshape(self.height, self.width, 3)
 
     def screen_box(self, vertices: np.ndarray, margin: int = 3) -> tuple[int, int, int, int]:

@@ -1,7 +1,7 @@
 """Render a recording (`protocol.recording`) to an MP4, frame for frame as a live session would.
 
 The recording is read in chunks (constant memory) and every frame goes through the same
-`engine.RenderEngine.render` as a live session's in its render worker, so the replay is
+`engine.RenderEngine.submit` as a live session's in its render worker, so the replay is
 pixel for pixel the live video.  A recording cut inside a frame renders every
 whole frame and reports the cut; bytes that break the format mid-file stop the replay there
 (everything before them is rendered and the video is closed properly) and are reported.
@@ -126,4 +126,7 @@ class _Replay:
             delay = self._started + event.index / self.header_fps - time.perf_counter()
             if delay > 0:
                 time.sleep(delay)  # --realtime paces the replay at the header's rate
-        self.engine.render(self.path.stem, event.index, event.frame)
+        if self.realtime:
+            self.engine.render(self.path.stem, event.index, event.frame)  # each frame shown at its time
+        else:
+            self.engine.submit(self.path.stem, event.index, event.frame)  # read back when the next is posed

@@ -10,7 +10,9 @@ The worker runs `serve`: it takes each session's messages in order, the sessions
 
 A frame is answered once its sinks have written it, from the engine's writer thread (the
 next frame is drawn meanwhile); a session's answers keep its order ("closed" after all
-its "done"), those of different sessions may interleave.
+its "done"), those of different sessions may interleave.  While messages are queued, a
+frame is read back once the next one is posed (`engine.RenderEngine.submit`); when none is,
+at once.
 
 It starts with ("ready", None) once its GL context is made, or ("failed", reason).
 In a process (`process_main`, the server's default: moderngl holds the GIL while GL
@@ -53,7 +55,7 @@ def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], en
     answer(("ready", None))
     inbox = _in_turn(receive)
     try:
-        while (message := inbox()) is not None and message[0] != "stop":
+        while (message := _next(inbox, engine)) is not None and message[0] != "stop":
             reply = _handle(engine, message, answer)
             if reply is not None:
                 answer(reply)
@@ -61,8 +63,16 @@ def serve(receive: Callable[[], tuple | None], send: Callable[[tuple], None], en
         engine.release()  # closes every session still open: their videos stay playable
 
 
-def _in_turn(receive: Callable[[], tuple | None]) -> Callable[[], tuple | None]:
-    """``receive`` read ahead by a thread of its own into a `SessionQueue`; what to take the next message from."""
+def _next(inbox: SessionQueue, engine: RenderEngine) -> tuple | None:
+    """The next message; the frame in flight is read back first when none is waiting (a frame is held
+    back only while the next one is at hand to pose)."""
+    if not inbox.has_message():
+        engine.flush()
+    return inbox.get()
+
+
+def _in_turn(receive: Callable[[], tuple | None]) -> SessionQueue:
+    """``receive`` read ahead by a thread of its own into a `SessionQueue`, the messages are taken from."""
     inbox = SessionQueue()
 
     def pump() -> None:
@@ -75,7 +85,7 @@ def _in_turn(receive: Callable[[], tuple | None]) -> Callable[[], tuple | None]:
             inbox.end()
 
     threading.Thread(target=pump, name="render-inbox", daemon=True).start()
-    return inbox.get
+    return inbox
 
 
 def _handle(engine: RenderEngine, message: tuple, answer: Callable[[tuple], None]) -> tuple | None:
@@ -97,7 +107,7 @@ def _frame(engine: RenderEngine, sid: str, index: int, frame, answer: Callable[[
     """Draw the frame; it is answered once written (None here), or now if it cannot be drawn."""
     try:
         keep = engine.sessions[sid].spec.keep_images if sid in engine.sessions else False
-        engine.render(sid, index, frame,
+        engine.submit(sid, index, frame,
                       lambda rendered, error: answer(("done", sid, index, rendered.image if keep and error is None
                                                       else None, error)))
     except SessionFailed as exc:

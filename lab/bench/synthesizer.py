@@ -51,22 +51,36 @@ def bench_cpu(animator: FaceAnimator, n: int = 2000) -> dict:
 
 
 def bench_single(animator: FaceAnimator, width: int, height: int, antialias: str,
-                 seconds: float) -> tuple[float, float]:
-    """(frames per second, process CPU ms per frame) for one renderer flat out.
+                 seconds: float, in_flight: bool = True) -> tuple[float, float]:
+    """(frames per second, process CPU ms per frame) for one renderer flat out, no outputs: each frame
+    posed while the one before it is drawn, as `RenderEngine.submit` does (``in_flight=False``: one
+    frame at a time, posed, drawn and read back before the next).
 
     CPU time per frame (all threads, llvmpipe's included) is the figure that other load on the
     machine disturbs least: with 2 idle cores a frame can take about half of it in wall time.
     """
+    from protocol.frame import decode_frame, encode_frame
+
     r = FrameRenderer(width, height, antialias=antialias, animator=animator)
     try:
         p, pose = _inputs(64)
-        r.render(p[0], *pose[0])  # warm-up: shader compile, first allocation
+        frames = [decode_frame(encode_frame(p[i], *pose[i])) for i in range(64)]
+        r.render_frame(frames[0])  # warm-up: shader compile, first allocation
         rates, cpu = [], []
         for _ in range(3):
             n, t0, c0 = 0, time.perf_counter(), time.process_time()
+            posed = r.pose_frame(frames[0])
+            r.draw(posed)
             while time.perf_counter() - t0 < seconds / 3:
-                r.render(p[n % 64], *pose[n % 64])
-                n += 1
+                if in_flight:
+                    posed_next = r.pose_frame(frames[(n + 1) % 64])
+                    r.finish(posed)
+                else:
+                    r.finish(posed)
+                    posed_next = r.pose_frame(frames[(n + 1) % 64])
+                r.draw(posed_next)
+                posed, n = posed_next, n + 1
+            r.finish(posed)
             rates.append(n / (time.perf_counter() - t0))
             cpu.append(1000 * (time.process_time() - c0) / n)
         return statistics.median(rates), statistics.median(cpu)
@@ -205,6 +219,10 @@ def _bench_renderer(animator: FaceAnimator, out: dict, args) -> None:
             out.setdefault(f"single_{w}x{h}_cpu_ms", {})[aa] = cpu_ms
             print(f"one session {w}x{h}, antialias={aa}: {fps:.1f} fps rendered and read back, "
                   f"{cpu_ms:.2f} CPU-ms/frame" + ("  (default; target >= 100)" if (aa, w) == ("fxaa", 640) else ""))
+    fps, cpu_ms = bench_single(animator, 640, 480, "fxaa", args.seconds, in_flight=False)
+    out["single_640x480_one_at_a_time"] = {"fps": fps, "cpu_ms": cpu_ms}
+    print(f"the same, 640x480 fxaa, one frame at a time (posed only once the one before is read back, as before "
+          f"issue 13's frame in flight): {fps:.1f} fps, {cpu_ms:.2f} CPU-ms/frame")
 
 
 PARTS = ("renderer", "replay", "live", "burst")

@@ -134,3 +134,14 @@ def test_get_waits_for_a_message_from_another_thread():
     q.put(("open", "a", None))
     reader.join(5)
     assert got == [("open", "a", None)]
+
+
+def test_has_message_says_whether_get_would_return_at_once():
+    q = SessionQueue()
+    assert not q.has_message()  # the worker reads back its frame in flight before it waits
+    q.put(("frame", "a", 0, None))
+    assert q.has_message()
+    q.get()
+    assert not q.has_message()
+    q.end()
+    assert q.has_message()  # get returns None at once

@@ -102,3 +102,33 @@ def test_the_background_keeps_its_colour_in_either_channel_order(antialias):
     assert np.abs(a[0, 0].astype(int) - expected).max() <= 1
     assert np.abs(b[0, 0, ::-1].astype(int) - expected).max() <= 1
     assert np.abs(a.astype(int) - b[..., ::-1].astype(int)).max() <= 1
+
+
+def test_a_frame_in_flight_reads_back_what_one_drawn_alone_does():
+    """Each frame posed while the one before is drawn (`draw`, then `finish`) gives the images drawn one
+    at a time, and the renderer keeps one frame in flight at a time."""
+    from protocol.frame import decode_frame
+    from synth_helpers import frames
+
+    stream = [decode_frame(raw) for raw in frames(4, yaw_step=6.0)]
+    r = FrameRenderer(160, 120, channel_order="bgr")
+    try:
+        alone = [r.render_frame(f).image for f in stream]
+        posed = r.pose_frame(stream[0])
+        r.draw(posed)
+        with pytest.raises(RuntimeError, match="in flight"):
+            r.renderer.draw(posed.vertices, posed.normals)
+        overlapped = []
+        for f in stream[1:]:
+            following = r.pose_frame(f)  # while the rasterizer draws the one before
+            overlapped.append(r.finish(posed).image)
+            r.draw(following)
+            posed = following
+        overlapped.append(r.finish(posed).image)
+        with pytest.raises(RuntimeError, match="no frame in flight"):
+            r.renderer.finish()
+        assert r.timer.count["render"] == r.timer.count["deform"] == 2 * len(stream)  # one "render" a frame
+    finally:
+        r.close()
+    assert all(np.array_equal(a, b) for a, b in zip(alone, overlapped))
+    assert not np.array_equal(alone[0], alone[-1])  # the head turned: the frames do differ
