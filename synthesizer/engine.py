@@ -242,6 +242,7 @@ class RenderEngine:
     def release(self) -> None:
         """Close every session still open, then end the writer and free the GL context."""
         try:
+            self.flush()
             self.close_all()
         finally:
             self.writer.close()

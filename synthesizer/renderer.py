@@ -288,7 +288,8 @@ class Renderer:
         ctx.enable(moderngl.DEPTH_TEST)
         ctx.front_face = "cw"  # the y-flipped projection mirrors the winding
         self._interleaved = np.empty((n_vertices, 6), np.float32)
-        self._box: tuple[int, int, int, int] | None = None  # the frame in flight's FXAA box; None: none in flight
+        self._in_flight = False  # a frame drawn (`draw`) and not yet read back (`finish`)
+        self._box = (0, 0, width, height)  # where the frame in flight's FXAA pass runs
         # The clear colour is not shaded, so it is put in the output's channel order here: the
         # scene FXAA reads stays RGB (FXAA swaps as it writes), every other target is the output.
         self._background = BACKGROUND[::-1] if bgr else BACKGROUND
@@ -302,7 +303,7 @@ class Renderer:
     def draw(self, vertices: np.ndarray, normals: np.ndarray) -> None:
         """Start drawing a frame and return at once: the rasterizer's threads draw it while the caller
         prepares the next one. `finish` reads it back; a renderer holds one frame in flight at a time."""
-        if self._box is not None:
+        if self._in_flight:
             raise RuntimeError("a frame is already in flight: finish it before drawing the next")
         with self.ctx:  # make this context current: a thread may own several renderers
             self._interleaved[:, :3] = vertices
@@ -315,13 +316,15 @@ class Renderer:
             gl_flush()  # llvmpipe rasterizes only once the frame is flushed: start it now
         # A full-screen pass is most of FXAA's cost on llvmpipe: it runs only over the face's
         # screen box; the rest of the frame is plain background.
-        self._box = self.screen_box(vertices) if self.fxaa_vao else (0, 0, self.width, self.height)
+        if self.fxaa_vao:
+            self._box = self.screen_box(vertices)
+        self._in_flight = True
 
     def finish(self) -> np.ndarray:
         """The frame `draw` started: a new (h, w, 3) uint8 image, top row first."""
-        if self._box is None:
+        if not self._in_flight:
             raise RuntimeError("no frame in flight: draw one first")
-        box, self._box = self._box, None
+        self._in_flight = False
         with self.ctx:
             if self.msaa:
                 self.ctx.copy_framebuffer(self.target, self.msaa)
@@ -330,7 +333,7 @@ class Renderer:
                 self.target.use()
                 self.target.scissor = None
                 self.target.clear(*self._background, 1.0)
-                self.target.scissor = box
+                self.target.scissor = self._box
                 self.ctx.disable(moderngl.DEPTH_TEST)
                 self.scene.use(0)
                 self.fxaa_vao.render(moderngl.TRIANGLES, vertices=3)
