@@ -155,9 +155,8 @@ class RenderEngine:
         self.flush()
         if served.failure is not None:  # its frame in flight could not be read back
             raise SessionFailed(served.failure)
-        self.renderer.timer = served.timer
         try:
-            self.renderer.draw(posed)
+            self.renderer.draw(posed)  # untimed here: its time is counted with its `finish`
         except Exception as exc:
             self._refuse(sid, served, exc, index)
         self._in_flight = _InFlight(sid, served, index, frame, posed, written)
