@@ -15,7 +15,7 @@ from protocol.address import parse_host_port
 from protocol.environment import env_default
 from protocol.stats_json import write_stats_json
 
-from . import defaults
+from . import defaults, event_loop
 from .stall import STALL_FRACTION, STALL_WINDOW
 
 log = logging.getLogger("synthesizer")
@@ -265,6 +265,8 @@ def _serve_parser(sub, common) -> None:
     s.add_argument("--render-workers", type=_at_least_one, default=None, metavar="N",
                    help="render workers, started with the server, each serving many sessions "
                         "(default: one per core for processes, 1 for threads)")
+    s.add_argument("--event-loop", choices=event_loop.LOOPS, default=event_loop.default_loop(),
+                   help="the server's event loop (default: uvloop where it is installed, else asyncio's own)")
     common(s)
 
 
@@ -322,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args) -> int:
     if args.command == "serve":
-        return asyncio.run(_serve(args))
+        return event_loop.run(_serve(args), args.event_loop)
     if args.command == "replay":
         from .replay import ReplayError, render_recording
         try:

@@ -23,7 +23,7 @@ import time
 from collections import Counter
 from pathlib import Path
 
-from . import defaults
+from . import defaults, event_loop
 from .access import Access, OpenDoorRefused, clear_text_warning, is_loopback, refusal
 from .events import SessionEvents
 from .pipeline import FaceAnimator, default_fingerprint
@@ -255,13 +255,15 @@ def run_in_thread(out_dir: Path | str, host: str = "127.0.0.1", port: int = 0, *
 
     Returns ``(port, stop)``; ``stop()`` closes the server (sessions' outputs closed) and
     returns its `stats`.  ``kwargs`` go to `SynthesizerServer` (e.g. ``preview_port=0``);
-    the server object is ``stop.server``.
+    the server object is ``stop.server``.  The loop is ``serve``'s (`event_loop`), so that a
+    server run this way is the one a user runs.
     """
     ready = threading.Event()
     box: dict = {}
+    new_loop = event_loop.loop_factory()
 
     def main() -> None:
-        loop = asyncio.new_event_loop()
+        loop = new_loop()
         box["loop"] = loop
         try:
             server = SynthesizerServer(out_dir, host, port, **kwargs)

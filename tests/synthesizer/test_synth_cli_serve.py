@@ -16,10 +16,14 @@ from synth_helpers import frames, open_session, video_frame_count, wait_for
 
 
 
-def test_serve_renders_a_session_and_shuts_down_cleanly_on_sigterm(tmp_path, fingerprint):
+@pytest.mark.parametrize("loop", ["uvloop", "asyncio"])
+def test_serve_renders_a_session_and_shuts_down_cleanly_on_sigterm(tmp_path, fingerprint, loop):
+    if loop == "uvloop":
+        pytest.importorskip("uvloop")
     stats_path = tmp_path / "stats.json"
     proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
-                             "--out", str(tmp_path / "out"), "--size", "160x120", "--stats-json", str(stats_path)],
+                             "--out", str(tmp_path / "out"), "--size", "160x120", "--stats-json", str(stats_path),
+                             "--event-loop", loop],
                             cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         line = proc.stdout.readline()

@@ -97,13 +97,14 @@ def _one_flood(server: Server, fp: bytes, connections: int, settle_s: float, tar
 
 
 def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: float = 2.0,
-              settle_s: float = 20.0) -> dict:
-    """``before`` is measured with the paced session running (its render process and the fork
-    server started); then ``rounds`` bursts, each measured once its connections and sessions
-    are gone, the paced session still running (memory that grows from one burst to the next is
-    a leak; what the first one adds and the second does not is the process's high-water mark)."""
+              settle_s: float = 20.0, flags: tuple[str, ...] = ()) -> dict:
+    """``flags``: more of the server's flags.  ``before`` is measured with the paced session
+    running (its render process and the fork server started); then ``rounds`` bursts, each
+    measured once its connections and sessions are gone, the paced session still running
+    (memory that grows from one burst to the next is a leak; what the first one adds and the
+    second does not is the process's high-water mark)."""
     fp = fingerprint()
-    server = Server.start(out)
+    server = Server.start(out, *flags)
     try:
         time.sleep(1.0)  # let the server's start-up finish
         idle = _snapshot(server)
@@ -167,7 +168,7 @@ def _gap(server: Server) -> float | None:
     return (server.session_stats("paced") or {}).get("max_gap_ms")
 
 
-def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> dict:
+def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0, flags: tuple[str, ...] = ()) -> dict:
     """Issue 12's item 6 case: ``sessions`` honest paced sessions start at once while one paced
     session renders; its largest gap between rendered frames during their start."""
     def one(server: Server, fp: bytes, i: int) -> bool:
@@ -178,14 +179,14 @@ def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0) -> di
             s.close()
 
     try:
-        server, accepted, send_gap = _beside_paced(out, sessions, one)
+        server, accepted, send_gap = _beside_paced(out, sessions, one, *flags)
     except PacedSessionRefused as exc:
         return {"error": str(exc)}
     return {"sessions": sessions, "accepted": accepted, "largest_gap_ms": _gap(server), "seconds": seconds,
             "paced_send_gap_ms": send_gap}
 
 
-def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
+def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300, flags: tuple[str, ...] = ()) -> dict:
     """One paced session and ``flat`` sessions that send ``frames`` frames each at once (only the
     server's window holds them back), all on one render worker: the paced session's largest gap."""
     def one(server: Server, fp: bytes, i: int) -> bool:
@@ -202,7 +203,7 @@ def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300) -> dict:
             s.close()
 
     try:
-        server, accepted, send_gap = _beside_paced(out, flat, one, "--render-workers", "1")
+        server, accepted, send_gap = _beside_paced(out, flat, one, "--render-workers", "1", *flags)
     except PacedSessionRefused as exc:
         return {"error": str(exc)}
     rendered = [(server.session_stats(f"flat{i}") or {}).get("frames") for i in range(flat)]

@@ -1,0 +1,40 @@
+"""The server's event loop (`synthesizer.event_loop`): the kind asked for, uvloop by default where installed."""
+
+from __future__ import annotations
+
+import asyncio
+
+import pytest
+
+from synthesizer import event_loop
+
+
+async def _loop_module() -> str:
+    return type(asyncio.get_running_loop()).__module__
+
+
+def test_each_kind_runs_on_its_own_loop():
+    pytest.importorskip("uvloop")
+    assert event_loop.run(_loop_module(), "uvloop").startswith("uvloop")
+    assert event_loop.run(_loop_module(), "asyncio").startswith("asyncio")
+
+
+def test_the_default_is_uvloop_where_it_is_installed(monkeypatch):
+    import builtins
+    pytest.importorskip("uvloop")
+    assert event_loop.default_loop() == "uvloop"
+    real_import = builtins.__import__
+
+    def without_uvloop(name, *args, **kwargs):
+        if name == "uvloop":
+            raise ImportError(name)
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_uvloop)
+    assert event_loop.default_loop() == "asyncio"
+    assert event_loop.run(_loop_module()).startswith("asyncio")
+
+
+def test_an_unknown_kind_is_refused_by_name():
+    with pytest.raises(ValueError, match="unknown event loop 'tokio'"):
+        event_loop.loop_factory("tokio")
