@@ -27,6 +27,7 @@ ENVIRONMENT = {
     "NINEBYTE_VMC": "--vmc",
     "NINEBYTE_TOKEN_FILE": "--token-file", "NINEBYTE_TLS_CERT": "--tls-cert", "NINEBYTE_TLS_KEY": "--tls-key",
     "NINEBYTE_NATS": "--nats", "NINEBYTE_NATS_TOKEN_FILE": "--nats-token-file", "NINEBYTE_NATS_TLS_CA": "--nats-tls-ca",
+    "NINEBYTE_EVENT_LOOP": "--event-loop",
 }
 
 
@@ -50,6 +51,17 @@ def _host_port(flag: str, any_port: bool = True):
         except ValueError:
             raise argparse.ArgumentTypeError(f"{flag} must be HOST:PORT, got {text!r}") from None
     return parse
+
+
+def _event_loop(text: str) -> str:
+    """An event loop `synthesizer.event_loop` can make here (checked as a flag's value, an environment's too)."""
+    try:
+        event_loop.loop_factory(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    except ImportError:
+        raise argparse.ArgumentTypeError(f"{text} is not installed here") from None
+    return text
 
 
 def _seconds(text: str) -> float:
@@ -265,7 +277,8 @@ def _serve_parser(sub, common) -> None:
     s.add_argument("--render-workers", type=_at_least_one, default=None, metavar="N",
                    help="render workers, started with the server, each serving many sessions "
                         "(default: one per core for processes, 1 for threads)")
-    s.add_argument("--event-loop", choices=event_loop.LOOPS, default=event_loop.default_loop(),
+    s.add_argument("--event-loop", type=_event_loop, metavar="{" + ",".join(event_loop.LOOPS) + "}",
+                   default=env_default("NINEBYTE_EVENT_LOOP", event_loop.default_loop()),
                    help="the server's event loop (default: uvloop where it is installed, else asyncio's own)")
     common(s)
 

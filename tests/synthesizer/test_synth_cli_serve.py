@@ -123,3 +123,18 @@ def test_a_nonsense_environment_default_is_refused_like_a_flag(tmp_path, capsys,
     with pytest.raises(SystemExit):
         main(["serve", "--out", str(tmp_path)])
     assert "--idle-timeout" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("how", ["flag", "environment"])
+def test_an_unknown_event_loop_is_one_line_and_exit_2(tmp_path, how):
+    import os
+    argv = [sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0", "--out", str(tmp_path)]
+    env = dict(os.environ)
+    if how == "flag":
+        argv += ["--event-loop", "tokio"]
+    else:
+        env["NINEBYTE_EVENT_LOOP"] = "tokio"
+    done = subprocess.run(argv, cwd=PROJECT_ROOT, env=env, capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines()[-1].endswith("unknown event loop 'tokio'; choose from uvloop, asyncio")
+    assert "Traceback" not in done.stderr
