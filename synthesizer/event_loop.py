@@ -3,12 +3,12 @@
 Why: one loop carries every connection of the server - handshakes, frames read and handed to the
 render workers, answers - and under a flood of connections its own work is what a paced session
 waits for.  In `make reliability`'s hostile flood (two bursts of 1,000 connections beside a paced
-30 fps session) the paced session's largest gap between rendered frames was 92-189 ms (median 113)
-on asyncio's loop and 64-116 ms (median 79) on uvloop's, lower in six of seven alternated pairs
-(`python -m lab.evaluation.reliability --only flood` reads the same; README, "Performance
-(synthesizer)").  Nothing else changes: the server is written against asyncio's API, which uvloop
-implements, and ``--event-loop asyncio`` (or a machine without uvloop: it has no Windows wheels)
-runs the same code on asyncio's loop.
+30 fps session) the paced session's largest gap between rendered frames was 126, 112, 115 ms on
+asyncio's loop and 67, 84, 72 ms on uvloop's (three pairs alternated, ``python -m
+lab.evaluation.reliability --only flood --serve-flag=--event-loop --serve-flag=asyncio`` against
+the default; README, "Performance (synthesizer)").  Nothing else changes: the server is written
+against asyncio's API, which uvloop implements, and ``--event-loop asyncio`` (or a machine
+without uvloop: it has no Windows wheels) runs the same code on asyncio's loop.
 """
 
 from __future__ import annotations
