@@ -19,10 +19,9 @@ def test_each_kind_runs_on_its_own_loop():
     assert event_loop.run(_loop_module(), "asyncio").startswith("asyncio")
 
 
-def test_the_default_is_uvloop_where_it_is_installed(monkeypatch):
+def _without_uvloop(monkeypatch) -> None:
+    """``import uvloop`` fails from here on, as on a machine without it."""
     import builtins
-    pytest.importorskip("uvloop")
-    assert event_loop.default_loop() == "uvloop"
     real_import = builtins.__import__
 
     def without_uvloop(name, *args, **kwargs):
@@ -31,8 +30,24 @@ def test_the_default_is_uvloop_where_it_is_installed(monkeypatch):
         return real_import(name, *args, **kwargs)
 
     monkeypatch.setattr(builtins, "__import__", without_uvloop)
+
+
+def test_the_default_is_uvloop_where_it_is_installed(monkeypatch):
+    pytest.importorskip("uvloop")
+    assert event_loop.default_loop() == "uvloop"
+    _without_uvloop(monkeypatch)
     assert event_loop.default_loop() == "asyncio"
     assert event_loop.run(_loop_module()).startswith("asyncio")
+
+
+def test_serve_refuses_uvloop_by_name_where_it_is_not_installed(monkeypatch):
+    import argparse
+
+    from synthesizer.__main__ import _event_loop
+    _without_uvloop(monkeypatch)
+    with pytest.raises(argparse.ArgumentTypeError, match="uvloop is not installed here"):
+        _event_loop("uvloop")
+    assert _event_loop("asyncio") == "asyncio"
 
 
 def test_an_unknown_kind_is_refused_by_name():
