@@ -161,14 +161,10 @@ class FrameRenderer:
 
     def render_faps(self, fap_values: Mapping[int, float], yaw: float = 0.0, pitch: float = 0.0,
                     roll: float = 0.0) -> np.ndarray:
-        t0 = time.perf_counter()
-        vertices, normals = self.pose(fap_values, yaw, pitch, roll)
-        t1 = time.perf_counter()
-        image = self.renderer.render(vertices, normals)
-        t2 = time.perf_counter()
-        self.timer.add("deform", t1 - t0)
-        self.timer.add("render", t2 - t1)
-        return image
+        """FAP values and a head pose -> the image, drawn at once (the same steps as a received frame's)."""
+        posed = PosedFrame(*self._posed_mesh(fap_values, yaw, pitch, roll), fap_values, {})
+        self.draw(posed)
+        return self.finish(posed).image
 
     def render(self, probabilities: Sequence[float], yaw: float = 0.0, pitch: float = 0.0,
                roll: float = 0.0) -> np.ndarray:
@@ -188,11 +184,16 @@ class FrameRenderer:
         t0 = time.perf_counter()
         faps = self.animator.frame_fap_values(frame)
         amplitudes = self.animator.amplitudes(frame.probabilities)
-        t1 = time.perf_counter()
-        vertices, normals = self.pose(faps, frame.yaw, frame.pitch, frame.roll)
-        self.timer.add("bn", t1 - t0)
-        self.timer.add("deform", time.perf_counter() - t1)
-        return PosedFrame(vertices, normals, faps, amplitudes)
+        self.timer.add("bn", time.perf_counter() - t0)
+        return PosedFrame(*self._posed_mesh(faps, frame.yaw, frame.pitch, frame.roll), faps, amplitudes)
+
+    def _posed_mesh(self, fap_values: Mapping[int, float], yaw: float, pitch: float,
+                    roll: float) -> tuple[np.ndarray, np.ndarray]:
+        """The drawn level's vertices and normals posed for these FAPs and angles (the "deform" stage)."""
+        t0 = time.perf_counter()
+        mesh = self.pose(fap_values, yaw, pitch, roll)
+        self.timer.add("deform", time.perf_counter() - t0)
+        return mesh
 
     def draw(self, posed: PosedFrame) -> None:
         """Start drawing ``posed`` and return: the rasterizer draws it while the caller poses the next."""
