@@ -278,7 +278,7 @@ def _serve_parser(sub, common) -> None:
                    help="render workers, started with the server, each serving many sessions "
                         "(default: one per core for processes, 1 for threads)")
     s.add_argument("--event-loop", type=_event_loop, metavar="{" + ",".join(event_loop.LOOPS) + "}",
-                   default=env_default("NINEBYTE_EVENT_LOOP", event_loop.default_loop()),
+                   default=env_default("NINEBYTE_EVENT_LOOP"),  # None: `event_loop.default_loop`, as serve starts
                    help="the server's event loop (default: uvloop where it is installed, else asyncio's own)")
     common(s)
 

@@ -53,3 +53,22 @@ def test_serve_refuses_uvloop_by_name_where_it_is_not_installed(monkeypatch):
 def test_an_unknown_kind_is_refused_by_name():
     with pytest.raises(ValueError, match="unknown event loop 'tokio'"):
         event_loop.loop_factory("tokio")
+
+
+@pytest.mark.parametrize("environment, expected", [(None, "uvloop"), ("asyncio", "asyncio")])
+def test_serve_runs_on_the_default_loop_unless_told(monkeypatch, tmp_path, environment, expected):
+    import synthesizer.__main__ as cli
+    pytest.importorskip("uvloop")
+    if environment is None:
+        monkeypatch.delenv("NINEBYTE_EVENT_LOOP", raising=False)
+    else:
+        monkeypatch.setenv("NINEBYTE_EVENT_LOOP", environment)
+    seen = []
+
+    async def serve(args):
+        seen.append(await _loop_module())
+        return 0
+
+    monkeypatch.setattr(cli, "_serve", serve)
+    assert cli.main(["serve", "--out", str(tmp_path)]) == 0
+    assert seen[0].startswith(expected)
