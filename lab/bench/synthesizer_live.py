@@ -11,6 +11,7 @@ as a child process, real sockets on 127.0.0.1, clients paced at 30 fps.
 from __future__ import annotations
 
 import json
+import math
 import re
 import signal
 import subprocess
@@ -21,10 +22,11 @@ from pathlib import Path
 
 from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
-from protocol.header import SessionHeader
-from protocol.reply import Accept, decode_reply
+from protocol.reply import Accept
 
 import numpy as np
+
+from lab.session_client import open_session, send_paced
 
 
 def tree_pss_mb(pid: int) -> float:
@@ -56,26 +58,20 @@ class PacedClient(threading.Thread):
         self.largest_send_gap = 0.0  # s: its own longest wait between two sends (the floor of any gap it sees)
 
     def run(self) -> None:
-        import socket
+        count, sent_at = math.ceil(self.fps * self.seconds), []
         try:
-            with socket.create_connection(("127.0.0.1", self.port), timeout=30) as sock:
-                sock.sendall(SessionHeader(self.fps, self.fingerprint, session_name=self.name).encode())
-                reply = decode_reply(sock.recv(4096))
+            sock, reply = open_session(self.port, self.fingerprint, self.name, self.fps, timeout=30)
+            with sock:
                 if reply != Accept():
                     raise RuntimeError(f"{self.name}: {reply}")
-                t0 = last = time.perf_counter()
-                while (n := self.sent) < self.fps * self.seconds:
-                    delay = t0 + n / self.fps - time.perf_counter()
-                    if delay > 0:
-                        time.sleep(delay)  # the client's pace
-                    sock.sendall(self.frames[n % len(self.frames)])
-                    now = time.perf_counter()
-                    if n:
-                        self.largest_send_gap = max(self.largest_send_gap, now - last)
-                    last = now
-                    self.sent += 1
+                send_paced(sock, self.frames, count, self.fps, on_sent=lambda _: sent_at.append(time.perf_counter()))
+            if len(sent_at) < count:
+                raise RuntimeError(f"{self.name}: the server hung up after {len(sent_at)} of {count} frames")
         except Exception as exc:  # reported with the figures
             self.error = repr(exc)
+        finally:
+            self.sent = len(sent_at)
+            self.largest_send_gap = float(max(np.diff(sent_at), default=0.0))
 
 
 class Server:

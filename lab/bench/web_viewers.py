@@ -29,13 +29,12 @@ from pathlib import Path
 
 import numpy as np
 
-from protocol.decoder import NEED_DATA, ReplyDecoder
 from protocol.frame import encode_frame
-from protocol.header import SessionHeader
 from protocol.reply import Accept
 from protocol.stats_json import write_stats_json
 
 from lab.browser import CHROMIUM, DEFAULT_GL, GL_ARGS, launch, webgl_renderer
+from lab.session_client import open_session, send_paced
 
 WS_HEADER = 2  # bytes a server-to-page WebSocket frame of < 126 bytes adds (RFC 6455: no mask that way)
 
@@ -50,14 +49,11 @@ def clip(n: int = 90) -> list[bytes]:
     return out
 
 
-def open_session(port: int, fingerprint: bytes, name: str, fps: float) -> socket.socket:
+def accepted_session(port: int, fingerprint: bytes, name: str, fps: float) -> socket.socket:
     """A TCP session to the synthesizer on 127.0.0.1:port, accepted (else RuntimeError)."""
-    sock = socket.create_connection(("127.0.0.1", port), timeout=20)
-    sock.sendall(SessionHeader(fps, fingerprint, session_name=name).encode())
-    decoder = ReplyDecoder()
-    while (reply := decoder.next_event()) is NEED_DATA:
-        decoder.receive_data(sock.recv(4096))
+    sock, reply = open_session(port, fingerprint, name, fps, timeout=20)
     if not isinstance(reply, Accept):
+        sock.close()
         raise RuntimeError(f"the synthesizer refused the session: {reply}")
     return sock
 
@@ -67,19 +63,16 @@ class Sender(threading.Thread):
 
     def __init__(self, port: int, fingerprint: bytes, fps: float, name: str):
         super().__init__(daemon=True)
-        self.sock = open_session(port, fingerprint, name, fps)
+        self.sock = accepted_session(port, fingerprint, name, fps)
         self.fps, self.frames = fps, clip()
         self.sent_at: dict[int, float] = {}
         self.stop = threading.Event()
 
     def run(self) -> None:
-        start = time.monotonic()
-        i = 0
-        while not self.stop.is_set():
-            self.sock.sendall(self.frames[i % len(self.frames)])
-            self.sent_at[i] = time.time() * 1000
-            i += 1
-            self.stop.wait(max(0.0, start + i / self.fps - time.monotonic()))  # the stream's pace
+        def note(i: int) -> None:
+            self.sent_at[i] = time.time() * 1000  # wall clock: the page stamps its draws with Date.now()
+
+        send_paced(self.sock, self.frames, sys.maxsize, self.fps, stop=self.stop, on_sent=note)
         self.sock.close()
 
 
@@ -207,7 +200,7 @@ def exactness(count: int, gl: str, out: Path) -> dict:
             page = browser.new_page()
             page.goto(f"http://127.0.0.1:{stop.server.web_port}/", timeout=60000)
             page.wait_for_function("() => window.ninebyte && window.ninebyte.ready", timeout=120000)
-            sock = open_session(port, default_fingerprint(), "exactness", 30.0)
+            sock = accepted_session(port, default_fingerprint(), "exactness", 30.0)
             page.wait_for_function("() => ninebyte.header && ninebyte.header.sessionName === 'exactness'")
             for i, raw in enumerate(clip()[:count]):
                 sock.sendall(raw)

@@ -26,8 +26,10 @@ from pathlib import Path
 from protocol.header import SessionHeader
 from protocol.reply import Accept
 
+from lab.session_client import open_session, send_paced
+
 from .paced_sender import PacedSender
-from .processes import Server, fingerprint, frame_bytes, open_session, stream_paced
+from .processes import Server, fingerprint, frame_bytes
 
 KINDS = ("close", "garbage", "http", "partial-header", "wrong-model", "valid-then-close")
 
@@ -174,7 +176,7 @@ def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0, flags
     def one(server: Server, fp: bytes, i: int) -> bool:
         s, r = open_session(server.port, fp, f"burst{i}")
         try:
-            return isinstance(r, Accept) and stream_paced(s, int(seconds * 30)) == int(seconds * 30)
+            return isinstance(r, Accept) and send_paced(s, frame_bytes, int(seconds * 30)) == int(seconds * 30)
         finally:
             s.close()
 

@@ -23,8 +23,10 @@ from pathlib import Path
 
 from protocol.reply import Accept
 
+from lab.session_client import open_session, send_paced
+
 from .processes import (
-    Server, csv_rows, fingerprint, open_session, playable_frames, processes_in_group, session_files, stream_paced,
+    Server, csv_rows, fingerprint, frame_bytes, playable_frames, processes_in_group, session_files,
 )
 
 MODES = ("kill -9", "SIGTERM to the group", "disk full")
@@ -102,7 +104,7 @@ def _stop_mid_session(server: Server, sessions: Path, mode: str, fp: bytes, fram
         return {"mode": mode, "error": f"session not accepted: {reply}"}
     stop = threading.Event()
     total = frames_before * 4 if mode == "disk full" else frames_before * 2
-    sender = threading.Thread(target=stream_paced, args=(sock, total), kwargs={"stop": stop}, daemon=True)
+    sender = threading.Thread(target=send_paced, args=(sock, frame_bytes, total), kwargs={"stop": stop}, daemon=True)
     sender.start()
     result: dict = {"mode": mode, "how": how}
     if mode == "disk full":

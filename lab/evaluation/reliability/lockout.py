@@ -20,7 +20,9 @@ from pathlib import Path
 from protocol.header import SessionHeader
 from protocol.reply import Accept
 
-from .processes import Server, fingerprint, frame_bytes, open_session
+from lab.session_client import open_session
+
+from .processes import Server, fingerprint, frame_bytes
 
 
 def _drip(kind: str, port: int, fp: bytes, stop: threading.Event, name: str, reconnect: bool) -> None:

@@ -17,7 +17,9 @@ import time
 
 from protocol.reply import Accept
 
-from .processes import open_session, stream_paced
+from lab.session_client import open_session, send_paced
+
+from .processes import frame_bytes
 
 SECONDS_MAX = 600  # the sender stops by itself after this long (a probe that forgot it)
 
@@ -35,7 +37,8 @@ def _send(port: int, fp: bytes, name: str, fps: float, conn) -> None:
     if isinstance(reply, Accept):
         stop = threading.Event()
         threading.Thread(target=lambda: (conn.recv(), stop.set()), daemon=True).start()
-        sent = stream_paced(sock, int(SECONDS_MAX * fps), fps, stop=stop, sent_at=sent_at)
+        sent = send_paced(sock, frame_bytes, int(SECONDS_MAX * fps), fps, stop=stop,
+                          on_sent=lambda _: sent_at.append(time.perf_counter()))
     sock.close()
     gaps = [b - a for a, b in zip(sent_at, sent_at[1:])]
     conn.send(("done", sent, 1000.0 * max(gaps, default=0.0)))

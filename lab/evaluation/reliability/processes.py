@@ -1,23 +1,20 @@
 """The system under test, as a user runs it: a ``python -m synthesizer serve`` process on
-loopback, measured from outside (/proc), and the clients that talk to it over real sockets."""
+loopback, measured from outside (/proc), the frames the probes send it (their sessions open and
+keep pace through `lab.session_client`) and what they read back from its files."""
 
 from __future__ import annotations
 
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
-from protocol.header import SessionHeader
-from protocol.decoder import NEED_DATA, ReplyDecoder, StreamEnded
 
 SIZE = "160x120"  # small frames: the probes measure the server, not the renderer
 
@@ -147,42 +144,11 @@ def _fd_count(pid: int) -> int:
         return 0
 
 
-# ---------------------------------------------------------------------------- clients
+# ---------------------------------------------------------------------------- what is sent and kept
 
 def frame_bytes(i: int) -> bytes:
     t = (i % 60) / 59
     return encode_frame([t, 0, 0, 0, 0, 1 - t], yaw=(i % 40) - 20, pitch=0.0, roll=0.0)
-
-
-def open_session(port: int, fp: bytes, name: str, fps: float = 30.0, timeout: float = 10.0):
-    """Connect and send a header: (socket, reply) — reply None if the server closed first."""
-    sock = socket.create_connection(("127.0.0.1", port), timeout=timeout)
-    sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-    sock.sendall(SessionHeader(fps, fp, session_name=name).encode())
-    decoder = ReplyDecoder()  # the reply's framing is the protocol's, not re-read here
-    while (reply := decoder.next_event()) is NEED_DATA:
-        decoder.receive_data(sock.recv(2048))  # b"": the server closed
-    return sock, None if isinstance(reply, StreamEnded) else reply
-
-
-def stream_paced(sock: socket.socket, frames: int, fps: float = 30.0, stop: threading.Event | None = None,
-                 sent_at: list[float] | None = None) -> int:
-    """Send ``frames`` frames at ``fps`` (on a schedule, not sleep-after-send); frames sent.
-    ``sent_at`` gets each frame's send time (perf_counter)."""
-    t0 = time.perf_counter()
-    for i in range(frames):
-        if stop is not None and stop.is_set():
-            return i
-        delay = t0 + i / fps - time.perf_counter()
-        if delay > 0:
-            time.sleep(delay)
-        try:
-            sock.sendall(frame_bytes(i))
-        except OSError:
-            return i
-        if sent_at is not None:
-            sent_at.append(time.perf_counter())
-    return frames
 
 
 def playable_frames(path: Path) -> int:

@@ -16,8 +16,10 @@ from pathlib import Path
 from protocol.decoder import StreamDecoder
 from protocol.reply import Accept
 
+from lab.session_client import open_session
+
 from .fuzz import make_case
-from .processes import Server, fingerprint, open_session
+from .processes import Server, fingerprint
 
 
 def _send(port: int, data: bytes) -> str:
