@@ -33,7 +33,8 @@ def open_session(port: int, fingerprint: bytes, name: str, fps: float = 30.0, ti
 def send_paced(sock: socket.socket, frames: Sequence[bytes] | Callable[[int], bytes], count: int,
                fps: float = 30.0, stop: threading.Event | None = None,
                on_sent: Callable[[int], None] | None = None) -> int:
-    """Send ``count`` frames at ``fps``; the frames sent (fewer if ``stop`` is set or the peer goes).
+    """Send ``count`` frames at ``fps``; the frames sent (fewer if ``stop`` is set, seen as each
+    frame is due, or if the peer goes).
 
     ``frames``: frame i is ``frames[i % len(frames)]``, or ``frames(i)`` for a callable.
     ``on_sent(i)`` runs just after frame i has left.
@@ -41,15 +42,11 @@ def send_paced(sock: socket.socket, frames: Sequence[bytes] | Callable[[int], by
     frame = frames if callable(frames) else (lambda i: frames[i % len(frames)])
     start = time.perf_counter()
     for i in range(count):
-        if stop is not None and stop.is_set():
-            return i
         delay = start + i / fps - time.perf_counter()
         if delay > 0:
-            if stop is not None:
-                if stop.wait(delay):  # told to stop while waiting: at once, not after the wait
-                    return i
-            else:
-                time.sleep(delay)
+            time.sleep(delay)  # not stop.wait: the probes' pace figures were measured with sleep's timing
+        if stop is not None and stop.is_set():
+            return i
         try:
             sock.sendall(frame(i))
         except OSError:

@@ -1,7 +1,7 @@
 """Live-server figures for ``python -m lab.bench.synthesizer``: the real ``synthesizer serve``
 as a child process, real sockets on 127.0.0.1, clients paced at 30 fps.
 
-* memory: PSS (``/proc/PID/smaps_rollup``) of the server's whole process tree with N live
+* memory: PSS (``/proc/PID/smaps_rollup``) of the server's whole process group with N live
   sessions, and per extra session;
 * keep-up: every session's rendered rate and frames (each frame of each session rendered);
 * stalls: the largest gap between two rendered frames of a paced session while a burst of
@@ -10,39 +10,19 @@ as a child process, real sockets on 127.0.0.1, clients paced at 30 fps.
 
 from __future__ import annotations
 
-import json
 import math
-import re
 import signal
-import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
 
-from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
 from protocol.reply import Accept
 
 import numpy as np
 
+from lab.serve_process import ServeProcess
 from lab.session_client import open_session, send_paced
-
-
-def tree_pss_mb(pid: int) -> float:
-    """PSS of ``pid`` and all its descendants, MB (shared pages split among their sharers)."""
-    total_kb, todo = 0, [pid]
-    while todo:
-        p = todo.pop()
-        try:
-            for line in Path(f"/proc/{p}/smaps_rollup").read_text().splitlines():
-                if line.startswith("Pss:"):
-                    total_kb += int(line.split()[1])
-            for task in Path(f"/proc/{p}/task").iterdir():
-                todo.extend(int(c) for c in (task / "children").read_text().split())
-        except OSError:
-            continue
-    return total_kb / 1024
 
 
 class PacedClient(threading.Thread):
@@ -74,29 +54,19 @@ class PacedClient(threading.Thread):
             self.largest_send_gap = float(max(np.diff(sent_at), default=0.0))
 
 
-class Server:
-    """``python -m synthesizer serve`` as a child process writing its stats JSON at the end."""
-
-    def __init__(self, out: Path, size: str, extra: tuple[str, ...] = ()):
-        self.stats_path = out / "stats.json"
-        self.proc = subprocess.Popen([sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0",
-                                      "--out", str(out / "sessions"), "--size", size, "--max-sessions", "64",
-                                      "--stats-json", str(self.stats_path), *extra],
-                                     cwd=PROJECT_ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        line = self.proc.stdout.readline()
-        match = re.search(r"listening on 127\.0\.0\.1:(\d+)", line)
-        if not match:
-            self.proc.kill()
-            raise RuntimeError(f"the synthesizer did not start: {line!r}")
-        self.port = int(match.group(1))
-
-    def stop(self) -> dict:
-        self.proc.send_signal(signal.SIGINT)
-        self.proc.communicate(timeout=120)
-        return json.loads(self.stats_path.read_text())
+def _start(out: Path, size: str) -> ServeProcess:
+    return ServeProcess.start(out, "--max-sessions", "64", size=size)
 
 
-def _sessions(server: Server, fingerprint: bytes, n: int, prefix: str, seconds: float, seed: int = 0):
+def _stop(server: ServeProcess) -> dict:
+    """Stop it as a user does (Ctrl-C); what it wrote of its sessions."""
+    server.stop(signal.SIGINT, timeout=120)
+    if (stats := server.stats()) is None:
+        raise RuntimeError(f"the synthesizer wrote no stats; see {server.log}")
+    return stats
+
+
+def _sessions(server: ServeProcess, fingerprint: bytes, n: int, prefix: str, seconds: float, seed: int = 0):
     clients = [PacedClient(server.port, fingerprint, f"{prefix}{k}", 30.0, seconds, seed + k) for k in range(n)]
     for c in clients:
         c.start()
@@ -105,19 +75,19 @@ def _sessions(server: Server, fingerprint: bytes, n: int, prefix: str, seconds: 
 
 def bench_memory_and_keep_up(out: Path, fingerprint: bytes, sessions: int, size: str, seconds: float) -> dict:
     """PSS with ``sessions`` live paced sessions, then with one more; each session's rendered rate."""
-    server = Server(out, size)
+    server = _start(out, size)
     try:
-        idle = tree_pss_mb(server.proc.pid)
+        idle = server.memory_mib()
         clients = _sessions(server, fingerprint, sessions, "s", seconds)
         time.sleep(min(seconds / 2, 4.0))  # all live and rendering
-        live = tree_pss_mb(server.proc.pid)
+        live = server.memory_mib()
         extra = _sessions(server, fingerprint, 1, "extra", seconds / 2, seed=100)
         time.sleep(min(seconds / 4, 2.0))
-        plus_one = tree_pss_mb(server.proc.pid)
+        plus_one = server.memory_mib()
         for c in clients + extra:
             c.join()
     finally:
-        stats = server.stop()
+        stats = _stop(server)
     sent = {c.name: c.sent for c in clients + extra}
     per = [s for s in stats["sessions"]]
     return {"size": size, "sessions": sessions, "pss_idle_mb": idle, "pss_live_mb": live,
@@ -129,7 +99,7 @@ def bench_memory_and_keep_up(out: Path, fingerprint: bytes, sessions: int, size:
 
 def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, seconds: float) -> dict:
     """A paced 30-fps session's largest gap between rendered frames while ``burst`` sessions start at once."""
-    server = Server(out, size)
+    server = _start(out, size)
     try:
         paced = _sessions(server, fingerprint, 1, "paced", seconds, seed=7)
         time.sleep(seconds / 3)
@@ -137,7 +107,7 @@ def bench_burst_gap(out: Path, fingerprint: bytes, burst: int, size: str, second
         for c in paced + crowd:
             c.join()
     finally:
-        stats = server.stop()
+        stats = _stop(server)
     mine = [s for s in stats["sessions"] if s["session"].endswith("paced0")]
     starts = [s["start_ms"] for s in stats["sessions"] if "burst" in s["session"] and s["start_ms"] is not None]
     return {"size": size, "burst": burst, "largest_gap_ms": mine[0]["max_gap_ms"] if mine else None,

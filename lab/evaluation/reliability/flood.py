@@ -26,10 +26,11 @@ from pathlib import Path
 from protocol.header import SessionHeader
 from protocol.reply import Accept
 
+from lab.serve_process import ServeProcess
 from lab.session_client import open_session, send_paced
 
 from .paced_sender import PacedSender
-from .processes import Server, fingerprint, frame_bytes
+from .processes import fingerprint, frame_bytes, start_server
 
 KINDS = ("close", "garbage", "http", "partial-header", "wrong-model", "valid-then-close")
 
@@ -60,7 +61,7 @@ def _hostile(kind: str, port: int, fp: bytes, held: list, lock: threading.Lock) 
         return f"send failed: {exc.__class__.__name__}"
 
 
-def _settle(server: Server, fds: int, processes: int, timeout: float) -> float:
+def _settle(server: ServeProcess, fds: int, processes: int, timeout: float) -> float:
     """Wait until the group is back to ``fds`` descriptors and ``processes`` processes (the flood's
     sessions ended, their render processes gone), or the timeout; seconds waited."""
     t0 = time.monotonic()
@@ -69,17 +70,17 @@ def _settle(server: Server, fds: int, processes: int, timeout: float) -> float:
     return time.monotonic() - t0
 
 
-def _wait_frames(server: Server, count: int, timeout: float) -> None:
+def _wait_frames(server: ServeProcess, count: int, timeout: float) -> None:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline and server.rendered("paced") < count:
         time.sleep(0.1)
 
 
-def _snapshot(server: Server) -> dict:
+def _snapshot(server: ServeProcess) -> dict:
     return {"mib": server.memory_mib(), "fds": server.open_fds(), "processes": len(server.group())}
 
 
-def _one_flood(server: Server, fp: bytes, connections: int, settle_s: float, target: dict) -> dict:
+def _one_flood(server: ServeProcess, fp: bytes, connections: int, settle_s: float, target: dict) -> dict:
     """One burst; what it did and the group once it has settled back to ``target``."""
     held: list[socket.socket] = []
     lock = threading.Lock()
@@ -106,7 +107,7 @@ def run_flood(out: Path, connections: int = 1000, rounds: int = 2, warmup_s: flo
     (memory that grows from one burst to the next is a leak; what the first one adds and the
     second does not is the process's high-water mark)."""
     fp = fingerprint()
-    server = Server.start(out, *flags)
+    server = start_server(out, *flags)
     try:
         time.sleep(1.0)  # let the server's start-up finish
         idle = _snapshot(server)
@@ -143,12 +144,12 @@ class PacedSessionRefused(Exception):
     """The paced session a probe runs beside was not accepted (the message says what the server answered)."""
 
 
-def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int, float]:
+def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[ServeProcess, int, float]:
     """A server (with ``flags``) and a paced 30-fps session "paced" rendering; then ``one(server, fp, i)``
     for ``i < count``, all at once.  (The stopped server, how many returned True, the paced sender's
     own largest gap between sends in ms); `PacedSessionRefused` when the paced session is not accepted."""
     fp = fingerprint()
-    server = Server.start(out, *flags)
+    server = start_server(out, *flags)
     try:
         time.sleep(1.0)
         sender = PacedSender(server.port, fp)
@@ -166,14 +167,14 @@ def _beside_paced(out: Path, count: int, one, *flags: str) -> tuple[Server, int,
     return server, accepted, send_gap
 
 
-def _gap(server: Server) -> float | None:
+def _gap(server: ServeProcess) -> float | None:
     return (server.session_stats("paced") or {}).get("max_gap_ms")
 
 
 def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0, flags: tuple[str, ...] = ()) -> dict:
     """Issue 12's item 6 case: ``sessions`` honest paced sessions start at once while one paced
     session renders; its largest gap between rendered frames during their start."""
-    def one(server: Server, fp: bytes, i: int) -> bool:
+    def one(server: ServeProcess, fp: bytes, i: int) -> bool:
         s, r = open_session(server.port, fp, f"burst{i}")
         try:
             return isinstance(r, Accept) and send_paced(s, frame_bytes, int(seconds * 30)) == int(seconds * 30)
@@ -191,7 +192,7 @@ def run_session_burst(out: Path, sessions: int = 15, seconds: float = 3.0, flags
 def run_beside_flat_out(out: Path, flat: int = 3, frames: int = 300, flags: tuple[str, ...] = ()) -> dict:
     """One paced session and ``flat`` sessions that send ``frames`` frames each at once (only the
     server's window holds them back), all on one render worker: the paced session's largest gap."""
-    def one(server: Server, fp: bytes, i: int) -> bool:
+    def one(server: ServeProcess, fp: bytes, i: int) -> bool:
         s, r = open_session(server.port, fp, f"flat{i}")
         try:
             if not isinstance(r, Accept):

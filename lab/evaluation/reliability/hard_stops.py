@@ -23,10 +23,11 @@ from pathlib import Path
 
 from protocol.reply import Accept
 
+from lab.serve_process import ServeProcess, csv_rows, processes_in_group
 from lab.session_client import open_session, send_paced
 
 from .processes import (
-    Server, csv_rows, fingerprint, frame_bytes, playable_frames, processes_in_group, session_files,
+    fingerprint, frame_bytes, playable_frames, session_files, start_server,
 )
 
 MODES = ("kill -9", "SIGTERM to the group", "disk full")
@@ -50,7 +51,7 @@ def _umount(path: Path) -> None:
         time.sleep(0.1)
 
 
-def _wait_session_end(server: Server, timeout: float) -> bool:
+def _wait_session_end(server: ServeProcess, timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if "ended after" in server.log.read_text(errors="replace"):
@@ -88,7 +89,7 @@ def run_hard_stop(out: Path, mode: str, frames_before: int = 90, tmpfs_kib: int 
         else:
             how = f"RLIMIT_FSIZE of {tmpfs_kib} KiB per file (no right to mount a tmpfs)"
             preexec = _file_size_limit(tmpfs_kib * 1024)
-    server = Server.start(root, sessions=sessions, preexec=preexec)
+    server = start_server(root, sessions=sessions, preexec=preexec)
     try:
         return _stop_mid_session(server, sessions, mode, fp, frames_before, how)
     finally:
@@ -97,7 +98,7 @@ def run_hard_stop(out: Path, mode: str, frames_before: int = 90, tmpfs_kib: int 
             _umount(sessions)
 
 
-def _stop_mid_session(server: Server, sessions: Path, mode: str, fp: bytes, frames_before: int, how) -> dict:
+def _stop_mid_session(server: ServeProcess, sessions: Path, mode: str, fp: bytes, frames_before: int, how) -> dict:
     time.sleep(1.0)
     sock, reply = open_session(server.port, fp, "hardstop")
     if not isinstance(reply, Accept):

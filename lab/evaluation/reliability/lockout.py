@@ -22,7 +22,7 @@ from protocol.reply import Accept
 
 from lab.session_client import open_session
 
-from .processes import Server, fingerprint, frame_bytes
+from .processes import fingerprint, frame_bytes, start_server
 
 
 def _drip(kind: str, port: int, fp: bytes, stop: threading.Event, name: str, reconnect: bool) -> None:
@@ -72,7 +72,7 @@ def time_to_accept(port: int, fp: bytes, give_up_s: float) -> tuple[float | None
 
 def run_lockout(out: Path, kind: str, reconnect: bool, count: int = 16, give_up_s: float = 30.0) -> dict:
     fp = fingerprint()
-    server = Server.start(out / f"{kind}-{'reconnecting' if reconnect else 'once'}")
+    server = start_server(out / f"{kind}-{'reconnecting' if reconnect else 'once'}")
     stop = threading.Event()
     drippers = [threading.Thread(target=_drip, args=(kind, server.port, fp, stop, f"drip{i}", reconnect),
                                  daemon=True) for i in range(count)]

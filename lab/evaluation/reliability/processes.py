@@ -1,147 +1,26 @@
-"""The system under test, as a user runs it: a ``python -m synthesizer serve`` process on
-loopback, measured from outside (/proc), the frames the probes send it (their sessions open and
-keep pace through `lab.session_client`) and what they read back from its files."""
+"""The system under test as the probes run it: a ``python -m synthesizer serve`` process on
+loopback (`lab.serve_process`) at the probes' small frame size, the frames they send it (their
+sessions open and keep pace through `lab.session_client`) and what they read back from its files."""
 
 from __future__ import annotations
 
-import os
-import re
-import signal
-import subprocess
-import sys
-import threading
-from dataclasses import dataclass
 from pathlib import Path
 
-from protocol.asset_dir import PROJECT_ROOT
 from protocol.frame import encode_frame
 
+from lab.serve_process import ServeProcess
+
 SIZE = "160x120"  # small frames: the probes measure the server, not the renderer
+
+
+def start_server(out: Path, *flags: str, **options) -> ServeProcess:
+    """A server in ``out`` rendering the probes' small frames (`ServeProcess.start`'s options)."""
+    return ServeProcess.start(out, *flags, size=SIZE, **options)
 
 
 def fingerprint() -> bytes:
     from synthesizer.pipeline import default_fingerprint
     return default_fingerprint()
-
-
-@dataclass
-class Server:
-    """A running ``synthesizer serve``; it leads its own process group (as a service would)."""
-
-    proc: subprocess.Popen
-    port: int
-    out: Path
-    sessions: Path
-    log: Path
-
-    @classmethod
-    def start(cls, out: Path, *flags: str, sessions: Path | None = None, timeout: float = 120.0,
-              preexec=None) -> "Server":
-        """Start one in ``out`` (sessions in ``sessions``, default out/sessions); at its stop it
-        writes out/stats.json (every session's frames, reason and largest frame gap)."""
-        out.mkdir(parents=True, exist_ok=True)
-        log, stats = out / "server.log", out / "stats.json"
-        sessions = sessions or out / "sessions"
-        cmd = [sys.executable, "-m", "synthesizer", "serve", "--listen", "127.0.0.1:0", "--out", str(sessions),
-               "--size", SIZE, "--stats-json", str(stats), *flags]
-        env = dict(os.environ, PYTHONPATH=str(PROJECT_ROOT))
-
-        def setup() -> None:
-            os.setsid()  # its own process group, as a service manager starts it
-            if preexec is not None:
-                preexec()
-
-        proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, env=env, stdout=subprocess.PIPE, text=True,
-                                stderr=open(log, "w"), preexec_fn=setup)
-        line = _readline(proc, timeout)
-        match = re.search(r"listening on [^ ]*:(\d+)", line or "")
-        if not match:
-            proc.kill()
-            raise RuntimeError(f"the server did not start: {line!r}; see {log}")
-        threading.Thread(target=proc.stdout.read, daemon=True).start()  # never let its stdout fill up
-        return cls(proc, int(match.group(1)), out, sessions, log)
-
-    def rendered(self, name: str) -> int:
-        """Frames of session ``name`` rendered and written so far (rows of its FAP CSV)."""
-        return csv_rows(next(iter(sorted(self.sessions.glob(f"*-{name}.faps.csv"))), None))
-
-    def session_stats(self, name: str) -> dict | None:
-        """What the stopped server said of session ``name`` (frames, reason, max_gap_ms)."""
-        import json
-        try:
-            stats = json.loads((self.out / "stats.json").read_text())
-        except (OSError, ValueError):
-            return None
-        return next((s for s in stats.get("sessions", []) if s["session"].endswith(f"-{name}")), None)
-
-    def group(self) -> list[int]:
-        """Every live process of the server's group (the server and its render processes)."""
-        return processes_in_group(self.proc.pid)
-
-    def memory_mib(self) -> float:
-        """Proportional set size of the whole group, MiB (shared pages counted once overall)."""
-        return sum(_pss_kib(pid) for pid in self.group()) / 1024
-
-    def open_fds(self) -> int:
-        return sum(_fd_count(pid) for pid in self.group())
-
-    def stop(self, sig: int = signal.SIGTERM, timeout: float = 60.0) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        kill_group(self.proc.pid)
-        return self.proc.returncode
-
-
-def _readline(proc: subprocess.Popen, timeout: float) -> str | None:
-    box: list[str] = []
-    reader = threading.Thread(target=lambda: box.append(proc.stdout.readline()), daemon=True)
-    reader.start()
-    reader.join(timeout)
-    return box[0] if box else None
-
-
-def processes_in_group(pgid: int) -> list[int]:
-    pids = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                stat = Path(f"/proc/{entry}/stat").read_text()
-            except OSError:
-                continue
-            fields = stat.rsplit(")", 1)[1].split()
-            if int(fields[2]) == pgid and fields[0] != "Z":
-                pids.append(int(entry))
-    return pids
-
-
-def kill_group(pgid: int) -> None:
-    """Whatever is left of a group (the probes never leave processes behind)."""
-    try:
-        os.killpg(pgid, signal.SIGKILL)
-    except (ProcessLookupError, PermissionError):
-        pass
-
-
-def _pss_kib(pid: int) -> int:
-    try:
-        for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
-            if line.startswith("Pss:"):
-                return int(line.split()[1])
-    except OSError:
-        pass
-    return 0
-
-
-def _fd_count(pid: int) -> int:
-    try:
-        return len(os.listdir(f"/proc/{pid}/fd"))
-    except OSError:
-        return 0
 
 
 # ---------------------------------------------------------------------------- what is sent and kept
@@ -173,11 +52,3 @@ def session_files(sessions: Path) -> tuple[Path | None, Path | None]:
     videos = [p for p in sorted(sessions.glob("*")) if p.suffix in (".mp4", ".mkv", ".webm", ".mov")]
     csvs = sorted(sessions.glob("*.faps.csv"))
     return (videos[0] if videos else None), (csvs[0] if csvs else None)
-
-
-def csv_rows(path: Path | None) -> int:
-    """Data rows of a FAP CSV (frames rendered and written), 0 if absent."""
-    if path is None or not path.is_file():
-        return 0
-    with open(path, "rb") as f:
-        return max(0, sum(1 for line in f if line.endswith(b"\n")) - 1)

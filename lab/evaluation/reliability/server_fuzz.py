@@ -19,7 +19,7 @@ from protocol.reply import Accept
 from lab.session_client import open_session
 
 from .fuzz import make_case
-from .processes import Server, fingerprint
+from .processes import fingerprint, start_server
 
 
 def _send(port: int, data: bytes) -> str:
@@ -45,7 +45,7 @@ def run_server_fuzz(out: Path, cases: int = 300, seed: int = 7) -> dict:
             if data.startswith(b"9BYT") and len(data) >= 40 and rng.random() < 0.5:
                 data = data[:8] + fp + data[40:]
             streams.append(data)
-    server = Server.start(out)
+    server = start_server(out)
     t0 = time.perf_counter()
     try:
         with ThreadPoolExecutor(8) as pool:

@@ -137,7 +137,7 @@ def test_a_refused_paced_session_is_the_probes_error_and_the_server_is_stopped(m
             return 0, 0.0
 
     server = FakeServer()
-    monkeypatch.setattr(flood.Server, "start", staticmethod(lambda out, *flags: server))
+    monkeypatch.setattr(flood, "start_server", lambda out, *flags: server)
     monkeypatch.setattr(flood, "fingerprint", lambda: bytes(32))
     monkeypatch.setattr(flood, "PacedSender", RefusedSender)
     monkeypatch.setattr(flood.time, "sleep", lambda s: None)
