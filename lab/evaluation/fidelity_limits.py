@@ -13,6 +13,10 @@ to d_f's scale, so only that direction, and P itself, can matter.  The rows chan
   numbers per clip and FAP): a ceiling no fixed map reaches, how much the six numbers carry;
 * **P k frames later**: the committed map on P shifted in time, i.e. how much the filter's lag costs;
 * **P ** gamma, renormalised**: a monotone sharpening (gamma > 1) or flattening (< 1) of P;
+* **the rebuilt FAP bent** (sign(x) |x| ** k): a monotone map after Eq. 11, the issue's "learned
+  monotone map" at its simplest (r is blind to scale and offset, not to a bend);
+* **Eq. 11's direction on log(P + eps)**: the BN's evidence adds up in log P, so a FAP that grows
+  with the evidence could be linear there rather than in P;
 * **P chosen per frame to rebuild the frame** (analysis by synthesis): the analyzer could send,
   instead of the filter's posterior, the distribution whose Eq. 11 rebuild is nearest to every FAP
   it measured on that frame (each FAP in units of its largest rebuilt amplitude): a ceiling over
@@ -48,6 +52,8 @@ from protocol.vocabulary import EXPRESSIONS
 GROUP = "brows + lip corners"
 LEADS = (-2, 2, 4)
 GAMMAS = (0.5, 2.0, 4.0)
+BENDS = (0.5, 2.0)
+LOG_FLOORS = (1e-3, 1e-2)
 STAYS = (0.0, 0.5, 0.72, 0.95)
 WEIGHTS = (0.05, 0.168, 0.5)
 SUM_WEIGHT = 1e3  # the row that holds sum(q) = 1 in `fitted_to_frames`
@@ -98,6 +104,20 @@ def shifted(p: np.ndarray, k: int) -> np.ndarray:
 def powered(p: np.ndarray, gamma: float) -> np.ndarray:
     q = np.clip(p, 1e-9, 1.0) ** gamma
     return q / q.sum(axis=1, keepdims=True)
+
+
+def bent(rebuild: Rebuild, k: float) -> Rebuild:
+    """``rebuild``'s FAP through sign(x) |x| ** k (monotone; k < 1 lifts small motions)."""
+    def out(p: np.ndarray, f: int, measured: np.ndarray) -> np.ndarray:
+        x = rebuild(p, f, measured)
+        return np.sign(x) * np.abs(x) ** k
+    return out
+
+
+def on_log_p(synth: FapSynthesizer, eps: float) -> Rebuild:
+    """Eq. 11's direction d_f applied to log(P + eps) instead of P."""
+    g = linear_map(synth)
+    return lambda p, f, _: np.log(p + eps) @ g[:, synth.fap_numbers.index(f)]
 
 
 def linear_map(synth: FapSynthesizer) -> np.ndarray:
@@ -162,6 +182,10 @@ def rows(clips: list[Clip], model: ExpressionModel, sets: list[str], cache: Path
         out.append([f"committed map, P {k:+d} frames later", *median_r(clips, base, lambda c, k=k: shifted(c.p, k))])
     for g in GAMMAS:
         out.append([f"committed map, P ** {g:g} renormalised", *median_r(clips, base, lambda c, g=g: powered(c.p, g))])
+    for k in BENDS:
+        out.append([f"committed map, the rebuilt FAP bent: sign |x| ** {k:g}", *median_r(clips, bent(base, k))])
+    for eps in LOG_FLOORS:
+        out.append([f"Eq. 11's direction on log(P + {eps:g})", *median_r(clips, on_log_p(synth, eps))])
     for what, faps in (("all its FAPs", CODED_FAPS), ("only the scored FAPs", GROUPS[GROUP])):
         fitted = {c.name: nine_byte_round_trip(fitted_to_frames(synth, c, faps), np.zeros((len(c.p), 3)))[0]
                   for c in clips}

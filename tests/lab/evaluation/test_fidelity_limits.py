@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lab.evaluation.fidelity_limits import per_clip_least_squares, powered, shifted
+from lab.evaluation.fidelity_limits import bent, per_clip_least_squares, powered, shifted
 
 
 def test_the_per_clip_fit_recovers_a_linear_map_exactly():
@@ -56,3 +56,20 @@ def test_fitted_to_frames_recovers_the_distribution_that_made_the_faps():
     fitted = np.arange(20) != 7
     np.testing.assert_allclose(q[fitted], truth[fitted], atol=1e-4)
     np.testing.assert_allclose(q[7], sent[7])
+
+
+def test_bent_keeps_order_and_sign_and_bends_the_scale():
+    x = np.array([-40.0, -1.0, 0.0, 1.0, 9.0, 100.0])
+    rebuilt = bent(lambda p, f, m: x, 0.5)(None, 31, None)
+    np.testing.assert_allclose(rebuilt, [-np.sqrt(40), -1, 0, 1, 3, 10])
+    assert (np.diff(bent(lambda p, f, m: x, 2.0)(None, 31, None)) > 0).all()  # monotone either way
+
+
+def test_on_log_p_is_the_direction_applied_to_log_p():
+    from lab.evaluation.fidelity_limits import linear_map, on_log_p
+    from protocol.model import ExpressionModel, FapSynthesizer
+
+    synth = FapSynthesizer(ExpressionModel.load())
+    p = np.random.default_rng(2).dirichlet(np.ones(6), size=10)
+    j = synth.fap_numbers.index(31)
+    np.testing.assert_allclose(on_log_p(synth, 1e-3)(p, 31, None), np.log(p + 1e-3) @ linear_map(synth)[:, j])
