@@ -40,8 +40,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
-# At import, not in `estimate`: imported there it stalled a live session's first measured frame ~0.1 s.
-from scipy.ndimage import correlate1d
+from numpy.lib.stride_tricks import sliding_window_view
 
 from protocol.facs import MEASURED_KEYS, MEASURES
 
@@ -117,7 +116,7 @@ class CalmZeroPoints:
     # ---- the estimate -----------------------------------------------------------------------
     def estimate(self) -> np.ndarray:
         """(n_keys,) the M-estimate of every zero point from the histogram (current zero where empty)."""
-        score = correlate1d(self._hist, self._kernel, axis=1, mode="constant")
+        score = self._scores()
         best = score.argmax(axis=1)
         out = self._centres[best].copy()
         inner = (best > 0) & (best < score.shape[1] - 1)
@@ -132,6 +131,14 @@ class CalmZeroPoints:
         empty = self._hist.sum(axis=1) <= 0
         out[empty] = self.zero[empty]
         return out
+
+    def _scores(self) -> np.ndarray:
+        """(n_keys, n_bins) the M-estimator's objective at every bin: the histogram correlated with
+        the kernel, zero beyond its ends.  numpy's windows, not scipy.ndimage.correlate1d: the same
+        sums, and the analyzer's start no longer imports scipy.ndimage (0.26 s of its ~2 s)."""
+        half = len(self._kernel) // 2
+        padded = np.pad(self._hist, ((0, 0), (half, half)))
+        return sliding_window_view(padded, len(self._kernel), axis=1) @ self._kernel
 
     def offsets(self) -> dict[str, float]:
         return {k: round(float(z), 2) for k, z in zip(self.keys, self.zero)}

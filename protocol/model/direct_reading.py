@@ -32,7 +32,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.special import log_softmax
+from protocol.model.special import log_softmax
 
 from protocol.facs import EXTRA_KEYS
 from protocol.model.arrays import finite_array, keyed_vector

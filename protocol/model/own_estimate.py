@@ -23,7 +23,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 import numpy as np
-from scipy.special import ndtr
+from protocol.model.special import normal_cdf
 
 from protocol.model.arrays import finite_array
 from protocol.model.structure import MEASURE_KEYS
@@ -62,7 +62,7 @@ class OwnFapEstimate:
         N(estimate, error_sd) with the own cut points ((n_fap, 2) FAPU); an unobserved FAP (1, 1, 1)."""
         own = self.estimate(values, blendshapes)
         z = (np.asarray(cut_points, dtype=np.float64)[None] - own[..., None]) / self.error_sd[None, :, None]
-        below = ndtr(z)  # (n, n_fap, 2): P(FAP < each cut point)
+        below = normal_cdf(z)  # (n, n_fap, 2): P(FAP < each cut point)
         q = np.stack([below[..., 0], below[..., 1] - below[..., 0], 1.0 - below[..., 1]], axis=-1)
         return np.where(np.isnan(own)[..., None], 1.0, q)
 

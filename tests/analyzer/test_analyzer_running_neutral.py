@@ -10,6 +10,7 @@ import pytest
 
 from analyzer.running_neutral import HALF_LIFE_S, MAX_RATE_FAPU_S, PRIOR_S, CalmZeroPoints, reads_calm
 from analyzer_helpers import asset
+from protocol.asset_dir import PROJECT_ROOT
 from protocol.facs import MEASURED_KEYS
 
 FPS = 30.0
@@ -92,3 +93,21 @@ def test_the_csv_and_the_stats_say_which_neutral(tmp_path, neutral, kind):
     report = json.loads(stats.read_text())["neutral"]
     assert report["kind"] == kind
     assert ("calm_frames" in report) == (kind == "session") and report.get("frames", 20) == 20
+
+
+def test_the_estimators_objective_is_the_histogram_correlated_with_its_kernel():
+    from scipy.ndimage import correlate1d  # the reference the numpy windows replace
+
+    z = CalmZeroPoints()
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        z._hist = np.abs(rng.normal(size=z._hist.shape)) * (rng.random(z._hist.shape) < 0.05) * 10
+        z._hist[:, [0, -1]] = 3.0  # mass at both ends: the zeros beyond them count
+        want = correlate1d(z._hist, z._kernel, axis=1, mode="constant")
+        np.testing.assert_allclose(z._scores(), want, rtol=0, atol=1e-9)
+
+
+def test_the_analyzers_measuring_path_imports_no_scipy():
+    code = "import sys, analyzer.pipeline, analyzer.daemon; print(sorted(m for m in sys.modules if m.startswith('scipy')))"
+    out = subprocess.run([sys.executable, "-c", code], cwd=PROJECT_ROOT, capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "[]"  # scipy (0.5 s, ~18 MB at start) is the lab's, not the analyzer's
