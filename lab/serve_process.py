@@ -49,8 +49,9 @@ class ServeProcess:
             if preexec is not None:
                 preexec()
 
-        proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, env=env, stdout=subprocess.PIPE, text=True,
-                                stderr=open(log, "w"), preexec_fn=setup)
+        with open(log, "w") as stderr:  # the child keeps its own copy of the file
+            proc = subprocess.Popen(cmd, cwd=PROJECT_ROOT, env=env, stdout=subprocess.PIPE, text=True,
+                                    stderr=stderr, preexec_fn=setup)
         line = _readline(proc, timeout)
         match = re.search(r"listening on [^ ]*:(\d+)", line or "")
         if not match:
@@ -87,6 +88,8 @@ class ServeProcess:
         return sum(_fd_count(pid) for pid in self.group())
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 60.0) -> int | None:
+        """Signal it (SIGTERM as a service manager does, SIGINT as Ctrl-C), wait up to ``timeout``,
+        then kill it; whatever is left of its group is killed too.  Its exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
