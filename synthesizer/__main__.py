@@ -323,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
     from protocol.model import ModelError
 
     from protocol.canonical_face import MeshFormatError
-    from .sinks import SinkError
+    from .session_outputs import SinkError
     try:
         return _run(args)
     except (AssetError, ModelError, MeshFormatError, SinkError, OSError) as exc:

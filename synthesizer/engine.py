@@ -35,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .pipeline import FaceAnimator, FrameRenderer, PosedFrame, RenderedFrame, StageTimer
+from .pipeline import FaceAnimator, FrameRenderer, PosedFrame, RenderedFrame
+from .session_outputs import OutputSpec, SessionFailed
+from .stage_timer import StageTimer
 from .sinks import close_sinks, open_sinks
 from .writer import SinkWriter
 
@@ -44,23 +46,6 @@ from .writer import SinkWriter
 Written = Callable[["RenderedFrame | None", "str | None"], None]
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class OutputSpec:
-    """Where one session's frames go (what a render worker is told when a session opens)."""
-
-    mp4: Path
-    fps: float
-    csv: Path | None = None
-    frames_dir: Path | None = None  # one PNG per frame
-    keep_images: bool = False  # hand every image back (the live preview wants them)
-    arkit: Path | None = None  # ARKit blendshape CSV (`synthesizer.arkit`)
-    vmc: tuple[str, int] | None = None  # send each frame to this VMC receiver (`synthesizer.vmc`)
-
-
-class SessionFailed(RuntimeError):
-    """This session's rendering or outputs failed; the message says how."""
 
 
 @dataclass

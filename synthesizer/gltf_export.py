@@ -238,7 +238,8 @@ def build_glb(model: FaceModel, rig: FaceRig, synthesizer, fingerprint: bytes) -
 
 def default_glb() -> bytes:
     """The avatar of this synthesizer's own face model, deformation and expression model."""
-    from .pipeline import FaceAnimator, default_fingerprint
+    from .default_model import default_fingerprint
+    from .pipeline import FaceAnimator
     animator = FaceAnimator()
     return build_glb(animator.face, animator.rig, animator.synthesizer, default_fingerprint())
 

@@ -31,35 +31,13 @@ from protocol.model.residual import apply_residual
 from protocol.pose_convention import rotation_matrix
 
 from . import defaults
+from .default_model import default_synthesizer
 from .deformation import FaceRig, rotate_head
 from .face_model import FaceModel, default_face_model
 from .interpretation import FapInterpreter
 from .level_pose import LevelPoser
 from .renderer import NormalEstimator, Renderer
-
-STAGES = ("decode", "bn", "deform", "render", "write")
-
-
-class StageTimer:
-    """Wall time per pipeline stage; thread-confined (one per session or run)."""
-
-    def __init__(self) -> None:
-        self.total = {s: 0.0 for s in STAGES}
-        self.count = {s: 0 for s in STAGES}
-
-    def add(self, stage: str, seconds: float) -> None:
-        self.total[stage] = self.total.get(stage, 0.0) + seconds
-        self.count[stage] = self.count.get(stage, 0) + 1
-
-    def merge(self, other: "StageTimer") -> None:
-        for s in other.total:
-            self.total[s] = self.total.get(s, 0.0) + other.total[s]
-            self.count[s] = self.count.get(s, 0) + other.count[s]
-
-    def mean_ms(self) -> dict[str, float]:
-        """Mean milliseconds per frame for each stage (0 for a stage that never ran)."""
-        return {s: (1000.0 * self.total[s] / self.count[s]) if self.count[s] else 0.0 for s in self.total}
-
+from .stage_timer import StageTimer
 
 @functools.lru_cache(maxsize=1)
 def default_rig() -> FaceRig:
@@ -69,17 +47,6 @@ def default_rig() -> FaceRig:
 @functools.lru_cache(maxsize=1)
 def default_interpreter() -> FapInterpreter:
     return FapInterpreter(default_rig())
-
-
-@functools.lru_cache(maxsize=1)
-def _default_synthesizer():
-    from protocol.model import FapSynthesizer, load_default_model
-    return FapSynthesizer(load_default_model())
-
-
-def default_fingerprint() -> bytes:
-    """The fingerprint of the expression model this synthesizer reconstructs FAPs with."""
-    return bytes(_default_synthesizer().model.fingerprint)
 
 
 @dataclass(frozen=True)
@@ -108,7 +75,7 @@ class FaceAnimator:
         self.face = face or default_face_model()
         self.rig = default_rig() if face is None else FaceRig(self.face)
         self.interpret = default_interpreter() if face is None else FapInterpreter(self.rig)
-        self.synthesizer = synthesizer or _default_synthesizer()
+        self.synthesizer = synthesizer or default_synthesizer()
         self.normals = NormalEstimator(self.face.faces, self.face.n_vertices)
         self._centre = self.face.head_centre.astype(np.float32)
 

@@ -20,7 +20,7 @@ from urllib.parse import unquote
 import cv2
 
 from .access import BASIC_CHALLENGE, http_authorized
-from .sinks import PreviewHub
+from .preview_hub import PreviewHub
 
 log = logging.getLogger(__name__)
 BOUNDARY = "ninebyteframe"

@@ -25,8 +25,7 @@ import threading
 from collections import deque
 from dataclasses import dataclass, field
 
-from .engine import OutputSpec, SessionFailed
-from .worker import process_main, serve
+from .session_outputs import OutputSpec, SessionFailed
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +36,13 @@ STOP_TIMEOUT = 10.0  # s for a worker to close its sessions' videos and end, onc
 
 class WorkerDied(RuntimeError):
     """The render worker serving this session died."""
+
+
+def _worker_process(conn, engine_args: tuple) -> None:
+    """A render worker process's entry point.  The renderer is imported here, in the worker: the
+    server itself never draws, so it never loads the face, the mesh tools or GL (~65 MB, ~1 s)."""
+    from .worker import process_main
+    process_main(conn, engine_args)
 
 
 def default_worker_count(kind: str) -> int:
@@ -99,7 +105,7 @@ class WorkerHandle:
     def _start_process(self) -> None:
         ctx = multiprocessing.get_context("spawn")  # never a fork of a process with threads or GL
         ours, theirs = ctx.Pipe()
-        self._process = ctx.Process(target=process_main, args=(theirs, self.engine_args), daemon=True,
+        self._process = ctx.Process(target=_worker_process, args=(theirs, self.engine_args), daemon=True,
                                     name=f"render-worker-{self.number}")
         self._process.start()
         theirs.close()  # only the worker holds its end: the server's death closes the pipe
@@ -113,6 +119,7 @@ class WorkerHandle:
         self._threads.append(thread)
 
     def _thread_main(self) -> None:
+        from .worker import serve
         try:
             serve(self._outbox.get, self._deliver, self.engine_args, self.animator)
         finally:

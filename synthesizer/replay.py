@@ -19,10 +19,10 @@ from protocol.errors import RemoteProtocolError
 from protocol.recording import iter_recording
 
 from . import defaults
-from .engine import OutputSpec, RenderEngine, SessionFailed
+from .engine import RenderEngine
 from .pipeline import FaceAnimator
 from .results import SessionResult, aggregate_stats, merge_stats
-from .sinks import SinkError
+from .session_outputs import OutputSpec, SessionFailed, SinkError
 
 log = logging.getLogger(__name__)
 

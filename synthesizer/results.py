@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .pipeline import STAGES, StageTimer
+from .stage_timer import STAGES, StageTimer
 
 
 @dataclass

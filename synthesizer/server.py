@@ -22,20 +22,23 @@ import threading
 import time
 from collections import Counter
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import defaults, event_loop
 from .access import Access, OpenDoorRefused, clear_text_warning, is_loopback, refusal
 from .events import SessionEvents
-from .pipeline import FaceAnimator, default_fingerprint
+from .default_model import default_fingerprint
 from .refusal_log import RefusalLog
 from .render_pool import RenderPool
-from .preview import PreviewServer
 from .results import SessionResult, aggregate_stats
 from .session import SessionConfig, run_session
 from .stall import STALL_WINDOW
-from .sinks import PreviewHub
+from .preview_hub import PreviewHub
 
 log = logging.getLogger(__name__)
+
+if TYPE_CHECKING:  # the server itself never draws: the face and the renderer load in its workers
+    from .pipeline import FaceAnimator
 
 MAX_PENDING_PER_ADDRESS = 32  # handshakes in progress from one address; more are closed at once
 
@@ -65,8 +68,7 @@ class SynthesizerServer:
         self.web = self._web_viewer(web) if web is not None else None
         self.preview_hub = PreviewHub() if preview_port is not None else None
         preview_host = preview_host or defaults.HOST  # the preview binds loopback unless told otherwise
-        self.preview = PreviewServer(self.preview_hub, preview_host, preview_port, token=_beyond(preview_host, access),
-                                     tls=access.tls) if self.preview_hub is not None else None
+        self.preview = self._preview(preview_host, preview_port) if self.preview_hub is not None else None
         self.results: list[SessionResult] = []
         self.refusals = RefusalLog(log)  # refused connections, one line per address and kind a second
         self._tasks: set[asyncio.Task] = set()
@@ -85,9 +87,15 @@ class SynthesizerServer:
     def web_port(self) -> int | None:
         return self.web.port if self.web else None
 
+    def _preview(self, host: str, port: int):
+        """The MJPEG preview of the live sessions (`preview`; OpenCV encodes its JPEGs)."""
+        from .preview import PreviewServer
+        return PreviewServer(self.preview_hub, host, port, token=_beyond(host, self.access), tls=self.access.tls)
+
     def _web_viewer(self, web: tuple[str, int]):
         """The browser viewer, fed by `events`; its avatar is built from this server's own face and model."""
         from .gltf_export import build_glb
+        from .pipeline import FaceAnimator
         from .web.server import WebViewer
         a = self.animator = self.animator or FaceAnimator()
         viewer = WebViewer(build_glb(a.face, a.rig, a.synthesizer, self.fingerprint), *web,

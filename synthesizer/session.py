@@ -31,16 +31,16 @@ from protocol.header import SessionHeader
 from protocol.reply import Accept, Reject
 
 from .handshake import HandshakeFailed, answer, describe, judge_header, outputs_unavailable, read_header
-from .pipeline import StageTimer
+from .stage_timer import StageTimer
 from . import defaults
-from .engine import OutputSpec
+from .session_outputs import OutputSpec
 from .events import SessionEvents, SessionInfo
 from .refusal_log import RefusalLog
 from .render_pool import RenderPool, WorkerDied
 from .session_rendering import SessionRendering
 from .results import SessionResult
 from .session_state import EndReason, SessionLifecycle, State
-from .sinks import PreviewHub
+from .preview_hub import PreviewHub
 from .stall import STALL_WINDOW, StallMeter
 
 log = logging.getLogger(__name__)

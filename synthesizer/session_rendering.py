@@ -20,10 +20,10 @@ import time
 
 from protocol.reply import ANSWER_WITHIN_S
 
-from .engine import OutputSpec
+from .session_outputs import OutputSpec
 from .render_pool import WorkerDied, WorkerHandle
 from .results import SessionResult, merge_stats
-from .sinks import PreviewHub
+from .preview_hub import PreviewHub
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +46,7 @@ class SessionRendering:
         self._last: float | None = None
 
     async def open(self) -> None:
-        """Open the outputs on the worker; `engine.SessionFailed` / `WorkerDied` if they cannot be."""
+        """Open the outputs on the worker; `session_outputs.SessionFailed` / `WorkerDied` if they cannot be."""
         self._asked = time.perf_counter()
         try:
             await asyncio.wait_for(self.worker.open(self.sid, self.spec), OPEN_TIMEOUT)

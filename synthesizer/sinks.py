@@ -5,8 +5,8 @@ Every sink has ``write(index, frame, rendered)`` (the received `protocol.frame.F
 the `pipeline.RenderedFrame` drawn from it) and ``close()`` (idempotent;
 closing is what makes an MP4 playable, so sessions close in ``finally``).  Images are
 BGR (OpenCV's order; the session renders in that order directly).  Sinks run in the
-session's render worker.  The preview is different: `PreviewHub` keeps only the newest
-image of each live session for the preview page (it never queues: a slow viewer skips
+session's render worker.  The preview is different: `preview_hub.PreviewHub` keeps only the
+newest image of each live session for the preview page (it never queues: a slow viewer skips
 frames, the video never does).
 """
 
@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import functools
 import logging
-import threading
 from fractions import Fraction
 from pathlib import Path
 
@@ -26,12 +25,9 @@ from protocol.row_files import RowFile
 from protocol.vocabulary import EXPRESSIONS
 
 from .deformation import ANIMATED_FAPS
+from .session_outputs import SinkError
 
 log = logging.getLogger(__name__)
-
-
-class SinkError(RuntimeError):
-    """An output could not be opened or written."""
 
 
 class Mp4Sink:
@@ -212,51 +208,3 @@ def close_sinks(sinks: list, owner: str = "") -> None:
             sink.close()
         except Exception:
             log.exception("%s: closing %s failed", owner, type(sink).__name__)
-
-
-class PreviewHub:
-    """Newest frame per live session, shared between render threads and the preview server."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._frames: dict[str, tuple[int, np.ndarray | None]] = {}
-        self._listeners: list = []  # callables(session_id) run on every publish (thread-safe wakeups)
-
-    def open(self, session_id: str) -> None:
-        with self._lock:
-            self._frames[session_id] = (-1, None)
-
-    def close(self, session_id: str) -> None:
-        with self._lock:
-            self._frames.pop(session_id, None)
-        self._notify(session_id)
-
-    def publish(self, session_id: str, index: int, image: np.ndarray) -> None:
-        with self._lock:
-            if session_id not in self._frames:
-                return
-            self._frames[session_id] = (index, image)
-        self._notify(session_id)
-
-    def sessions(self) -> list[str]:
-        with self._lock:
-            return sorted(self._frames)
-
-    def newest(self, session_id: str) -> tuple[int, np.ndarray | None] | None:
-        """(frame index, BGR image) of the newest frame, (-1, None) before the first, None if gone."""
-        with self._lock:
-            return self._frames.get(session_id)
-
-    def add_listener(self, callback) -> None:
-        self._listeners.append(callback)
-
-    def remove_listener(self, callback) -> None:
-        if callback in self._listeners:
-            self._listeners.remove(callback)
-
-    def _notify(self, session_id: str) -> None:
-        for cb in list(self._listeners):
-            try:
-                cb(session_id)
-            except Exception:  # a dead listener must not break rendering
-                log.exception("preview listener failed")

@@ -29,8 +29,9 @@ import signal
 import threading
 from collections.abc import Callable
 
-from .engine import RenderEngine, SessionFailed
+from .engine import RenderEngine
 from .fair_queue import SessionQueue
+from .session_outputs import SessionFailed
 from .sinks import warm_up_video
 
 log = logging.getLogger(__name__)

@@ -188,7 +188,7 @@ def _bench_outputs(animator: FaceAnimator, parts: list[str], args) -> dict:
     """The figures of ``parts`` (replay, live, burst), in that order."""
     import tempfile
 
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
 
     fp, figures = default_fingerprint(), {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -79,7 +79,7 @@ class Sender(threading.Thread):
 def measure(page_count: int, fps: float, seconds: float, antialias: str, gl: str, out: Path) -> dict:
     from playwright.sync_api import sync_playwright
 
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
     from synthesizer.server import run_in_thread
     port, stop = run_in_thread(out / "sessions", port=0, width=96, height=72, idle_timeout=30, workers="thread",
                                web=("127.0.0.1", 0))
@@ -187,7 +187,8 @@ def exactness(count: int, gl: str, out: Path) -> dict:
 
     from protocol.frame import decode_frame
     from synthesizer.gltf_export import parts
-    from synthesizer.pipeline import FaceAnimator, default_fingerprint
+    from synthesizer.default_model import default_fingerprint
+    from synthesizer.pipeline import FaceAnimator
     from synthesizer.server import run_in_thread
     animator = FaceAnimator()
     height = float(np.ptp(animator.face.vertices[animator.face.face_vertices], axis=0).max())

@@ -11,7 +11,7 @@ from lab.session_client import open_session, send_paced
 
 
 def test_a_served_session_is_rendered_counted_and_the_group_is_gone_after_stop(tmp_path):
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
 
     server = ServeProcess.start(tmp_path, "--render-workers", "1", size="96x72")
     try:

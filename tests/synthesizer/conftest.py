@@ -7,7 +7,7 @@ import pytest
 
 @pytest.fixture(scope="session")
 def fingerprint() -> bytes:
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
     return default_fingerprint()
 
 

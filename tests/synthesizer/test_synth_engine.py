@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from protocol.frame import decode_frame
-from synthesizer.engine import OutputSpec, RenderEngine, SessionFailed
+from synthesizer.engine import RenderEngine
+from synthesizer.session_outputs import OutputSpec, SessionFailed
 from synthesizer.pipeline import FrameRenderer
 from synthesizer.renderer import _gl_call
 from synthesizer.writer import SinkWriter

@@ -15,7 +15,8 @@ import pytest
 from protocol.pose_convention import rotation_matrix
 from synthesizer.deformation import rotate_head
 from synthesizer.gltf_export import build_glb, parts, read_description
-from synthesizer.pipeline import FaceAnimator, default_fingerprint
+from synthesizer.default_model import default_fingerprint
+from synthesizer.pipeline import FaceAnimator
 from synthesizer.web.files import WEB_DIR
 
 VALIDATOR = WEB_DIR / "node_modules" / "gltf-validator"

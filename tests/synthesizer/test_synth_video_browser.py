@@ -30,7 +30,7 @@ def _replayed_video(folder: Path) -> Path:
     from protocol.frame import encode_frame
     from protocol.header import SessionHeader
     from protocol.recording import RecordingWriter
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
     from synthesizer.replay import render_recording
 
     rng = np.random.default_rng(5)

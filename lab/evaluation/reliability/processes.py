@@ -19,7 +19,7 @@ def start_server(out: Path, *flags: str, **options) -> ServeProcess:
 
 
 def fingerprint() -> bytes:
-    from synthesizer.pipeline import default_fingerprint
+    from synthesizer.default_model import default_fingerprint
     return default_fingerprint()
 
 
