@@ -31,14 +31,13 @@ import logging
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from .pipeline import FaceAnimator, FrameRenderer, PosedFrame, RenderedFrame
 from .session_outputs import OutputSpec, SessionFailed
-from .stage_timer import StageTimer
 from .sinks import close_sinks, open_sinks
+from .stage_timer import StageTimer
 from .writer import SinkWriter
 
 # Called on the writer thread once a frame's sinks have written it: (the frame drawn, None or why not;

@@ -39,6 +39,7 @@ from .level_pose import LevelPoser
 from .renderer import NormalEstimator, Renderer
 from .stage_timer import StageTimer
 
+
 @functools.lru_cache(maxsize=1)
 def default_rig() -> FaceRig:
     return FaceRig(default_face_model())
