@@ -15,10 +15,13 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from protocol.asset_dir import PROJECT_ROOT
+
+GONE_WITHIN_S = 5.0  # s: how long `stop` waits for the killed group to be gone
 
 
 @dataclass
@@ -89,7 +92,9 @@ class ServeProcess:
 
     def stop(self, sig: int = signal.SIGTERM, timeout: float = 60.0) -> int | None:
         """Signal it (SIGTERM as a service manager does, SIGINT as Ctrl-C), wait up to ``timeout``,
-        then kill it; whatever is left of its group is killed too.  Its exit code."""
+        then kill it; whatever is left of its group is killed too, and waited for (a process
+        outliving the server by a moment, the render workers' fork server, is gone on return).
+        Its exit code."""
         if self.proc.poll() is None:
             self.proc.send_signal(sig)
             try:
@@ -98,7 +103,14 @@ class ServeProcess:
                 self.proc.kill()
                 self.proc.wait(10)
         kill_group(self.proc.pid)
+        _wait_gone(self.proc.pid, GONE_WITHIN_S)
         return self.proc.returncode
+
+
+def _wait_gone(pgid: int, timeout: float) -> None:
+    deadline = time.monotonic() + timeout
+    while processes_in_group(pgid) and time.monotonic() < deadline:
+        time.sleep(0.01)
 
 
 def _readline(proc: subprocess.Popen, timeout: float) -> str | None:

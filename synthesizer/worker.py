@@ -120,7 +120,7 @@ def _frame(engine: RenderEngine, sid: str, index: int, frame, answer: Callable[[
 
 
 def process_main(conn, engine_args: tuple) -> None:
-    """Entry point of a render worker process (spawned by the server; ``conn`` its pipe end)."""
+    """Entry point of a render worker process (forked by the server's fork server; ``conn`` its pipe end)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
