@@ -103,14 +103,16 @@ class ServeProcess:
                 self.proc.kill()
                 self.proc.wait(10)
         kill_group(self.proc.pid)
-        _wait_gone(self.proc.pid, GONE_WITHIN_S)
+        wait_gone(self.proc.pid, GONE_WITHIN_S)
         return self.proc.returncode
 
 
-def _wait_gone(pgid: int, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while processes_in_group(pgid) and time.monotonic() < deadline:
+def wait_gone(pgid: int, timeout: float) -> float:
+    """Wait up to ``timeout`` s for every process of the group to be gone; the seconds waited."""
+    t0 = time.monotonic()
+    while processes_in_group(pgid) and time.monotonic() - t0 < timeout:
         time.sleep(0.01)
+    return time.monotonic() - t0
 
 
 def _readline(proc: subprocess.Popen, timeout: float) -> str | None:

@@ -1,8 +1,9 @@
 """The two special functions the model needs at run time, from numpy and the standard library.
 
-Why not scipy.special: importing it costs about 0.3 s and 26 MB of memory in every process that
-loads the model — the analyzer, the synthesizer and each of its render workers — for two
-functions that numpy and `math` give exactly (scipy stays for the lab's fitting).
+Why not scipy.special: importing it costs about 0.3 s and 26 MB of memory in a process that
+loads the model and nothing else of scipy's — the analyzer, the synthesizer's server process —
+for two functions that numpy and `math` give exactly (scipy stays for the render workers'
+sparse deformation and the lab's fitting).
 """
 
 from __future__ import annotations

@@ -23,7 +23,7 @@ from pathlib import Path
 
 from protocol.reply import Accept
 
-from lab.serve_process import ServeProcess, csv_rows, processes_in_group
+from lab.serve_process import ServeProcess, csv_rows, processes_in_group, wait_gone
 from lab.session_client import open_session, send_paced
 
 from .processes import (
@@ -128,12 +128,10 @@ def _stop_mid_session(server: ServeProcess, sessions: Path, mode: str, fp: bytes
             os.killpg(server.proc.pid, signal.SIGTERM)
         server.proc.wait(60)
         stop.set()
-        t0 = time.monotonic()  # the workers close their videos, then exit: give them LINGER_S
-        while processes_in_group(server.proc.pid) and time.monotonic() - t0 < LINGER_S:
-            time.sleep(0.1)
+        waited = wait_gone(server.proc.pid, LINGER_S)  # the workers close their videos, then exit
         result["render_processes_before"] = len(children)
         result["left_running"] = len(processes_in_group(server.proc.pid))
-        result["gone_after_s"] = round(time.monotonic() - t0, 1)
+        result["gone_after_s"] = round(waited, 1)
     sock.close()
     video, csv = session_files(sessions)
     result["frames_rendered"] = csv_rows(csv)
