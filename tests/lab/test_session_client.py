@@ -130,13 +130,18 @@ def test_send_paced_stops_when_told():
     listener.start()
     sock, _ = open_session(listener.port, bytes(32), "paced")
     stop = threading.Event()
-    threading.Timer(0.3, stop.set).start()
+
+    def told_after_the_second(i: int) -> None:  # told at once, not by a timer racing the schedule
+        if i == 1:
+            stop.set()
+
     t0 = time.monotonic()
-    sent = send_paced(sock, _frame, 10, fps=5.0, stop=stop)  # one frame each 0.2 s: told during the second wait
+    sent = send_paced(sock, _frame, 10, fps=5.0, stop=stop, on_sent=told_after_the_second)  # a frame each 0.2 s
     elapsed = time.monotonic() - t0
     sock.close()
     listener.join(10)
-    assert sent == 2 and listener.data == _frame(0) + _frame(1) and elapsed < 0.6
+    assert sent == 2 and listener.data == _frame(0) + _frame(1)
+    assert 0.4 - 0.01 <= elapsed < 0.4 + 1.0  # seen when the third frame fell due, not before
 
 
 def test_send_paced_counts_what_left_when_the_peer_vanishes():
