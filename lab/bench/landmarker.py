@@ -76,13 +76,20 @@ def time_calls(images: list, options: dict, fps: float, executor: bool = False) 
 
 
 def time_prepare(frames: list[np.ndarray]) -> tuple[float, list]:
-    """Median CPU ms of `FaceTracker.prepare` per frame, and the prepared images."""
+    """Median CPU ms of `FaceTracker.prepare` per frame, and the prepared images.
+
+    Timed with each image dropped before the next is made, as the analyzer's decode thread holds
+    only a few at a time (`analyzer.capture.Prefetcher`) and so reuses their memory.  Timed while
+    they are all kept, each lands on fresh pages and costs 4-5x as much (page faults: 1.06 against
+    0.23 ms at 640x360, 3.3 against 0.7 ms at 1280x720, measured here), which is the bench's list,
+    not the analyzer."""
     with FaceTracker(video=True, blendshapes=False, transform=False) as tracker:
-        images, cpu = [], []
+        cpu = []
         for f in frames:
             c0 = time.process_time()
-            images.append(tracker.prepare(f))
+            tracker.prepare(f)
             cpu.append((time.process_time() - c0) * 1000.0)
+        images = [tracker.prepare(f) for f in frames]  # the landmarker's inputs, untimed
     return statistics.median(cpu), images
 
 
