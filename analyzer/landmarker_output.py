@@ -31,6 +31,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from analyzer.landmarker_import import landmarker_modules
+
 log = logging.getLogger(__name__)
 
 
@@ -94,11 +96,9 @@ class CResultReader:
     def of(cls, landmarker, video: bool) -> CResultReader | None:
         """A reader for `landmarker`, or None when mediapipe's ctypes layer is not the expected one."""
         try:
-            from mediapipe.tasks.python.components.containers import category_c, landmark_c
-            from mediapipe.tasks.python.core.mediapipe_c_utils import handle_status
-            from mediapipe.tasks.python.vision import face_landmarker
-
-            result_type = face_landmarker.MpFaceLandmarkerResultC
+            mp = landmarker_modules()
+            handle_status = mp.c_utils.handle_status
+            result_type = mp.face_landmarker.MpFaceLandmarkerResultC
             landmarker._handle  # noqa: B018 - read at each call; absent in another wrapper
             lib = landmarker._lib._lib
             for name in ("MpFaceLandmarkerDetectForVideo", "MpFaceLandmarkerDetectImage"):
@@ -109,8 +109,8 @@ class CResultReader:
                     "facial_transformation_matrixes", "facial_transformation_matrixes_count"} <= fields:
                 raise AttributeError("MpFaceLandmarkerResultC has other fields")
             return cls(landmarker, video, result_type,
-                       _float_fields(landmark_c.MpNormalizedLandmarkC, ("x", "y", "z")),
-                       _float_fields(category_c.MpCategoryC, ("score",)), handle_status)
+                       _float_fields(mp.landmark_c.MpNormalizedLandmarkC, ("x", "y", "z")),
+                       _float_fields(mp.category_c.MpCategoryC, ("score",)), handle_status)
         except (ImportError, AttributeError) as exc:
             log.debug("reading the landmarker's public result (%s)", exc)
             return None
