@@ -351,8 +351,8 @@ def _run(args) -> int:
         _print_summary(f"replay {args.recording} -> {args.out}", stats)
         if stats["truncated_bytes"]:
             print(f"  {stats['truncated_bytes']} trailing bytes of an incomplete frame ignored")
-        if stats["error"]:
-            print(f"  stopped at bad bytes: {stats['error']}")
+        if stats["error"]:  # bad bytes in the recording, or an output that could not be written
+            print(f"synthesizer replay: {stats['error']} (the video holds the frames before)", file=sys.stderr)
         _write_stats(args.stats_json, stats)
         return 0 if not stats["error"] else 1
     if args.command == "inspect":

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .pipeline import FaceAnimator, FrameRenderer, PosedFrame, RenderedFrame
-from .session_outputs import OutputSpec, SessionFailed
+from .session_outputs import OutputSpec, SessionFailed, SinkError
 from .sinks import close_sinks, open_sinks
 from .stage_timer import StageTimer
 from .writer import SinkWriter
@@ -187,7 +187,9 @@ class RenderEngine:
                 for sink in served.sinks:
                     sink.write(job.index, job.frame, rendered)
             except Exception as exc:  # the session's outputs failed (a full disk): close them now
-                self._fail(job.sid, served, f"{type(exc).__name__}: {exc}", job.index)
+                # a SinkError says it for the user already: "cannot write x.mp4: No space left on device"
+                reason = str(exc) if isinstance(exc, SinkError) else f"{type(exc).__name__}: {exc}"
+                self._fail(job.sid, served, reason, job.index)
                 self._close_sinks(job.sid, served)
             else:
                 t1 = time.perf_counter()

@@ -90,11 +90,9 @@ class _Replay:
         except RemoteProtocolError as exc:
             if self.engine is None:
                 raise ReplayError(f"{self.path}: not a ninebyte recording: {exc}") from None
-            self.error = str(exc)
-            log.warning("%s: stopped at bad bytes after %d frames: %s", self.path, self.result.frames, exc)
+            self.error = f"stopped at bad bytes: {exc}"  # exc names the recording and the offset
         except SessionFailed as exc:  # an output failed mid-way (e.g. the disk is full)
             self.error = f"writing the outputs failed: {exc}"
-            log.error("%s: %s", self.path, self.error)
         finally:
             if self.engine is not None:
                 self._close()
@@ -110,7 +108,6 @@ class _Replay:
         merge_stats(self.result, stats)
         if stats.get("failure") and self.error is None:
             self.error = f"writing the outputs failed: {stats['failure']}"
-            log.error("%s: %s", self.path, self.error)
 
     def _open(self, fps: float, width: int, height: int, antialias: str, animator) -> None:
         self.header_fps = fps

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -106,6 +107,34 @@ def test_cli_bad_input_is_one_line_without_a_traceback(tmp_path):
     assert "replay failed" in done.stderr and "no such recording" in done.stderr
     done = _cli("replay", "x.nb", "--out", "y.mp4", "--size", "big")
     assert done.returncode == 2 and "640x480" in done.stderr and "Traceback" not in done.stderr
+
+
+_LOG_LINE = re.compile(r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d+ [A-Z]+ ")
+
+
+def _said(stderr: str) -> list[str]:
+    """stderr less its log lines: what the command itself told the user."""
+    return [line for line in stderr.splitlines() if line.strip() and not _LOG_LINE.match(line)]
+
+
+def test_cli_bad_bytes_mid_recording_are_one_line_and_the_video_keeps_the_frames_before(recording, tmp_path):
+    data = bytearray(recording.read_bytes())
+    data[len(data) - 8 * 9 + 3 * 9] = 200  # frame 3's probabilities no longer sum to 255
+    recording.write_bytes(bytes(data))
+    done = _cli("replay", str(recording), "--out", str(tmp_path / "bad.mp4"), "--size", "160x120")
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    said = _said(done.stderr)
+    assert len(said) == 1 and "stopped at bad bytes" in said[0] and str(recording) in said[0], done.stderr
+    assert video_frame_count(tmp_path / "bad.mp4") == 3
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="no /dev/full to stand for a full disk")
+def test_cli_a_full_disk_is_one_line_naming_the_output_not_bad_bytes(recording, tmp_path):
+    done = _cli("replay", str(recording), "--out", "/dev/full", "--size", "160x120")
+    assert done.returncode == 1 and "Traceback" not in done.stderr
+    said = _said(done.stderr)
+    assert len(said) == 1 and "cannot write /dev/full: No space left on device" in said[0], done.stderr
+    assert "bad bytes" not in done.stderr + done.stdout and "SinkError" not in said[0]
 
 
 def test_inspect_writes_the_pictures(tmp_path):

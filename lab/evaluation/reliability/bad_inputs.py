@@ -24,6 +24,7 @@ from protocol.frame import encode_frame
 from protocol.header import SessionHeader
 
 _LOG_LINE = re.compile(r"^\d{4}-\d\d-\d\d[ T]\d\d:\d\d:\d\d")
+FULL_DISK = "/dev/full"  # a file whose every write fails with ENOSPC, as on a full disk
 
 
 @dataclass(frozen=True)
@@ -118,7 +119,7 @@ def _files(work: Path) -> dict[str, Path]:
          "cut": work / "cut.mp4", "huge": huge_png(work / "huge.png"), "broken_png": work / "broken.png",
          "no_images": work / "no_images", "garbage_nb": work / "garbage.nb", "cut_nb": work / "cut.nb",
          "bad_frame_nb": work / "bad_frame.nb", "existing": work / "existing.nb", "a_file": work / "a_file",
-         "short_token": work / "short.token"}
+         "short_token": work / "short.token", "good_nb": work / "good.nb"}
     f["text"].write_text("this is not a video\n" * 50)
     f["empty"].write_bytes(b"")
     f["cut"].write_bytes(asset_path("single_face.mp4").read_bytes()[:20000])
@@ -135,6 +136,7 @@ def _files(work: Path) -> dict[str, Path]:
     f["cut_nb"].write_bytes(header[:30])
     good = encode_frame([1, 0, 0, 0, 0, 0], 0, 0, 0)
     f["bad_frame_nb"].write_bytes(header + good * 5 + b"\x01" * 9 + good)
+    f["good_nb"].write_bytes(header + good * 10)
     f["existing"].write_bytes(b"")
     f["a_file"].write_text("")
     f["short_token"].write_text("abc\n")
@@ -188,7 +190,22 @@ def cases(work: Path) -> list[Case]:
         Case("replay: random bytes", (*s, "replay", str(f["garbage_nb"]), "--out", str(work / "r.mp4"))),
         Case("replay: recording cut inside its header", (*s, "replay", str(f["cut_nb"]), "--out", str(work / "r.mp4"))),
         Case("replay: --out under a plain file", (*s, "replay", str(f["bad_frame_nb"]), "--out", str(f["a_file"] / "r.mp4"))),
+        Case("replay: bad bytes after frame 5", (*s, "replay", str(f["bad_frame_nb"]), "--out", str(work / "b.mp4"))),
         Case("inspect: --out under a plain file", (*s, "inspect", "--out", str(f["a_file"] / "pics"))),
+        *_full_disk_cases(f["good_nb"], clip),
+    ]
+
+
+def _full_disk_cases(recording: Path, clip: str) -> list[Case]:
+    """Each output written to a full disk (`FULL_DISK`; none where the system has no such file)."""
+    if not Path(FULL_DISK).exists():
+        return []
+    return [
+        Case("analyzer: --record to a full disk (/dev/full)", ("analyzer", clip, "--record", FULL_DISK, "--max-frames", "5")),
+        Case("analyzer: --csv to a full disk (/dev/full)", ("analyzer", clip, "--csv", FULL_DISK, "--max-frames", "5")),
+        Case("replay: --out to a full disk (/dev/full)", ("synthesizer", "replay", str(recording), "--out", FULL_DISK)),
+        Case("replay: --csv to a full disk (/dev/full)", ("synthesizer", "replay", str(recording), "--out",
+                                                          str(recording.with_suffix(".mp4")), "--csv", FULL_DISK)),
     ]
 
 
