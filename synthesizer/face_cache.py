@@ -50,7 +50,7 @@ def cached_or_built(cache_dir: Path = CACHE_DIR, canonical: CanonicalFace | None
         return load_face(path)
     except FileNotFoundError:
         pass
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+    except (OSError, EOFError, ValueError, TypeError, KeyError, zipfile.BadZipFile) as exc:  # damaged
         log.warning("%s: unreadable (%s); building the face again", path, exc)
     from .face_build import build_face_model  # only now: its imports are what the cache saves
 
