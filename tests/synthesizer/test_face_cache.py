@@ -54,10 +54,27 @@ def test_the_first_call_builds_and_writes_the_next_reads(built, tmp_path, monkey
     _assert_same_face(cached_or_built(tmp_path), built)
 
 
-def test_a_damaged_file_is_built_again_and_rewritten(built, tmp_path):
+def _cut(data: bytes) -> bytes:
+    return data[:1000]
+
+
+def _flipped(data: bytes) -> bytes:
+    rng = np.random.default_rng(0)
+    damaged = np.frombuffer(data, np.uint8).copy()
+    where = rng.integers(0, len(damaged), 20)
+    damaged[where] ^= 0xFF
+    return damaged.tobytes()
+
+
+def _junk_after_a_cut(data: bytes) -> bytes:
+    return data[:len(data) // 2] + bytes(range(100))
+
+
+@pytest.mark.parametrize("damage", [_cut, _flipped, _junk_after_a_cut])
+def test_a_damaged_file_is_built_again_and_rewritten(built, tmp_path, damage):
     cached_or_built(tmp_path)
     (path,) = tmp_path.glob("face-*.npz")
-    path.write_bytes(path.read_bytes()[:1000])
+    path.write_bytes(damage(path.read_bytes()))
     _assert_same_face(cached_or_built(tmp_path), built)
     _assert_same_face(load_face(path), built)
 
