@@ -38,7 +38,7 @@ class WorkerDied(RuntimeError):
     """The render worker serving this session died."""
 
 
-WORKER_MODULE = "synthesizer.worker"  # what the fork server imports before it forks a worker
+WORKER_MODULE = "synthesizer.render_preload"  # what the fork server imports before it forks a worker
 
 
 def _worker_process(conn, engine_args: tuple) -> None:
@@ -106,10 +106,10 @@ class WorkerHandle:
         self.alive = True
 
     def _start_process(self) -> None:
-        # Forked from multiprocessing's fork server, which imports the renderer once and never draws:
-        # never a fork of this process (its threads) nor of one holding GL.  The workers share the
-        # pages of that import (8 live sessions: 351 MB against 400 with a fresh interpreter each),
-        # and a replacement for a crashed worker starts in milliseconds, not an import's second.  A
+        # Forked from multiprocessing's fork server, which imports the renderer and loads the face once
+        # (`render_preload`) and never draws: never a fork of this process (its threads) nor of one
+        # holding GL.  The workers share the pages of that import (8 live sessions: 351 MB against 400
+        # with a fresh interpreter each), and a replacement for a crashed worker starts in milliseconds, not an import's second.  A
         # worker's environment is the server's when the first worker started (the workers read none).
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload([WORKER_MODULE])
