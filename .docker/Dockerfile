@@ -26,5 +26,8 @@ COPY analyzer analyzer
 COPY synthesizer synthesizer
 COPY lab lab
 RUN make runtime-venv PYTHON=python3 && .venv/bin/python -m lab.assets fetch face_landmarker.task
+# The synthesizer's face, built once into .cache/ (synthesizer/face_cache.py): every container starts
+# with it, and no render worker imports the build's libraries.
+RUN .venv/bin/python -c "from synthesizer.face_model import default_face_model; default_face_model()"
 COPY --from=web-deps /web/node_modules synthesizer/web/node_modules
 ENV PATH=/app/.venv/bin:$PATH PYTHONUNBUFFERED=1

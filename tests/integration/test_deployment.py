@@ -176,3 +176,17 @@ def test_the_image_carries_the_viewer_page_s_npm_packages():
     assert lockfile == [npm_dir] and source == PurePosixPath(npm_dir, "node_modules")
     assert "--omit=dev" in args  # the tests' glTF validator is not the server's
     assert "**/node_modules" in (ROOT / ".dockerignore").read_text().split()
+
+
+def test_the_image_carries_the_built_face():
+    """The image builds the synthesizer's face into its cache once the code and the tracker's bundle are in,
+    so a container's render workers read it (synthesizer.face_cache) instead of building it at each start;
+    a developer's own cache stays out of the build context."""
+    stages = dockerfile_stages((ROOT / ".docker" / "Dockerfile").read_text())
+    *_, final = stages.values()
+    steps = [" ".join(args) for op, args, wd in final]
+    code = max(i for i, (op, args, wd) in enumerate(final) if op == "COPY" and args[-1] in ("synthesizer", "protocol"))
+    fetch = next(i for i, step in enumerate(steps) if "lab.assets fetch face_landmarker.task" in step)
+    build = [i for i, (op, args, wd) in enumerate(final) if op == "RUN" and "default_face_model()" in " ".join(args)]
+    assert build and build[0] > max(code, fetch)
+    assert ".cache" in (ROOT / ".dockerignore").read_text().split()
