@@ -25,15 +25,18 @@ one), and the tracker then reads the public result with `from_result` - the same
 from __future__ import annotations
 
 import ctypes
+import importlib
 import logging
 import threading
 from typing import NamedTuple
 
 import numpy as np
 
-from analyzer.landmarker_import import landmarker_modules
-
 log = logging.getLogger(__name__)
+
+# The wrapper's ctypes layer this reads (under mediapipe.tasks.python; mediapipe 1.2.3's layout).
+_C_LAYER = ("components.containers.category_c", "components.containers.landmark_c", "core.mediapipe_c_utils",
+            "vision.face_landmarker")
 
 
 class LandmarkerOutput(NamedTuple):
@@ -96,9 +99,12 @@ class CResultReader:
     def of(cls, landmarker, video: bool) -> CResultReader | None:
         """A reader for `landmarker`, or None when mediapipe's ctypes layer is not the expected one."""
         try:
-            mp = landmarker_modules()
-            handle_status = mp.c_utils.handle_status
-            result_type = mp.face_landmarker.MpFaceLandmarkerResultC
+            # By full name, touching no package: `analyzer.landmarker_import` imported them without
+            # running mediapipe's package __init__ modules, and reading a package's attribute would.
+            modules = [importlib.import_module(f"mediapipe.tasks.python.{name}") for name in _C_LAYER]
+            category_c, landmark_c, c_utils, face_landmarker = modules
+            handle_status = c_utils.handle_status
+            result_type = face_landmarker.MpFaceLandmarkerResultC
             landmarker._handle  # noqa: B018 - read at each call; absent in another wrapper
             lib = landmarker._lib._lib
             for name in ("MpFaceLandmarkerDetectForVideo", "MpFaceLandmarkerDetectImage"):
@@ -109,8 +115,8 @@ class CResultReader:
                     "facial_transformation_matrixes", "facial_transformation_matrixes_count"} <= fields:
                 raise AttributeError("MpFaceLandmarkerResultC has other fields")
             return cls(landmarker, video, result_type,
-                       _float_fields(mp.landmark_c.MpNormalizedLandmarkC, ("x", "y", "z")),
-                       _float_fields(mp.category_c.MpCategoryC, ("score",)), handle_status)
+                       _float_fields(landmark_c.MpNormalizedLandmarkC, ("x", "y", "z")),
+                       _float_fields(category_c.MpCategoryC, ("score",)), handle_status)
         except (ImportError, AttributeError) as exc:
             log.debug("reading the landmarker's public result (%s)", exc)
             return None

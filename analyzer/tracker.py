@@ -22,7 +22,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from analyzer.landmarker_import import landmarker_modules
+from analyzer.landmarker_import import landmarker_api
 from analyzer.landmarker_output import CResultReader, LandmarkerOutput, from_result
 from analyzer.tight_crops import with_border, without_border
 
@@ -145,17 +145,16 @@ class FaceTracker:
                  min_tracking_confidence: float = 0.5):
         # Quieten the C++ side's start-up chatter unless the user asked for it.
         os.environ.setdefault("GLOG_minloglevel", "2")
-        mp = landmarker_modules()
+        mp = landmarker_api()
         if model_path is None:
             from protocol.asset_dir import asset_path
 
             model_path = asset_path("face_landmarker.task")
-        self._mp_image = mp.image.Image
-        self._srgb = mp.image.ImageFormat.SRGB
-        modes = mp.running_mode.VisionTaskRunningMode
-        options = mp.face_landmarker.FaceLandmarkerOptions(
-            base_options=mp.base_options.BaseOptions(model_asset_path=str(model_path)),
-            running_mode=modes.VIDEO if video else modes.IMAGE,
+        self._mp_image = mp.Image
+        self._srgb = mp.ImageFormat.SRGB
+        options = mp.FaceLandmarkerOptions(
+            base_options=mp.BaseOptions(model_asset_path=str(model_path)),
+            running_mode=mp.RunningMode.VIDEO if video else mp.RunningMode.IMAGE,
             num_faces=1,
             min_face_detection_confidence=min_detection_confidence,
             min_face_presence_confidence=min_presence_confidence,
@@ -167,7 +166,7 @@ class FaceTracker:
         # Quiet unless the analyzer logs at DEBUG: the native lines say nothing a user acts on.
         self._silence = not logging.getLogger("analyzer").isEnabledFor(logging.DEBUG)
         with _native_stderr_silenced(self._silence):
-            self.landmarker = mp.face_landmarker.FaceLandmarker.create_from_options(options)
+            self.landmarker = mp.FaceLandmarker.create_from_options(options)
         self._reader = CResultReader.of(self.landmarker, video)
         self._last_ms = -1
         self._first = True
