@@ -5,7 +5,7 @@ ships: the audio tasks with sounddevice, the text tasks, the drawing utilities w
 matplotlib.pyplot.  Measured here: ``import mediapipe`` 0.71 s (``python -X importtime``: pyplot
 0.41 s, the audio tasks 0.19 s), the landmarker's own modules 0.11 s; the analyzer from start to
 exit on a one-frame clip 1.17-1.39 s -> 0.64-0.96 s, its peak memory 189 -> 157 MB (README,
-Performance (analyzer)).  MediaPipe has no lighter entry point, so `landmarker_modules` makes one (`landmarker_api`):
+Performance (analyzer)).  MediaPipe has no lighter entry point, so `landmarker_api` makes one:
 
 1. the packages above the landmarker's modules (`SKIPPED_PACKAGES`) are put in ``sys.modules``
    without running their ``__init__`` (a package is found by its ``__path__``, which its spec
