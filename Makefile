@@ -74,6 +74,7 @@ bench: setup
 	$(PY) -m lab.bench.model
 	$(PY) -m lab.bench.analyzer
 	$(PY) -m lab.bench.landmarker
+	$(PY) -m lab.bench.measure
 	$(PY) -m lab.bench.synthesizer
 	$(PY) -m lab.bench.web_viewers --tabs 8
 	$(PY) -m lab.bench.broker

@@ -293,7 +293,7 @@ def analyze_frames(source: Source | str, *, expression_filter=None, neutral: Neu
                 for frame, det, track_ms in tracked:
                     yield m.measure(frame, det, fixed, track_ms)
             else:
-                yield from _against_first_faces(tracked, NeutralCollector(neutral_frames), m)
+                yield from against_first_faces(tracked, NeutralCollector(neutral_frames), m)
     finally:
         if own:
             src.close()
@@ -308,7 +308,7 @@ def _neutral_kind(spec: NeutralFace | str | None) -> str:
     return spec if spec in (FIRST_FRAMES, GENERIC) else "file"
 
 
-def _against_first_faces(tracked, collector: NeutralCollector, m: FrameMeasurer) -> Iterator[FrameResult]:
+def against_first_faces(tracked, collector: NeutralCollector, m: FrameMeasurer) -> Iterator[FrameResult]:
     """Measure against the neutral of the first faces.  Frames before the first face go out
     at once (nothing to measure); from the first face on they are held until the collector
     is ready (or the source ends), then measured in order against that neutral."""

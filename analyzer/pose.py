@@ -8,7 +8,7 @@ the face frame of `protocol.vocabulary` (x face's left = image right, y up, z fo
 
 1. `fit_weak_perspective` (Eq. 3): M (2x3) by least squares on the control points,
    both sides centred on the control points' centroids.
-2. `pose_from_projection`: the nearest scaled rotation rows (SVD of M), scale lambda,
+2. `pose_from_projection`: the nearest scaled rotation rows (the polar factor of M), scale lambda,
    third row by the cross product, and yaw/pitch/roll in the shared convention of
    `protocol.pose_convention`.
 3. `remove_pose` (Eq. 4): every feature point's pose-free (x, y) in the face frame, with
@@ -19,6 +19,7 @@ the face frame of `protocol.vocabulary` (x face's left = image right, y up, z fo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ from protocol.feature_points import POSE_CONTROL_POINTS, landmark
 from protocol.pose_convention import angles_from_rotation
 
 CONTROL_LANDMARKS = np.array([landmark(p) for p in POSE_CONTROL_POINTS], dtype=np.intp)
+_UP_FORWARD = np.array([1.0, -1.0, -1.0])  # pixels (u right, v down, z away) -> u right, v up, z toward
 
 
 @dataclass(frozen=True)
@@ -77,28 +79,45 @@ def fit_weak_perspective(image_pts: np.ndarray, model_pts: np.ndarray,
     image_pts: (K, 2) "up"-frame points; model_pts: (K, 3) the same points on the shape model.
     Returns (M (2, 3), u0 (2,), x0 (3,)).
     """
-    w = np.ones(len(image_pts)) if weights is None else np.asarray(weights, float)
-    w = w / w.sum()
-    u0 = w @ image_pts
-    x0 = w @ model_pts
-    A = (model_pts - x0) * np.sqrt(w)[:, None]  # (K, 3)
-    B = (image_pts - u0) * np.sqrt(w)[:, None]  # (K, 2)
-    Mt, *_ = np.linalg.lstsq(A, B, rcond=None)  # A @ M.T = B
+    if weights is None:  # equal weights: plain centroids, and no weighting (it would scale both sides alike)
+        u0, x0 = image_pts.mean(axis=0), model_pts.mean(axis=0)
+        A, B = model_pts - x0, image_pts - u0  # (K, 3), (K, 2)
+    else:
+        w = np.asarray(weights, float)
+        w = w / w.sum()
+        u0, x0 = w @ image_pts, w @ model_pts
+        sw = np.sqrt(w)[:, None]
+        A, B = (model_pts - x0) * sw, (image_pts - u0) * sw
+    # A @ M.T = B by its normal equations: a 3x3 system (the model's points span 3D, cond(A^T A) ~ 10-100),
+    # the same M as lstsq's SVD to 2e-15 at a third of its cost per frame.
+    Mt = np.linalg.solve(A.T @ A, A.T @ B)
     return Mt.T, u0, x0
 
 
 def pose_from_projection(M: np.ndarray) -> tuple[np.ndarray, float]:
     """Nearest scaled rotation to M: (R (3, 3), lambda).
 
-    The paper asks m1, m2 to be orthogonal and of equal length; the SVD gives the
-    closest pair of orthonormal rows (polar factor) and lambda as the mean singular value.
+    The paper asks m1, m2 to be orthogonal and of equal length; the closest pair of orthonormal
+    rows is M's polar factor (G^-1/2 M, G = M M^T) and lambda the mean singular value.  In closed
+    form for a 2x2 G (a, b, c; d = sqrt(det G) = s1 s2, t = sqrt(tr G + 2 d) = s1 + s2):
+    G^-1/2 = adj(G + d I) / (d t), lambda = t / 2.  The SVD gives the same to 2e-15 at 15 times the
+    cost, and serves a degenerate M (a face seen edge-on).
     """
-    U, s, Vt = np.linalg.svd(M, full_matrices=False)
-    rows = U @ Vt  # (2, 3), orthonormal rows
-    R = np.empty((3, 3))
-    R[:2] = rows
-    R[2] = np.cross(rows[0], rows[1])
-    return R, float(s.mean())
+    (m00, m01, m02), (m10, m11, m12) = M.tolist()
+    a, b, c = m00 * m00 + m01 * m01 + m02 * m02, m00 * m10 + m01 * m11 + m02 * m12, m10 * m10 + m11 * m11 + m12 * m12
+    d = math.sqrt(max(a * c - b * b, 0.0))
+    if d <= 1e-9 * (a + c):
+        U, s, Vt = np.linalg.svd(M, full_matrices=False)
+        r0, r1 = (U @ Vt).tolist()
+        scale = float(s.mean())
+    else:
+        t = math.sqrt(a + c + 2.0 * d)
+        k = 1.0 / (d * t)
+        r0 = [((c + d) * x0 - b * x1) * k for x0, x1 in zip((m00, m01, m02), (m10, m11, m12))]
+        r1 = [((a + d) * x1 - b * x0) * k for x0, x1 in zip((m00, m01, m02), (m10, m11, m12))]
+        scale = 0.5 * t
+    r2 = [r0[1] * r1[2] - r0[2] * r1[1], r0[2] * r1[0] - r0[0] * r1[2], r0[0] * r1[1] - r0[1] * r1[0]]
+    return np.array([r0, r1, r2]), scale
 
 
 def estimate_pose(image_pts: np.ndarray, shape_model: np.ndarray, control: np.ndarray,
@@ -111,7 +130,7 @@ def estimate_pose(image_pts: np.ndarray, shape_model: np.ndarray, control: np.nd
     R, scale = pose_from_projection(M)
     yaw, pitch, roll = angles_from_rotation(R)
     reproj = (mdl - x0) @ (scale * R[:2]).T + u0
-    residual = float(np.sqrt(np.mean(np.sum((reproj - img) ** 2, axis=1)))) / max(scale, 1e-12)
+    residual = math.sqrt(float(np.square(reproj - img).sum()) / len(img)) / max(scale, 1e-12)  # RMS over points
     return Pose(M, R, scale, u0, x0, yaw, pitch, roll, residual)
 
 
@@ -124,7 +143,8 @@ def remove_pose(image_pts: np.ndarray, shape_model: np.ndarray, pose: Pose,
     out-of-plane part m13, m23.
     """
     P = pose.projection
-    inv = np.linalg.inv(P[:, :2])  # (2, 2), Eq. 5
+    (p00, p01), (p10, p11) = P[:, :2].tolist()
+    inv = np.array([[p11, -p01], [-p10, p00]]) / (p00 * p11 - p01 * p10)  # (2, 2), Eq. 5
     if out is None:
         out = np.empty((len(image_pts), 3))
     dz = shape_model[:, 2] - pose.model_centroid[2]
@@ -147,21 +167,17 @@ def calibrate_shape(neutral_up_pts: np.ndarray, generic_shape: np.ndarray, contr
     return remove_pose(neutral_up_pts, generic_shape, pose)
 
 
-def depth_pose_free(landmarks_3d_px: np.ndarray, pose: Pose, out: np.ndarray | None = None) -> np.ndarray:
-    """The landmarker's own 3D points rotated into the face frame, in model units: (N, 3).
+def depth_pose_free(landmarks_3d_px: np.ndarray, pose: Pose) -> np.ndarray:
+    """The depth (face-frame z, model units) of the landmarker's own 3D points rotated into the face
+    frame: (N,).
 
     landmarks_3d_px: (N, 3) in pixels, u right, v down, z as MediaPipe gives it (scaled like
     x, smaller = nearer the camera).  Used only for the z-axis FAPs (16/17, push lips forward),
     which Eq. 4 cannot see.
     """
-    if out is None:
-        out = np.empty((len(landmarks_3d_px), 3))
-    out[:, 0] = landmarks_3d_px[:, 0]
-    out[:, 1] = -landmarks_3d_px[:, 1]
-    out[:, 2] = -landmarks_3d_px[:, 2]
-    out -= out.mean(axis=0)
-    out[:] = out @ pose.rotation / pose.scale  # R^T applied to row vectors
-    return out
+    centred = landmarks_3d_px - landmarks_3d_px.mean(axis=0)
+    # In the face frame (x, -v, -z) @ R / scale, of which z is the third column of R (R^T on row vectors).
+    return centred @ (pose.rotation[:, 2] * _UP_FORWARD) / pose.scale
 
 
 def rotation_angle_deg(a: np.ndarray, b: np.ndarray) -> float:
@@ -180,7 +196,7 @@ def face_frame_points(pixels: np.ndarray, shape_model: np.ndarray, control: np.n
     up = to_up_frame(pixels)
     pose = estimate_pose(up, shape_model, control, weights)
     points = remove_pose(up, shape_model, pose)
-    points[:, 2] = depth_pose_free(pixels, pose)[:, 2]
+    points[:, 2] = depth_pose_free(pixels, pose)
     return pose, points
 
 

@@ -77,6 +77,40 @@ def test_projection_is_orthonormalised():
     assert 9.0 < scale < 10.1
 
 
+def test_the_closed_form_polar_factor_is_the_svds():
+    """`pose_from_projection`'s closed form gives what the SVD gives (U V^T, the mean singular value)
+    over projections of every scale, turn and shear, and a rank-1 M (a face seen edge-on) still gets
+    orthonormal rows."""
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        M = rng.normal(0, 1, (2, 3)) * rng.uniform(0.1, 50)
+        U, s, Vt = np.linalg.svd(M, full_matrices=False)
+        R, scale = pose_from_projection(M)
+        np.testing.assert_allclose(R[:2], U @ Vt, atol=1e-12)
+        np.testing.assert_allclose(R[2], np.cross(R[0], R[1]), atol=1e-15)
+        assert scale == pytest.approx(s.mean(), rel=1e-12)
+    edge_on = np.outer([1.0, 2.0], [3.0, 0.0, 4.0])
+    R, scale = pose_from_projection(edge_on)
+    assert R @ R.T == pytest.approx(np.eye(3), abs=1e-12) and scale == pytest.approx(np.linalg.norm(edge_on) / 2)
+
+
+@pytest.mark.parametrize("weighted", [False, True])
+def test_the_weak_perspective_fit_is_the_least_squares_solution(weighted):
+    from analyzer.pose import fit_weak_perspective
+
+    rng = np.random.default_rng(1)
+    img, _ = project(SHAPE, 12, -7, 4)
+    img = img[:60] + rng.normal(0, 0.4, (60, 2))
+    weights = rng.uniform(0.2, 1.0, 60) if weighted else None
+    M, u0, x0 = fit_weak_perspective(img, SHAPE[:60], weights)
+    w = np.full(60, 1 / 60) if weights is None else weights / weights.sum()
+    np.testing.assert_allclose(u0, w @ img)
+    np.testing.assert_allclose(x0, w @ SHAPE[:60])
+    sw = np.sqrt(w)[:, None]
+    expected, *_ = np.linalg.lstsq((SHAPE[:60] - x0) * sw, (img - u0) * sw, rcond=None)
+    np.testing.assert_allclose(M, expected.T, rtol=1e-12, atol=1e-12)
+
+
 def test_calibration_keeps_depth_and_takes_xy_from_the_image():
     person = SHAPE.copy()
     person[:, 0] *= 1.1  # a wider face than the generic one
