@@ -89,7 +89,7 @@ def fit_weak_perspective(image_pts: np.ndarray, model_pts: np.ndarray,
         sw = np.sqrt(w)[:, None]
         A, B = (model_pts - x0) * sw, (image_pts - u0) * sw
     # A @ M.T = B by its normal equations: a 3x3 system (the model's points span 3D, cond(A^T A) ~ 10-100),
-    # the same M as lstsq's SVD to 2e-15 at a third of its cost per frame.
+    # the same M as lstsq's SVD to 2e-15 at two thirds of its cost (26 against 39 us here).
     Mt = np.linalg.solve(A.T @ A, A.T @ B)
     return Mt.T, u0, x0
 
