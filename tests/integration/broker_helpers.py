@@ -94,6 +94,7 @@ class BrokerSynthesizer:
     proc: subprocess.Popen | None = None
 
     def start(self) -> "BrokerSynthesizer":
+        """Started once the queue group has grown: no other member may join or leave meanwhile."""
         before = self.broker.queue_members()
         self.proc = start_serve(["--nats", self.broker.url, "--out", str(self.out), "--size", "160x120", *self.extra],
                                 lambda: self.broker.queue_members() > before, "the synthesizer to join the queue group")

@@ -128,8 +128,11 @@ def test_a_killed_synthesizer_hands_its_sessions_on_and_the_others_go_on(tmp_pat
     b = None
     try:
         wait_until(lambda: _csv_rows(x_out) > 0, 90, "A's session rendered on X")
+        # Y only once X has left: Y's start waits for the group to grow, and X leaving meanwhile (a
+        # moment after its first frame, later on a loaded machine) would hide Y's joining from it.
+        wait_until(lambda: broker.queue_members() == 0, 20, "X, full, out of the queue group")
         synthesizers(y_out)
-        wait_until(lambda: broker.queue_members() == 1, 20, "X, full, out of the queue group")
+        assert broker.queue_members() == 1  # Y alone takes the next announcement
         b = start_analyzer(str(long_clip), *paced, "--publish", broker.url, "--session-name", "b",
                            "--stats-json", str(tmp_path / "b.json"))
         wait_until(lambda: _csv_rows(y_out) > 0, 90, "B's session rendered on Y")
