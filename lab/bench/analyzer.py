@@ -217,6 +217,13 @@ def cpu_accounting(label: str, clip: Path, sink: SinkServer, floor_cpu_ms: float
           f"the landmarker's graph threads waited for a core {graph_wait:.2f} ms a frame (alone {floor_wait_ms:.2f})")
 
 
+def add_clip_arguments(p: argparse.ArgumentParser, max_frames: int | None) -> None:
+    """The options `clips_to_measure` reads (``--clip``, ``--frames``) and ``--max-frames``, for each bench of clips."""
+    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable; default: see above)")
+    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
+    p.add_argument("--max-frames", type=int, default=max_frames)
+
+
 def clips_to_measure(args, tmp: Path) -> list[tuple[str, Path]]:
     from lab.assets import asset_path
 
@@ -234,9 +241,7 @@ def clips_to_measure(args, tmp: Path) -> list[tuple[str, Path]]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.bench.analyzer", description=__doc__.splitlines()[0])
-    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable; default: see above)")
-    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
-    p.add_argument("--max-frames", type=int, default=None)
+    add_clip_arguments(p, max_frames=None)
     p.add_argument("--rounds", type=int, default=7, help="floor/analyzer pairs per clip")
     p.add_argument("--no-live", action="store_true", help="skip the live-latency runs")
     p.add_argument("--switch-interval", type=float, default=None,

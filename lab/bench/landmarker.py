@@ -38,7 +38,7 @@ import numpy as np
 
 from analyzer.sources import read_video_frames
 from analyzer.tracker import FaceTracker
-from lab.bench.analyzer import clips_to_measure, landmarker_floor, load
+from lab.bench.analyzer import add_clip_arguments, clips_to_measure, landmarker_floor, load
 
 # (label, FaceTracker options); the first is the pipeline's (`analyzer.pipeline.video_tracker`).
 # "on the executor" is the first made through MediaPipe's own dispatch (`through_executor`).
@@ -159,9 +159,7 @@ def busy_neighbour(label: str, clip: Path, max_frames: int | None) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.bench.landmarker", description=__doc__.splitlines()[0])
-    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable)")
-    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
-    p.add_argument("--max-frames", type=int, default=150)
+    add_clip_arguments(p, max_frames=150)
     p.add_argument("--rounds", type=int, default=2)
     p.add_argument("--busy-neighbour", action="store_true",
                    help="instead: the landmarker alone and beside a busy loop on the other core")

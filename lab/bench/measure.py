@@ -23,7 +23,7 @@ from analyzer.neutral import NeutralCollector
 from analyzer.pipeline import FrameMeasurer, against_first_faces, load_expression_filter, video_tracker
 from analyzer.running_neutral import CalmZeroPoints
 from analyzer.sources import open_source
-from lab.bench.analyzer import clips_to_measure, load
+from lab.bench.analyzer import add_clip_arguments, clips_to_measure, load
 
 STAGES = ("pose", "faps", "dbn", "send")
 
@@ -57,9 +57,7 @@ def measure_pass(tracked: list[tuple], expression_filter) -> tuple[float, list]:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m lab.bench.measure", description=__doc__.splitlines()[0])
-    p.add_argument("--clip", type=Path, action="append", help="a clip to measure (repeatable)")
-    p.add_argument("--frames", type=int, default=300, help="length of the generated bench clip")
-    p.add_argument("--max-frames", type=int, default=150)
+    add_clip_arguments(p, max_frames=150)
     p.add_argument("--rounds", type=int, default=15)
     args = p.parse_args(argv)
     logging.basicConfig(level="ERROR")
