@@ -103,11 +103,10 @@ class CalmZeroPoints:
         self.frames += 1
         self.calm_frames += int(calm)
         self._decay(timestamp_s)
-        for j, k in enumerate(self.keys):
-            v = faps.get(k)
-            if v is not None and math.isfinite(v):
-                b = int(round((min(max(v, -RANGE_FAPU), RANGE_FAPU) - self._centres[0]) / BIN_FAPU))
-                self._hist[j, b] += weight
+        values = np.array([faps.get(k) for k in self.keys], dtype=float)  # a missing FAP: nan
+        rows = np.flatnonzero(np.isfinite(values))
+        bins = np.rint((np.clip(values[rows], -RANGE_FAPU, RANGE_FAPU) - self._centres[0]) / BIN_FAPU).astype(int)
+        self._hist[rows, bins] += weight  # one bin per key: no index repeats
         if self._last_update is None or timestamp_s - self._last_update >= UPDATE_S:
             elapsed = UPDATE_S if self._last_update is None else timestamp_s - self._last_update
             self._move_toward(self.estimate(), elapsed)
