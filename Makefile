@@ -87,4 +87,4 @@ reliability: setup
 	$(PY) -m lab.evaluation.reliability --out out/reliability
 
 clean:
-	rm -rf out .pytest_cache
+	rm -rf out .pytest_cache .cache
