@@ -9,8 +9,9 @@ renders used to pay that at its start: each render worker's fork server, each re
 modules a build depends on right) and of the versions of the libraries the build uses.
 
 A file that is missing, unreadable or of another layout is built again and rewritten (written to a
-temporary name first, then renamed: two workers that build at once each leave a whole file); where
-it cannot be written (a read-only install) the face is built at each start, as before.
+temporary name first, then renamed: two workers that build at once each leave a whole file), and the
+files of other keys are removed; where it cannot be written (a read-only install) the face is built at
+each start, as before.
 """
 
 from __future__ import annotations
@@ -59,7 +60,19 @@ def cached_or_built(cache_dir: Path = CACHE_DIR, canonical: CanonicalFace | None
         save_face(model, path)
     except OSError as exc:
         log.debug("built face not cached at %s: %s", path, exc)
+    else:
+        _drop_others(path)
     return model
+
+
+def _drop_others(kept: Path) -> None:
+    """Faces cached for other keys (code since changed) go: one file in the cache, not one per change."""
+    for other in kept.parent.glob("face-*.npz"):
+        if other != kept:
+            try:
+                other.unlink()
+            except OSError:
+                pass  # another process's to remove, or gone already
 
 
 def face_key(canonical: CanonicalFace) -> str:

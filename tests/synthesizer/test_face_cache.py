@@ -94,6 +94,15 @@ def test_the_key_follows_the_canonical_face_the_code_and_the_libraries(monkeypat
     assert face_key(canonical) != key
 
 
+def test_a_face_cached_for_other_code_is_removed_when_the_new_one_is_written(built, tmp_path, monkeypatch):
+    cached_or_built(tmp_path)
+    (old,) = tmp_path.glob("face-*.npz")
+    monkeypatch.setattr(face_cache, "LAYOUT", face_cache.LAYOUT + 1)  # as a change of code would
+    cached_or_built(tmp_path)
+    (new,) = tmp_path.glob("face-*.npz")
+    assert new != old
+
+
 def test_the_key_covers_every_module_of_both_packages():
     files = {str(p.relative_to(PROJECT_ROOT)) for root in ("protocol", "synthesizer")
              for p in face_cache._package_files(PROJECT_ROOT / root)}
