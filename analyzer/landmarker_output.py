@@ -32,11 +32,13 @@ from typing import NamedTuple
 
 import numpy as np
 
+from analyzer.landmarker_import import MODULES
+
 log = logging.getLogger(__name__)
 
-# The wrapper's ctypes layer this reads (under mediapipe.tasks.python; mediapipe 1.2.3's layout).
-_C_LAYER = ("components.containers.category_c", "components.containers.landmark_c", "core.mediapipe_c_utils",
-            "vision.face_landmarker")
+# The wrapper's ctypes layer this reads (mediapipe 1.2.3's layout), besides the landmarker's own module.
+_C_LAYER = tuple(f"mediapipe.tasks.python.{name}" for name in (
+    "components.containers.category_c", "components.containers.landmark_c", "core.mediapipe_c_utils"))
 
 
 class LandmarkerOutput(NamedTuple):
@@ -101,8 +103,8 @@ class CResultReader:
         try:
             # By full name, touching no package: `analyzer.landmarker_import` imported them without
             # running mediapipe's package __init__ modules, and reading a package's attribute would.
-            modules = [importlib.import_module(f"mediapipe.tasks.python.{name}") for name in _C_LAYER]
-            category_c, landmark_c, c_utils, face_landmarker = modules
+            category_c, landmark_c, c_utils = (importlib.import_module(name) for name in _C_LAYER)
+            face_landmarker = importlib.import_module(MODULES["face_landmarker"])
             handle_status = c_utils.handle_status
             result_type = face_landmarker.MpFaceLandmarkerResultC
             landmarker._handle  # noqa: B018 - read at each call; absent in another wrapper

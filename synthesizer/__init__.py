@@ -4,9 +4,9 @@ Layers, each testable alone:
 
 * the face: `face_model` - the generic face built from the tracker's canonical mesh
   (`protocol.canonical_face`): skin, lips, brows, eyes, mouth cavity, FAPUs (built by `face_build`
-  with `mesh_ops`, the array operations; kept built on disk by `face_cache`); `deformation` - the FAP animation tables as one sparse matrix
-  (vertices = neutral + B @ f), their per-FAP settings in `fap_rules`; `interpretation` - FAP values
-  as the analyzer measures them -> the tables' amplitudes;
+  with `mesh_ops`, the array operations; kept built on disk by `face_cache`); `deformation` - the
+  FAP animation tables as one sparse matrix (vertices = neutral + B @ f), their per-FAP settings in
+  `fap_rules`; `interpretation` - FAP values as the analyzer measures them -> the tables' amplitudes;
 * a frame: `pipeline` - P(Theta) + pose -> FAPs (`protocol.model`) -> mesh -> image (`FaceAnimator`,
   `FrameRenderer`); `renderer` - moderngl over EGL, one context per thread, FXAA;
 * the server: `server` (the asyncio TCP server), `session` (one live session), its states

@@ -109,8 +109,9 @@ class WorkerHandle:
         # Forked from multiprocessing's fork server, which imports the renderer and loads the face once
         # (`render_preload`) and never draws: never a fork of this process (its threads) nor of one
         # holding GL.  The workers share the pages of that import (8 live sessions: 351 MB against 400
-        # with a fresh interpreter each), and a replacement for a crashed worker starts in milliseconds, not an import's second.  A
-        # worker's environment is the server's when the first worker started (the workers read none).
+        # with a fresh interpreter each), and a replacement for a crashed worker starts in
+        # milliseconds, not an import's second.  A worker's environment is the server's when the
+        # first worker started (the workers read none).
         ctx = multiprocessing.get_context("forkserver")
         ctx.set_forkserver_preload([WORKER_MODULE])
         ours, theirs = ctx.Pipe()
